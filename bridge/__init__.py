@@ -1,0 +1,1 @@
+"""dobcbf.bridge: the inline MAVLink/CAN safety-filter process."""

@@ -1,0 +1,1 @@
+"""dobcbf.sim: gymnasium environments, safe-RL training, experiments and the plant stub."""
