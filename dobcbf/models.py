@@ -274,7 +274,7 @@ class Quadrotor2D(ControlAffineModel):
 
 
 def simulate_step(model: ControlAffineModel, x, u, dt: float | None = None,
-                  disturbance=True, substeps: int = 10):  # fmt: skip
+                  disturbance=True, substeps: int = 4):  # fmt: skip
     """Integrate ``model`` over ``dt`` (default ``model.dt``) with ``u`` held constant: classical
     RK4 in ``substeps`` sub-steps. Works on a state ``(n,)`` or a batch ``(B, n)``;
     ``disturbance`` as in :meth:`ControlAffineModel.dynamics`."""

@@ -1,0 +1,41 @@
+"""The ``dobcbf`` command: one entry point, one sub-command per job.
+
+Each sub-command lives in its own module, which exposes ``register(subparsers)``; the module is
+imported only when listed here, so ``dobcbf --help`` stays fast and the math has no CLI imports.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# (sub-command module, in the order shown by --help)
+SUBCOMMANDS = [
+    "dobcbf.demo",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dobcbf",
+        description="DOB-CBF safety filter for reinforcement-learning controllers.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module_name in SUBCOMMANDS:
+        importlib.import_module(module_name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"dobcbf {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
