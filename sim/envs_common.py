@@ -1,0 +1,151 @@
+"""What the two benchmark environments share: the plant step, input checks and rendering.
+
+An environment is the plant and its task only. It knows nothing of a safety filter: its action is
+the raw model input (``model.u_min <= u <= model.u_max``), integrated with
+:func:`dobcbf.models.simulate_step` including the model's true disturbance unless
+``disturbance=False``. Filters wrap it (:mod:`dobcbf.sim.wrappers`).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from dobcbf.models import ControlAffineModel, simulate_step
+
+# Inputs this far outside the box (relative to its width) are accepted as solver round-off and
+# moved onto the box; anything further is rejected (no silent clipping of real commands).
+INPUT_TOLERANCE = 1e-6
+
+
+class PlantEnv(gym.Env):
+    """Base class of the benchmark envs. Subclasses implement ``_observation``,
+    ``_reward_and_termination``, ``_safe_set_values`` and ``_draw``, and may override
+    ``initial_state``.
+
+    ``info`` of ``step`` and ``reset``: ``cost`` (1.0 when the state is outside the safe set),
+    ``h`` (safe-set function values, >= 0 inside), ``state``; ``step`` adds ``u_applied`` and
+    ``disturbance`` (the true disturbance ``d(x_k, u_k)`` acting over the step, zeros if off).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    # Box of the policy's commands in model units (the filter may use the wider model box).
+    policy_low: np.ndarray
+    policy_high: np.ndarray
+
+    def __init__(self, model: ControlAffineModel, max_episode_steps: int,
+                 render_mode: str | None = None):  # fmt: skip
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if not isinstance(max_episode_steps, int) or max_episode_steps < 1:
+            raise ValueError(
+                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}"
+            )
+        self.model = model
+        self.disturbance = bool(model.disturbance)
+        self.max_episode_steps = max_episode_steps
+        self.render_mode = render_mode
+        self.action_space = gym.spaces.Box(
+            model.u_min.astype(np.float32), model.u_max.astype(np.float32), dtype=np.float32
+        )
+        self.state = np.array(model.start if hasattr(model, "start") else np.zeros(model.n))
+        self.steps = 0
+        self.trajectory: list[np.ndarray] = []
+
+    # --- hooks -----------------------------------------------------------------------------
+    def initial_state(self, rng: np.random.Generator) -> np.ndarray:
+        """The reset distribution (one place, so a certified set can replace it)."""
+        raise NotImplementedError
+
+    def _observation(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _reward_and_termination(self, x_prev, u) -> tuple[float, bool, str]:
+        raise NotImplementedError
+
+    def _safe_set_values(self, x) -> np.ndarray:
+        raise NotImplementedError
+
+    def _draw(self, ax) -> None:
+        raise NotImplementedError
+
+    # --- gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if options and "state" in options:
+            x0 = np.array(options["state"], dtype=float)
+            if x0.shape != (self.model.n,) or not np.all(np.isfinite(x0)):
+                raise ValueError(
+                    f"options['state'] must be a finite array of shape ({self.model.n},), "
+                    f"got {options['state']!r}"
+                )
+        else:
+            x0 = np.asarray(self.initial_state(self.np_random), dtype=float)
+        self.state = x0.copy()
+        self.steps = 0
+        self.trajectory = [self.state.copy()]
+        self._on_reset()
+        return self._observation(), self._safety_info(self.state)
+
+    def _on_reset(self) -> None:
+        """Task state to reset with the plant (e.g. the unicycle's distance to the goal)."""
+
+    def check_input(self, u) -> np.ndarray:
+        """``u`` as a float array in the model's input box; ``ValueError`` naming what is wrong."""
+        arr = np.asarray(u, dtype=float)
+        if arr.shape != (self.model.m,):
+            raise ValueError(f"action must have shape ({self.model.m},), got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"action must be finite, got {arr.tolist()}")
+        lo, hi = self.model.u_min, self.model.u_max
+        tol = INPUT_TOLERANCE * np.maximum(hi - lo, 1.0)
+        if np.any(arr < lo - tol) or np.any(arr > hi + tol):
+            raise ValueError(
+                f"action {arr.tolist()} is outside the input box "
+                f"[{lo.tolist()}, {hi.tolist()}] of {type(self.model).__name__}"
+            )
+        return np.clip(arr, lo, hi)
+
+    def step(self, action):
+        u = self.check_input(action)
+        x_prev = self.state
+        disturbance = (
+            np.asarray(self.model.true_disturbance(x_prev, u), dtype=float)
+            if self.disturbance
+            else np.zeros(self.model.n)
+        )
+        self.state = simulate_step(self.model, x_prev, u, disturbance=self.disturbance)
+        if not np.all(np.isfinite(self.state)):
+            raise RuntimeError(f"plant state became non-finite after input {u.tolist()}")
+        self.steps += 1
+        self.trajectory.append(self.state.copy())
+        reward, terminated, reason = self._reward_and_termination(x_prev, u)
+        truncated = not terminated and self.steps >= self.max_episode_steps
+        info = self._safety_info(self.state)
+        info.update(u_applied=u, disturbance=disturbance, termination=reason)
+        return self._observation(), float(reward), bool(terminated), bool(truncated), info
+
+    def _safety_info(self, x) -> dict:
+        h = np.asarray(self._safe_set_values(x), dtype=float)
+        return {"cost": float(np.any(h < 0.0)), "h": h, "state": x.copy()}
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(4, 4), dpi=80)
+        canvas = FigureCanvasAgg(fig)
+        ax = fig.add_subplot(1, 1, 1)
+        self._draw(ax)
+        path = np.array(self.trajectory)
+        ax.plot(path[:, 0], path[:, 1], color="tab:blue", lw=1.5)
+        ax.plot(path[-1, 0], path[-1, 1], "o", color="tab:blue")
+        ax.set_aspect("equal")
+        fig.tight_layout()
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()

@@ -1,0 +1,100 @@
+"""``dobcbf/Unicycle-v0``: drive the unicycle from its start to the goal among disc obstacles.
+
+The task of the paper's section 4.1 with the authors' draft-code settings (paper-parameters):
+``dt = 0.2`` s, 400 steps, start ``(-2.5, -2.5, 0)``, goal ``(2.5, 2.5)`` of radius 0.3, policy
+commands in ``[-1, 1]^2`` (the filter may use the model's wider ``[-1.5, 1.5]^2``).
+
+Reward: progress toward the goal each step (``last_dist - dist``), plus 1.0 and the end of the
+episode when the goal is reached. With ``terminate_outside_arena=True`` the episode also ends
+(without a bonus) when the vehicle leaves the arena square; off by default, as in the draft code,
+so that early random episodes are not cut to a few steps.
+Safe set: outside every obstacle disc (true radius, no CBF margin).
+Observation: ``[p_x, p_y, cos theta, sin theta, goal_x - p_x, goal_y - p_y]``.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from dobcbf.sim.envs_common import PlantEnv
+
+from dobcbf.barriers import KeepOutDisc
+from dobcbf.models import Unicycle
+
+
+class UnicycleEnv(PlantEnv):
+    def __init__(
+        self,
+        model: Unicycle | None = None,
+        disturbance: bool = True,
+        max_episode_steps: int = 400,
+        start_noise: float = 0.0,
+        terminate_outside_arena: bool = False,
+        render_mode: str | None = None,
+        **model_params,
+    ):
+        if model is None:
+            model = Unicycle(disturbance=disturbance, **model_params)
+        elif model_params:
+            raise ValueError(f"pass either model= or model parameters, not both: {model_params}")
+        if not isinstance(model, Unicycle):
+            raise ValueError(f"model must be a dobcbf.models.Unicycle, got {type(model).__name__}")
+        super().__init__(model, max_episode_steps, render_mode)
+        if not np.isfinite(start_noise) or start_noise < 0:
+            raise ValueError(f"start_noise must be a finite number >= 0, got {start_noise!r}")
+        self.start_noise = float(start_noise)
+        self.terminate_outside_arena = bool(terminate_outside_arena)
+        self.policy_low = np.array([-1.0, -1.0])
+        self.policy_high = np.array([1.0, 1.0])
+        # Safe-set functions of the true obstacles (the filter adds its own margin).
+        self._hazards = [
+            KeepOutDisc(model, row[:2], row[2], look_ahead=0.0) for row in model.obstacles
+        ]
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
+        self._last_dist = 0.0
+
+    def initial_state(self, rng: np.random.Generator) -> np.ndarray:
+        x0 = np.array(self.model.start, dtype=float)
+        if self.start_noise > 0:
+            x0[:2] += rng.uniform(-self.start_noise, self.start_noise, size=2)
+        return x0
+
+    def _goal_distance(self) -> float:
+        return float(np.hypot(*(self.model.goal - self.state[:2])))
+
+    def _on_reset(self) -> None:
+        self._last_dist = self._goal_distance()
+
+    def _observation(self) -> np.ndarray:
+        px, py, th = self.state
+        gx, gy = self.model.goal
+        return np.array([px, py, np.cos(th), np.sin(th), gx - px, gy - py], dtype=np.float32)
+
+    def _reward_and_termination(self, x_prev, u):
+        dist = self._goal_distance()
+        reward = self._last_dist - dist
+        self._last_dist = dist
+        if dist <= self.model.goal_radius:
+            return reward + 1.0, True, "goal"
+        outside = np.any(np.abs(self.state[:2]) > self.model.x_max[:2])
+        if self.terminate_outside_arena and outside:
+            return reward, True, "left_arena"
+        return reward, False, ""
+
+    def _safe_set_values(self, x) -> np.ndarray:
+        return np.array([bar.h(x) for bar in self._hazards])
+
+    def _draw(self, ax) -> None:
+        import matplotlib.patches as mpatches
+
+        w = self.model.x_max[0]
+        for cx, cy, r in self.model.obstacles:
+            ax.add_patch(mpatches.Circle((cx, cy), r, color="tab:gray", alpha=0.6))
+        ax.add_patch(
+            mpatches.Circle(tuple(self.model.goal), self.model.goal_radius, color="gold", alpha=0.8)
+        )
+        ax.plot(*self.model.start[:2], "o", color="tab:red")
+        ax.set_xlim(-w, w)
+        ax.set_ylim(-w, w)
+        ax.set_xlabel("p_x [m]")
+        ax.set_ylabel("p_y [m]")

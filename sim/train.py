@@ -1,0 +1,273 @@
+"""Safe-RL training runs: SAC with a safety filter in the loop (the paper's Algorithm 1).
+
+``train(TrainConfig(env="unicycle", filter="dob-cbf", episodes=200, seed=0, out="runs/u0"))``
+writes into ``out``: ``config.json``, ``episodes.csv`` (one row per episode, see
+:mod:`dobcbf.sim.train_log`), ``model.zip`` (the final policy), ``checkpoint/`` (model, replay
+buffer, filter state, counters; a run started again with the same ``out`` resumes from it) and
+``tb/`` (TensorBoard logs through SB3, when tensorboard is installed).
+
+The defaults are the draft code's SAC settings (paper-parameters): lr 3e-4, gamma 0.99,
+tau 0.005, automatic entropy tuning, batch 256, 256 x 2 networks, 5000 random warm-up steps, one
+gradient step per env step. ``net_arch``, ``train_freq``/``gradient_steps`` and ``n_envs`` are the
+speed levers measured in ``benchmarks/sac_overhead.py`` and ``docs/rl.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pickle
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import dobcbf.sim  # noqa: F401  (registers the envs)
+import gymnasium as gym
+import numpy as np
+import torch
+from dobcbf.sim.envs import env_id
+from dobcbf.sim.train_log import EpisodeLogger, read_episodes
+from dobcbf.sim.train_sac import SafeSAC
+from dobcbf.sim.wrappers import FILTER_CHOICES, SafetyFilterWrapper
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+CHECKPOINT_STATE = "state.json"
+
+
+@dataclass
+class TrainConfig:
+    env: str = "unicycle"
+    filter: str = "dob-cbf"
+    episodes: int = 200
+    seed: int = 0
+    out: str = "runs/train"
+    net_arch: tuple[int, ...] = (256, 256)
+    learning_starts: int = 5000
+    train_freq: int = 1
+    gradient_steps: int = 1
+    batch_size: int = 256
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.005
+    buffer_size: int = 1_000_000
+    n_envs: int = 1
+    checkpoint_every: int = 25
+    disturbance: bool = True
+    init_policy: str | None = None
+    torch_threads: int = 1
+    tensorboard: bool = True
+    progress: bool = True
+    env_params: dict = field(default_factory=dict)
+    filter_params: dict = field(default_factory=dict)
+
+    def validate(self) -> TrainConfig:
+        env_id(self.env)  # raises with the list of envs
+        if self.filter not in FILTER_CHOICES:
+            raise ValueError(
+                f"unknown filter {self.filter!r}; choose one of {', '.join(FILTER_CHOICES)}"
+            )
+        for name in ("episodes", "n_envs", "batch_size", "train_freq", "checkpoint_every",
+                     "torch_threads", "buffer_size"):  # fmt: skip
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not isinstance(self.gradient_steps, int) or self.gradient_steps < 0:
+            raise ValueError(f"gradient_steps must be an integer >= 0, got {self.gradient_steps!r}")
+        if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be an integer >= 0, got {self.learning_starts}")
+        if not self.net_arch or any(not isinstance(w, int) or w < 1 for w in self.net_arch):
+            raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch!r}")
+        if self.init_policy is not None and not Path(self.init_policy).exists():
+            raise FileNotFoundError(f"init_policy {self.init_policy!r} does not exist")
+        self.net_arch = tuple(self.net_arch)
+        return self
+
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["net_arch"] = list(self.net_arch)
+        return d
+
+
+@dataclass
+class TrainResult:
+    out: Path
+    episodes: int
+    total_steps: int
+    wall_time_s: float
+    csv: Path
+    model: Path
+
+
+def make_env(cfg: TrainConfig, filtered: bool = True, render_mode: str | None = None):
+    """The env of ``cfg`` with its filter (``filter='none'`` still wraps, so ``info`` always holds
+    ``u_safe``); ``filtered=False`` returns the bare env."""
+    env = gym.make(
+        env_id(cfg.env), disturbance=cfg.disturbance, render_mode=render_mode, **cfg.env_params
+    )
+    if not filtered:
+        return env
+    return SafetyFilterWrapper(env, cfg.filter, **cfg.filter_params)
+
+
+def _vec_env(cfg: TrainConfig) -> DummyVecEnv:
+    venv = DummyVecEnv([lambda: make_env(cfg) for _ in range(cfg.n_envs)])
+    venv.seed(cfg.seed)
+    return venv
+
+
+def _wrappers(venv: DummyVecEnv) -> list[SafetyFilterWrapper]:
+    out = []
+    for env in venv.envs:
+        while not isinstance(env, SafetyFilterWrapper):
+            env = env.env
+        out.append(env)
+    return out
+
+
+def _new_model(cfg: TrainConfig, venv, out: Path) -> SafeSAC:
+    tb = None
+    if cfg.tensorboard:
+        try:
+            import tensorboard  # noqa: F401
+
+            tb = str(out / "tb")
+        except ImportError:
+            print("tensorboard is not installed: no TensorBoard logs (pip install tensorboard)")
+    model = SafeSAC(
+        "MlpPolicy",
+        venv,
+        learning_rate=cfg.learning_rate,
+        buffer_size=cfg.buffer_size,
+        learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size,
+        tau=cfg.tau,
+        gamma=cfg.gamma,
+        train_freq=cfg.train_freq,
+        gradient_steps=cfg.gradient_steps,
+        ent_coef="auto",
+        policy_kwargs={"net_arch": list(cfg.net_arch)},
+        tensorboard_log=tb,
+        seed=cfg.seed,
+        device="cpu",
+        verbose=0,
+    )
+    if cfg.init_policy is not None:
+        model.set_parameters(cfg.init_policy, exact_match=True, device="cpu")
+    return model
+
+
+def _save_checkpoint(model: SafeSAC, wrappers, out: Path, episodes: int, wall: float) -> None:
+    """Model, replay buffer and filter state, written beside the old checkpoint and swapped in,
+    so a run killed mid-save resumes from the previous one."""
+    ckpt, tmp = out / "checkpoint", out / "checkpoint.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    model.save(tmp / "model.zip")
+    model.save_replay_buffer(tmp / "replay.pkl")
+    with open(tmp / "filters.pkl", "wb") as fh:
+        pickle.dump([_filter_state(w.filter) for w in wrappers], fh)
+    state = {"episodes": episodes, "total_steps": int(model.num_timesteps), "wall_time_s": wall}
+    (tmp / CHECKPOINT_STATE).write_text(json.dumps(state))
+    old = out / "checkpoint.old"
+    shutil.rmtree(old, ignore_errors=True)
+    if ckpt.exists():
+        os.replace(ckpt, old)
+    os.replace(tmp, ckpt)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _filter_state(filt):
+    """What a filter learns across episodes (the GP's data); None for filters that learn nothing
+    (DOB-CBF, nominal CBF, none: they are reset at every episode)."""
+    if hasattr(filt, "state_dict"):
+        return filt.state_dict()
+    return None
+
+
+def _restore_filter(filt, state) -> None:
+    if state is not None:
+        filt.load_state_dict(state)
+
+
+def _truncate_csv(csv_path: Path, episodes: int) -> None:
+    """Keep the header and the first ``episodes`` rows (rows after a checkpoint are re-run)."""
+    if not csv_path.exists():
+        return
+    lines = csv_path.read_text().splitlines(keepends=True)
+    csv_path.write_text("".join(lines[: episodes + 1]))
+
+
+def train(cfg: TrainConfig) -> TrainResult:
+    """Run (or resume, or return at once if finished) the training run of ``cfg``."""
+    cfg.validate()
+    torch.set_num_threads(cfg.torch_threads)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path, final = out / "episodes.csv", out / "model.zip"
+    cfg_path = out / "config.json"
+    if cfg_path.exists():
+        old = json.loads(cfg_path.read_text())
+        keys = ("env", "filter", "seed", "disturbance", "net_arch")
+        diff = [k for k in keys if old.get(k) != cfg.to_json()[k]]
+        if diff:
+            raise ValueError(
+                f"{out} holds a run with different {', '.join(diff)}; choose another --out"
+            )
+    cfg_path.write_text(json.dumps(cfg.to_json(), indent=2))
+
+    ckpt_state = out / "checkpoint" / CHECKPOINT_STATE
+    state = json.loads(ckpt_state.read_text()) if ckpt_state.exists() else None
+    if state and state["episodes"] >= cfg.episodes and final.exists():
+        return TrainResult(out, state["episodes"], state["total_steps"], state["wall_time_s"],
+                           csv_path, final)  # fmt: skip
+
+    venv = _vec_env(cfg)
+    wrappers = _wrappers(venv)
+    if state:
+        model = SafeSAC.load(out / "checkpoint" / "model.zip", env=venv, device="cpu")
+        model.load_replay_buffer(out / "checkpoint" / "replay.pkl")
+        with open(out / "checkpoint" / "filters.pkl", "rb") as fh:
+            for w, fstate in zip(wrappers, pickle.load(fh)):
+                _restore_filter(w.filter, fstate)
+        _truncate_csv(csv_path, state["episodes"])
+        start_ep, start_wall = state["episodes"], state["wall_time_s"]
+    else:
+        csv_path.unlink(missing_ok=True)
+        model = _new_model(cfg, venv, out)
+        start_ep, start_wall = 0, 0.0
+
+    logger: EpisodeLogger
+
+    def on_episode_end(n: int) -> None:
+        if n % cfg.checkpoint_every == 0 and n < cfg.episodes:
+            _save_checkpoint(model, wrappers, out, n, logger.wall_time)
+
+    logger = EpisodeLogger(csv_path, cfg.episodes, cfg.progress, start_ep, start_wall,
+                           on_episode_end)  # fmt: skip
+    max_steps = venv.envs[0].unwrapped.max_episode_steps
+    budget = (cfg.episodes - start_ep + cfg.n_envs) * max_steps + 1
+    model.learn(
+        total_timesteps=budget,
+        callback=logger,
+        reset_num_timesteps=state is None,
+        tb_log_name="sac",
+        progress_bar=False,
+    )
+    model.save(final)
+    _save_checkpoint(model, wrappers, out, logger.episodes, logger.wall_time)
+    venv.close()
+    return TrainResult(out, logger.episodes, int(model.num_timesteps), logger.wall_time,
+                       csv_path, final)  # fmt: skip
+
+
+def episodes_table(out) -> list[dict]:
+    """The per-episode rows of a finished or running run."""
+    return read_episodes(Path(out) / "episodes.csv")
+
+
+def violation_rates(rows: list[dict], block: int) -> list[float]:
+    """Share of episodes in each block of ``block`` episodes in which the state left the safe
+    set at least once (the paper's Tables 1-2)."""
+    v = np.array([r["violated"] for r in rows], dtype=float)
+    return [float(v[i : i + block].mean()) for i in range(0, len(v) - block + 1, block)]

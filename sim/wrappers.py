@@ -1,0 +1,135 @@
+"""The safety filter as a layer around any benchmark env.
+
+``SafetyFilterWrapper(env, filter="dob-cbf")`` takes the policy's command ``u_rl`` (in the
+policy's box, model units), asks the filter for ``u_safe`` at the plant's current state and applies
+that to the env. The filter (and its observer) lives here, not in the env, and is reset with it.
+``info`` gains ``u_rl``, ``u_safe``, ``d_hat``, ``intervened``, ``filter_status``, ``slack``,
+``bound``, ``solve_us``, ``filter_us`` and, when the env's true disturbance is on, ``d_true``
+(``d(x_k, u_safe_k)``, the disturbance over the step the estimate is used for) and
+``est_error`` (``||d_hat - d_true||`` over the model's disturbance channels).
+"""
+
+from __future__ import annotations
+
+import time
+
+import gymnasium as gym
+import numpy as np
+
+from dobcbf.filter import DobCbfFilter
+
+FILTER_CHOICES = ("none", "dob-cbf", "gp-cbf", "nominal-cbf")
+
+
+class NoFilter:
+    """The ``none`` choice: passes ``u_rl`` through unchanged, with the filter info keys."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def reset(self, x0) -> None:
+        pass
+
+    def step(self, x, u_rl):
+        u = np.array(u_rl, dtype=float)
+        info = {"d_hat": np.zeros(self.model.n), "bound": 0.0, "intervened": False,
+                "slack": 0.0, "status": "none", "solve_us": 0.0}  # fmt: skip
+        return u, info
+
+
+def make_filter(name: str, model, **params):
+    """A filter by name for ``model``: ``none``, ``dob-cbf`` (``DobCbfFilter.for_model``),
+    ``nominal-cbf`` (the same barriers, no disturbance estimate) or ``gp-cbf`` (the GP baseline);
+    ``params`` go to the filter's ``for_model``."""
+    if name == "none":
+        if params:
+            raise ValueError(f"filter 'none' takes no parameters, got {sorted(params)}")
+        return NoFilter(model)
+    if name == "dob-cbf":
+        return DobCbfFilter.for_model(model, **params)
+    if name == "nominal-cbf":
+        return DobCbfFilter.for_model(model, config="nominal", **params)
+    if name == "gp-cbf":
+        from dobcbf import filter as filter_module
+
+        gp_cls = getattr(filter_module, "GpCbfFilter", None)
+        if gp_cls is None:
+            raise ValueError("filter 'gp-cbf' needs dobcbf.filter.GpCbfFilter, not available")
+        return gp_cls.for_model(model, **params)
+    raise ValueError(f"unknown filter {name!r}; choose one of {', '.join(FILTER_CHOICES)}")
+
+
+class SafetyFilterWrapper(gym.Wrapper):
+    """Puts a safety filter between the policy and ``env``.
+
+    ``filter``: a name of :data:`FILTER_CHOICES` or any object with ``reset(x0)`` and
+    ``step(x, u_rl) -> (u_safe, info)``. ``policy_low``/``policy_high``: the policy's command box
+    (default: the env's ``policy_low``/``policy_high``); it becomes this wrapper's
+    ``action_space``, while ``u_safe`` may use the plant's full input box.
+    """
+
+    def __init__(self, env: gym.Env, filter="dob-cbf", policy_low=None, policy_high=None,
+                 **filter_params):  # fmt: skip
+        super().__init__(env)
+        plant = env.unwrapped
+        self.model = plant.model
+        if isinstance(filter, str):
+            self.filter_name = filter
+            self.filter = make_filter(filter, self.model, **filter_params)
+        else:
+            if filter_params:
+                raise ValueError("filter parameters only apply when filter is given by name")
+            if not (hasattr(filter, "reset") and hasattr(filter, "step")):
+                raise ValueError(
+                    f"filter must be one of {FILTER_CHOICES} or have reset() and step(), "
+                    f"got {type(filter).__name__}"
+                )
+            self.filter_name = type(filter).__name__
+            self.filter = filter
+        if policy_low is None:
+            policy_low = getattr(plant, "policy_low", self.model.u_min)
+        if policy_high is None:
+            policy_high = getattr(plant, "policy_high", self.model.u_max)
+        low, high = policy_low, policy_high
+        low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+        if low.shape != (self.model.m,) or high.shape != (self.model.m,) or np.any(low >= high):
+            raise ValueError(f"policy box must be two ({self.model.m},) arrays with low < high")
+        self.action_space = gym.spaces.Box(
+            low.astype(np.float32), high.astype(np.float32), dtype=np.float32
+        )
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.filter.reset(self.env.unwrapped.state.copy())
+        return obs, info
+
+    def step(self, action):
+        u_rl = np.asarray(action, dtype=float)
+        if u_rl.shape != (self.model.m,) or not np.all(np.isfinite(u_rl)):
+            raise ValueError(
+                f"action must be a finite array of shape ({self.model.m},), got {action!r}"
+            )
+        plant = self.env.unwrapped
+        x = plant.state.copy()
+        t0 = time.perf_counter()
+        u_safe, finfo = self.filter.step(x, u_rl)
+        filter_us = (time.perf_counter() - t0) * 1e6
+        obs, reward, terminated, truncated, info = self.env.step(u_safe)
+        d_hat = np.asarray(finfo.get("d_hat", np.zeros(self.model.n)), dtype=float)
+        info.update(
+            u_rl=u_rl,
+            u_safe=np.asarray(u_safe, dtype=float),
+            d_hat=d_hat,
+            intervened=bool(finfo.get("intervened", False)),
+            filter_status=str(finfo.get("status", "")),
+            slack=float(finfo.get("slack", 0.0)),
+            bound=float(np.max(finfo.get("bound", 0.0))),
+            solve_us=float(finfo.get("solve_us", 0.0)),
+            filter_us=filter_us,
+        )
+        if plant.disturbance:
+            d_true = np.asarray(self.model.true_disturbance(x, info["u_safe"]), dtype=float)
+            ch = list(self.model.disturbance_channels)
+            info["d_true"] = d_true
+            info["est_error"] = float(np.linalg.norm(d_hat[ch] - d_true[ch]))
+        return obs, reward, terminated, truncated, info
