@@ -129,3 +129,127 @@ class DobCbfFilter:
             "rows": (A, b),
         }
         return res.u.copy(), info
+
+
+class GpCbfFilter:
+    """The paper's baseline (Cheng et al. 2019): a Gaussian-process model of the disturbance,
+    learned from the filter's own transitions, in the same QP.
+
+    One scikit-learn GP per disturbance channel maps the state to the disturbance observed on
+    the last transition, ``(x_k - x_{k-1}) / dt - (F(x_{k-1}) + F(x_k)) / 2`` with
+    ``F = f + g u_{k-1}`` (a trapezoidal estimate of the residual). The rows use the GP mean as
+    ``d_hat`` and the per-channel margin ``k_d * sigma`` (the ``-k_d |dh/dx| sigma`` term).
+    Before the first fit the model is the nominal one (mean 0, no margin), as in the paper.
+
+    ``max_points`` caps the data (the newest kept), ``refit_every`` refits after that many new
+    points (``None``: at every ``reset``, i.e. once an episode), learning stops after
+    ``learn_episodes`` episodes.
+    """
+
+    def __init__(self, model: ControlAffineModel, barriers: Sequence[Barrier], k_d: float = 3.0,
+                 max_points: int = 3000, refit_every: int | None = None,
+                 learn_episodes: int = 100, P=None, seed: int = 0):  # fmt: skip
+        from dobcbf._validate import check_positive
+
+        self.k_d = check_positive("k_d", k_d)
+        if int(max_points) < 2:
+            raise ValueError(f"max_points must be >= 2, got {max_points!r}")
+        if refit_every is not None and int(refit_every) < 1:
+            raise ValueError(f"refit_every must be >= 1 or None, got {refit_every!r}")
+        self.max_points, self.refit_every = int(max_points), refit_every
+        self.learn_episodes, self.seed = int(learn_episodes), seed
+        self._inner = DobCbfFilter(model, barriers, None, P)
+        self.model, self.barriers = model, self._inner.barriers
+        self.channels = list(model.disturbance_channels)
+        self._X: list[np.ndarray] = []
+        self._Y: list[np.ndarray] = []
+        self._new_points = 0
+        self._gps = None
+        self.episodes = 0
+        self.fit_seconds = 0.0
+
+    @classmethod
+    def for_model(cls, model: ControlAffineModel, **params):
+        """The paper's barriers (as :meth:`DobCbfFilter.for_model`) with the GP baseline."""
+        keys = ("k_d", "max_points", "refit_every", "learn_episodes", "P", "seed")
+        own = {k: params.pop(k) for k in keys if k in params}
+        return cls(model, paper_barriers(model, **params), **own)
+
+    @property
+    def learning(self) -> bool:
+        return self.episodes <= self.learn_episodes
+
+    def reset(self, x0) -> None:
+        if self._new_points and self.refit_every is None and self.learning:
+            self.fit()
+        self._inner.reset(x0)
+        self.episodes += 1
+        self._x_prev = None
+        self._u_prev = None
+
+    def fit(self) -> None:
+        """Fit one GP per channel on the stored data (hyper-parameters by marginal likelihood)."""
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+        if len(self._X) < 2:
+            return
+        t0 = time.perf_counter()
+        X, Y = np.array(self._X), np.array(self._Y)
+        gps = []
+        for j in range(Y.shape[1]):
+            kernel = ConstantKernel(1.0) * RBF(np.ones(X.shape[1])) + WhiteKernel(1e-2)
+            gp = GaussianProcessRegressor(kernel, normalize_y=True, random_state=self.seed)
+            gps.append(gp.fit(X, Y[:, j]))
+        self._gps = gps
+        self._new_points = 0
+        self.fit_seconds += time.perf_counter() - t0
+
+    def predict(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """GP mean and standard deviation of the disturbance at ``x`` (full-state vectors)."""
+        mean, std = np.zeros(self.model.n), np.zeros(self.model.n)
+        if self._gps is not None:
+            for j, gp in zip(self.channels, self._gps):
+                mu, sd = gp.predict(x[None, :], return_std=True)
+                mean[j], std[j] = mu[0], sd[0]
+        return mean, std
+
+    def _record(self, x: np.ndarray) -> None:
+        mdl, u = self.model, self._u_prev
+        nominal = 0.5 * (mdl.f(self._x_prev) + mdl.g(self._x_prev) @ u + mdl.f(x) + mdl.g(x) @ u)
+        residual = (x - self._x_prev) / mdl.dt - nominal
+        self._X.append(self._x_prev.copy())
+        self._Y.append(residual[self.channels])
+        if len(self._X) > self.max_points:
+            del self._X[0], self._Y[0]
+        self._new_points += 1
+        if self.refit_every is not None and self._new_points >= self.refit_every:
+            self.fit()
+
+    def step(self, x, u_rl):
+        x = check_finite_array("x", x, (self.model.n,))
+        u_rl = check_finite_array("u_rl", u_rl, (self.model.m,))
+        if self._x_prev is not None and self.learning:
+            self._record(x)
+        t0 = time.perf_counter()
+        mean, std = self.predict(x)
+        inner = self._inner
+        fx, gx = self.model.f(x), self.model.g(x)
+        A = np.empty((len(self.barriers), self.model.m))
+        b = np.empty(len(self.barriers))
+        for i, bar in enumerate(self.barriers):
+            A[i], b[i] = dob_cbf_row(bar, x, fx, gx, mean, 0.0, self.k_d * std, inner._mask)
+        res = inner.qp.solve(u_rl, A, b)
+        self._x_prev, self._u_prev = x, res.u
+        info = {
+            "h": np.array([bar.h(x) for bar in self.barriers]),
+            "d_hat": mean,
+            "bound": float(np.linalg.norm(self.k_d * std)),
+            "intervened": res.status != "unchanged",
+            "slack": res.slack,
+            "status": res.status,
+            "solve_us": res.solve_us,
+            "step_us": (time.perf_counter() - t0) * 1e6,
+            "rows": (A, b),
+        }
+        return res.u.copy(), info

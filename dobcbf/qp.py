@@ -35,8 +35,11 @@ class QpResult:
 def _dense_solver(eps: float = 1e-10) -> piqp.DenseSolver:
     solver = piqp.DenseSolver()
     solver.settings.verbose = False
+    # A tight duality gap matters: piqp's defaults stop ~1e-6 from the optimum on these problems.
     solver.settings.eps_abs = eps
-    solver.settings.eps_rel = 1e-12
+    solver.settings.eps_rel = 0.0
+    solver.settings.eps_duality_gap_abs = 1e-12
+    solver.settings.eps_duality_gap_rel = 0.0
     solver.settings.max_iter = 200
     return solver
 

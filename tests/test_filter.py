@@ -1,0 +1,140 @@
+"""The DOB-CBF filter in closed loop with the true disturbance: safe where the nominal CBF is not;
+the paper quadrotor barrier's known limit; GP-CBF baseline; bad input."""
+
+import numpy as np
+import pytest
+
+from dobcbf.controllers import (
+    QuadrotorOutward,
+    QuadrotorPdTracker,
+    RandomCommand,
+    UnicycleAdversarial,
+)
+from dobcbf.demo import quadrotor_initial_state, rollout, unicycle_initial_state
+from dobcbf.filter import DobCbfFilter, GpCbfFilter
+from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
+
+
+def _min_barrier(filt):
+    return lambda x: min(bar.h(x) for bar in filt.barriers)
+
+
+def test_unicycle_adversarial_dob_safe_nominal_violates():
+    uni = Unicycle()
+    rng = np.random.default_rng(7)
+    x0s = [unicycle_initial_state(uni, rng) for _ in range(20)]
+    dob = DobCbfFilter.for_model(uni)
+    nominal = DobCbfFilter.for_model(uni, config="nominal")
+    dob_runs = [
+        rollout(uni, dob, UnicycleAdversarial(uni), x0, 60, _min_barrier(dob)) for x0 in x0s
+    ]
+    nom_runs = [rollout(uni, nominal, UnicycleAdversarial(uni), x0, 60, _min_barrier(nominal))
+                for x0 in x0s]  # fmt: skip
+    assert all(r["min_h"] >= -1e-9 for r in dob_runs), min(r["min_h"] for r in dob_runs)
+    # the slip speeds the vehicle up when it heads in -x: the nominal CBF is late on those runs
+    assert sum(r["violated"] for r in nom_runs) >= 5
+    assert all(r["interventions"] > 0 for r in dob_runs)
+
+
+def test_quadrotor_tracking_dob_safe_nominal_violates():
+    """The reference leaves the circle near its top; an updraft the nominal model does not know
+    pushes the nominal CBF out, the DOB-CBF holds."""
+    quad = Quadrotor2D(wind=(0.0, 2.5))
+    rng = np.random.default_rng(3)
+    x0s = [quadrotor_initial_state(quad, rng) for _ in range(4)]
+    dob = DobCbfFilter.for_model(quad, config="paper")
+    nominal = DobCbfFilter.for_model(quad, config="nominal")
+    for x0 in x0s:
+        r = rollout(quad, dob, QuadrotorPdTracker(quad), x0, 400, _min_barrier(dob))
+        assert r["min_h"] >= -1e-9 and r["interventions"] > 0
+        r = rollout(quad, nominal, QuadrotorPdTracker(quad), x0, 400, _min_barrier(nominal))
+        assert r["violated"]
+
+
+@pytest.mark.xfail(strict=True, reason="known limit of the paper's position-only quadrotor barrier")
+@pytest.mark.parametrize("controller", ["outward", "random"])
+def test_paper_quadrotor_barrier_cannot_stop_tilted_pushes(controller):
+    """Thrust acts along the body axis only: once an outward command has tilted the vehicle,
+    cutting thrust leaves its horizontal velocity untouched and it crosses the circle."""
+    quad = Quadrotor2D()
+    filt = DobCbfFilter.for_model(quad, config="paper")
+    ctrl = QuadrotorOutward(quad) if controller == "outward" else RandomCommand(quad, 0)
+    rng = np.random.default_rng(0)
+    runs = [rollout(quad, filt, ctrl, quadrotor_initial_state(quad, rng), 300, _min_barrier(filt))
+            for _ in range(5)]  # fmt: skip
+    assert not any(r["violated"] for r in runs)
+
+
+def test_infeasible_steps_return_finite_inputs_in_the_box_and_flag_them():
+    quad = Quadrotor2D()
+    filt = DobCbfFilter.for_model(quad, config="paper")
+    x = np.array([0.84, 0.2, -0.6, 3.0, 0.5, -5.0])  # at the edge, tilted, flying outward
+    filt.reset(x)
+    u, info = filt.step(x, np.array([2.0, 0.0]))
+    assert info["status"] == "infeasible_relaxed" and info["slack"] > 0 and info["intervened"]
+    assert np.all(np.isfinite(u)) and np.all(u >= quad.u_min) and np.all(u <= quad.u_max)
+    # the best effort maximises the row: here it is cutting both rotors
+    A, b = info["rows"]
+    grid = np.stack(np.meshgrid(np.linspace(0, 2, 41), np.linspace(0, 2, 41)), -1).reshape(-1, 2)
+    assert (A @ u + b).min() >= (grid @ A.T + b).min(axis=1).max() - 1e-6
+
+
+def test_info_and_timing_fields():
+    uni = Unicycle()
+    filt = DobCbfFilter.for_model(uni)
+    x = np.array([-2.5, -2.5, 0.0])
+    filt.reset(x)
+    u, info = filt.step(x, np.array([0.5, 0.0]))
+    for key in ("h", "d_hat", "bound", "intervened", "slack", "status", "solve_us"):
+        assert key in info
+    assert info["h"].shape == (5,) and info["d_hat"].shape == (3,)
+    assert info["bound"] == filt.observer.bound(0.0)
+
+
+@pytest.mark.parametrize(
+    "x, u, word",
+    [
+        (np.array([0.0, np.nan, 0.0]), np.zeros(2), "x must be finite"),
+        (np.zeros(3), np.array([np.inf, 0.0]), "u_rl must be finite"),
+        (np.zeros(4), np.zeros(2), "x must have shape"),
+        (np.zeros(3), np.zeros(3), "u_rl must have shape"),
+    ],
+)
+def test_bad_input_is_a_value_error(x, u, word):
+    filt = DobCbfFilter.for_model(Unicycle())
+    filt.reset(np.zeros(3))
+    with pytest.raises(ValueError, match=word):
+        filt.step(x, u)
+
+
+def test_bad_configuration():
+    with pytest.raises(ValueError, match="P must be symmetric positive definite"):
+        DobCbfFilter.for_model(Unicycle(), P=[[1, 0], [0, -1]])
+    with pytest.raises(ValueError, match="unknown barrier parameter"):
+        DobCbfFilter.for_model(Unicycle(), gamma=1.0, colour="red")
+    with pytest.raises(ValueError, match="unknown config"):
+        DobCbfFilter.for_model(Unicycle(), config="magic")
+    with pytest.raises(RuntimeError, match="reset"):
+        DobCbfFilter.for_model(Unicycle()).step(np.zeros(3), np.zeros(2))
+
+
+def test_gp_cbf_learns_the_disturbance():
+    uni = Unicycle()
+    filt = GpCbfFilter.for_model(uni)
+    ctrl = RandomCommand(uni, 0)
+    for _ in range(3):  # three episodes: the GP is refitted at each reset
+        x = np.array([-2.5, 0.0, 0.0])
+        filt.reset(x)
+        for _ in range(60):
+            u, info = filt.step(x, ctrl(0, x))
+            x = simulate_step(uni, x, u)
+    errs = []
+    for _ in range(20):
+        u = ctrl(0, x)
+        mean, std = filt.predict(x)
+        errs.append(np.linalg.norm(mean - uni.true_disturbance(x, u)))
+        x = simulate_step(uni, x, u)
+    assert np.mean(errs) < 0.1  # |d| is up to 0.4
+    assert info["bound"] > 0 and len(filt._X) == 3 * 59
+    with pytest.raises(ValueError, match="k_d"):
+        GpCbfFilter.for_model(uni, k_d=-1)
