@@ -1,0 +1,297 @@
+"""The bridge's configuration: defaults, a TOML file, then CLI overrides; validated in one place.
+
+Every key has a default that follows PX4's conventions on 127.0.0.1, so an empty file works.
+Errors name the key and say what was expected (``upstream.address: ...``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on 3.10 only
+    import tomli as tomllib
+
+from .transport import parse_address
+
+MODELS = ("quadrotor2d", "unicycle")
+DOWNSTREAM_KINDS = ("can", "mavlink")
+ENGINE_KINDS = ("python", "fmu")  # "fmu" needs an FMU engine in engine.ENGINES
+
+
+@dataclass
+class BridgeSection:
+    system_id: int = 1
+    component_id: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+    heartbeat_hz: float = 1.0
+
+
+@dataclass
+class UpstreamSection:
+    address: str = "udpin:127.0.0.1:14540"  # PX4 offboard API port
+    allowlist: list = field(default_factory=lambda: [[245, 190]])  # MAVSDK's default ids
+    timeout: float = 0.25  # s without a valid command -> failsafe
+
+
+@dataclass
+class DownstreamSection:
+    kind: str = "can"
+    mavlink: str = "tcp:127.0.0.1:4560"  # PX4 simulator port: state (and commands in mavlink mode)
+    can_interface: str = "remote"
+    can_channel: str = "ws://127.0.0.1:54701/"  # python-can-remote's default port
+    node_id: int = 10
+    wheel_track: float = 0.3  # m, unicycle differential drive
+
+
+@dataclass
+class StateSection:
+    timeout: float = 0.1  # s since the last state message -> failsafe
+    home: list = field(default_factory=lambda: [47.397742, 8.545594, 488.0])
+
+
+@dataclass
+class TelemetrySection:
+    address: str = "udpout:127.0.0.1:14550"  # ground-station port
+    rate_hz: float = 10.0
+    log_interval: float = 5.0  # s between counter lines in the log (0: only at exit)
+
+
+@dataclass
+class EngineSection:
+    kind: str = "python"
+    fmu_path: str = ""
+    config: str = "paper"  # DobCbfFilter.for_model config: "paper" or "nominal"
+
+
+@dataclass
+class FailsafeSection:
+    # "default": hover thrust per rotor (quadrotor) / zero speeds (unicycle); or explicit inputs
+    safe_command: object = "default"
+    filter_safe_command: bool = (
+        True  # pass the safe command through the filter while state is fresh
+    )
+    period: float = 0.0  # s between failsafe commands when upstream is silent; 0: the model's dt
+
+
+@dataclass
+class SigningSection:
+    key_file: str = ""  # empty: signing off
+
+
+@dataclass
+class BridgeConfig:
+    model: str = "quadrotor2d"
+    model_dt: float = 0.0  # s; 0 keeps the model's own control period
+    bridge: BridgeSection = field(default_factory=BridgeSection)
+    upstream: UpstreamSection = field(default_factory=UpstreamSection)
+    downstream: DownstreamSection = field(default_factory=DownstreamSection)
+    state: StateSection = field(default_factory=StateSection)
+    telemetry: TelemetrySection = field(default_factory=TelemetrySection)
+    engine: EngineSection = field(default_factory=EngineSection)
+    failsafe: FailsafeSection = field(default_factory=FailsafeSection)
+    signing: SigningSection = field(default_factory=SigningSection)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# ----------------------------------------------------------------------------- loading
+def _coerce(key: str, value, default):
+    """Convert ``value`` to the type of ``default``; ValueError naming ``key`` otherwise."""
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no"):
+            return value.lower() in ("true", "1", "yes")
+        raise ValueError(f"{key}: expected true or false, got {value!r}")
+    if isinstance(default, int):
+        if isinstance(value, bool):
+            raise ValueError(f"{key}: expected an integer, got {value!r}")
+        try:
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError
+            return int(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{key}: expected an integer, got {value!r}") from None
+    if isinstance(default, float):
+        if isinstance(value, bool):
+            raise ValueError(f"{key}: expected a number, got {value!r}")
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{key}: expected a number, got {value!r}") from None
+    if isinstance(default, str) and not isinstance(default, bool):
+        if not isinstance(value, str):
+            raise ValueError(f"{key}: expected a string, got {value!r}")
+        return value
+    return value  # lists / free-form values are checked by validate()
+
+
+def _apply(cfg: BridgeConfig, data: dict, origin: str) -> None:
+    for top, value in data.items():
+        if top in ("model", "model_dt"):
+            setattr(cfg, top, _coerce(top, value, getattr(cfg, top)))
+            continue
+        section = getattr(cfg, top, None)
+        if section is None or not dataclasses.is_dataclass(section):
+            names = [f.name for f in dataclasses.fields(cfg)]
+            raise ValueError(f"{origin}: unknown section [{top}]; known: {', '.join(names)}")
+        if not isinstance(value, dict):
+            raise ValueError(f"{origin}: [{top}] must be a table of keys")
+        known = {f.name for f in dataclasses.fields(section)}
+        for key, v in value.items():
+            if key not in known:
+                raise ValueError(
+                    f"{origin}: unknown key {top}.{key}; known: {', '.join(sorted(known))}"
+                )
+            setattr(section, key, _coerce(f"{top}.{key}", v, getattr(section, key)))
+
+
+def load_config(path: str | None = None, overrides: dict | None = None) -> BridgeConfig:
+    """Defaults, then the TOML file at ``path``, then ``overrides`` ({"section.key": value})."""
+    cfg = BridgeConfig()
+    if path:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise FileNotFoundError(f"config file {str(p)!r} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+        _apply(cfg, data, str(p))
+    for dotted, value in (overrides or {}).items():
+        if dotted in ("model", "model_dt"):
+            _apply(cfg, {dotted: value}, "command line")
+            continue
+        top, _, key = dotted.partition(".")
+        _apply(cfg, {top: {key: value}}, "command line")
+    validate(cfg)
+    return cfg
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """``section.key=value`` with ``value`` parsed as a TOML value when it is one."""
+    if "=" not in text:
+        raise ValueError(f"--set {text!r}: expected SECTION.KEY=VALUE")
+    key, _, raw = text.partition("=")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key.strip(), value
+
+
+def _positive(key: str, v: float, allow_zero: bool = False) -> None:
+    ok = math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
+    if not ok:
+        raise ValueError(
+            f"{key}: expected a {'non-negative' if allow_zero else 'positive'} number, got {v}"
+        )
+
+
+def _id_pair(key: str, pair) -> tuple[int, int]:
+    if (
+        not isinstance(pair, (list, tuple))
+        or len(pair) != 2
+        or not all(isinstance(v, int) and not isinstance(v, bool) for v in pair)
+    ):
+        raise ValueError(f"{key}: each entry must be [system_id, component_id], got {pair!r}")
+    s, c = pair
+    if not (1 <= s <= 255 and 0 <= c <= 255):
+        raise ValueError(f"{key}: ids {pair!r} outside system 1..255, component 0..255")
+    return s, c
+
+
+def validate(cfg: BridgeConfig) -> None:
+    if cfg.model not in MODELS:
+        raise ValueError(f"model: {cfg.model!r} is not one of {', '.join(MODELS)}")
+    _positive("model_dt", cfg.model_dt, allow_zero=True)
+    b = cfg.bridge
+    if not 1 <= b.system_id <= 255:
+        raise ValueError(f"bridge.system_id: {b.system_id} outside 1..255")
+    if not 1 <= b.component_id <= 255:
+        raise ValueError(f"bridge.component_id: {b.component_id} outside 1..255")
+    _positive("bridge.heartbeat_hz", b.heartbeat_hz)
+    for key, addr in (
+        ("upstream.address", cfg.upstream.address),
+        ("downstream.mavlink", cfg.downstream.mavlink),
+        ("telemetry.address", cfg.telemetry.address),
+    ):
+        try:
+            parse_address(addr)
+        except ValueError as exc:
+            raise ValueError(f"{key}: {exc}") from None
+    if not isinstance(cfg.upstream.allowlist, list) or not cfg.upstream.allowlist:
+        raise ValueError(
+            "upstream.allowlist: expected a non-empty list of [system_id, component_id]"
+        )
+    cfg.upstream.allowlist = [
+        list(_id_pair("upstream.allowlist", p)) for p in cfg.upstream.allowlist
+    ]
+    _positive("upstream.timeout", cfg.upstream.timeout)
+    d = cfg.downstream
+    if d.kind not in DOWNSTREAM_KINDS:
+        raise ValueError(f"downstream.kind: {d.kind!r} is not one of {', '.join(DOWNSTREAM_KINDS)}")
+    if not 1 <= d.node_id <= 127:
+        raise ValueError(f"downstream.node_id: {d.node_id} outside the DroneCAN range 1..127")
+    _positive("downstream.wheel_track", d.wheel_track)
+    _positive("state.timeout", cfg.state.timeout)
+    home = cfg.state.home
+    if (
+        not isinstance(home, list)
+        or len(home) != 3
+        or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in home)
+        or not -90 <= home[0] <= 90
+        or not -180 <= home[1] <= 180
+    ):
+        raise ValueError(f"state.home: expected [lat_deg, lon_deg, alt_m], got {home!r}")
+    _positive("telemetry.rate_hz", cfg.telemetry.rate_hz)
+    _positive("telemetry.log_interval", cfg.telemetry.log_interval, allow_zero=True)
+    e = cfg.engine
+    if e.kind not in ENGINE_KINDS:
+        raise ValueError(f"engine.kind: {e.kind!r} is not one of {', '.join(ENGINE_KINDS)}")
+    if e.kind == "fmu" and not e.fmu_path:
+        raise ValueError("engine.fmu_path: required when engine.kind = 'fmu'")
+    if e.config not in ("paper", "nominal"):
+        raise ValueError(f"engine.config: {e.config!r} is not 'paper' or 'nominal'")
+    f = cfg.failsafe
+    sc = f.safe_command
+    if not (sc == "default" or isinstance(sc, list)):
+        raise ValueError(
+            f'failsafe.safe_command: expected "default" or a list of inputs, got {sc!r}'
+        )
+    if isinstance(sc, list) and not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in sc
+    ):
+        raise ValueError(f"failsafe.safe_command: entries must be finite numbers, got {sc!r}")
+    _positive("failsafe.period", f.period, allow_zero=True)
+    if cfg.signing.key_file and not Path(cfg.signing.key_file).is_file():
+        raise ValueError(f"signing.key_file: {cfg.signing.key_file!r} is not a file")
+
+
+def to_toml(cfg: BridgeConfig) -> str:
+    """The effective configuration as TOML text (logged at start, and a template for users)."""
+
+    def fmt(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return repr(v)
+
+    lines = [f"model = {fmt(cfg.model)}", f"model_dt = {fmt(cfg.model_dt)}"]
+    for f in dataclasses.fields(cfg):
+        section = getattr(cfg, f.name)
+        if not dataclasses.is_dataclass(section):
+            continue
+        lines.append(f"\n[{f.name}]")
+        for sf in dataclasses.fields(section):
+            lines.append(f"{sf.name} = {fmt(getattr(section, sf.name))}")
+    return "\n".join(lines) + "\n"

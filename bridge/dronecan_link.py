@@ -1,0 +1,199 @@
+"""DroneCAN messages over any python-can bus, encoded and decoded by the ``dronecan`` package.
+
+python-can's ``BusABC`` is the transport abstraction here: ``virtual`` inside one process,
+``remote`` (python-can-remote, ``ws://127.0.0.1:54701/``) between processes, or real hardware.
+We use dronecan's transfer layer (``Transfer.to_frames`` / ``from_frames`` and its
+``TransferManager`` for multi-frame reassembly) rather than a ``dronecan.node.Node``, so that the
+caller's loop keeps control of timing and one bus can be shared.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+import dronecan
+from dronecan.transport import Frame, Transfer, TransferManager
+
+log = logging.getLogger(__name__)
+
+RAW_COMMAND_MIN = -8192
+RAW_COMMAND_MAX = 8191
+
+# uavcan.protocol.NodeStatus health / mode values
+HEALTH_OK, HEALTH_WARNING, HEALTH_ERROR, HEALTH_CRITICAL = 0, 1, 2, 3
+MODE_OPERATIONAL, MODE_INITIALIZATION, MODE_MAINTENANCE = 0, 1, 2
+
+
+@dataclass
+class CanCounters:
+    tx_frames: int = 0
+    tx_failed: int = 0
+    rx_transfers: int = 0
+    rx_errors: int = 0
+    reconnects: int = 0
+
+
+def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:
+    """Open a python-can bus; ConnectionError names the interface/channel on failure."""
+    try:
+        bus = can.Bus(interface=interface, channel=channel, **kwargs)
+    except Exception as exc:  # python-can raises backend-specific types
+        raise ConnectionError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
+    sock = getattr(bus, "socket", None)  # python-can-remote's websocket
+    if isinstance(sock, socket.socket) and sock.family in (socket.AF_INET, socket.AF_INET6):
+        # one small frame per command: Nagle + delayed ACK would hold each one for up to 40 ms
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return bus
+
+
+class DroneCanLink:
+    """Send and receive DroneCAN broadcasts as one node, reopening the bus after failures."""
+
+    def __init__(
+        self,
+        bus_factory: Callable[[], can.BusABC],
+        node_id: int,
+        retry_period: float = 0.5,
+    ):
+        if not 1 <= node_id <= 127:
+            raise ValueError(f"DroneCAN node id {node_id} is outside 1..127")
+        self.node_id = node_id
+        self.retry_period = retry_period
+        self.counters = CanCounters()
+        self._factory = bus_factory
+        self._bus: can.BusABC | None = None
+        self._next_try = 0.0
+        self._transfer_ids: dict[int, int] = {}
+        self._manager = TransferManager()
+        self._start = time.monotonic()
+        self.reopen()
+
+    @property
+    def connected(self) -> bool:
+        return self._bus is not None
+
+    def reopen(self) -> bool:
+        if self._bus is not None:
+            return True
+        if time.monotonic() < self._next_try:
+            return False
+        try:
+            self._bus = self._factory()
+        except Exception as exc:
+            log.debug("CAN open failed: %s", exc)
+            self._next_try = time.monotonic() + self.retry_period
+            return False
+        self.counters.reconnects += 1
+        return True
+
+    def _drop(self, exc: Exception) -> None:
+        log.warning("CAN bus lost (%s); reconnecting", exc)
+        bus, self._bus = self._bus, None
+        self._next_try = time.monotonic() + self.retry_period
+        _shutdown_quietly(bus)
+
+    def broadcast(self, payload, priority: int = 16) -> bool:
+        """Send one DroneCAN message; False when the bus is down (nothing queued for later)."""
+        if self._bus is None and not self.reopen():
+            self.counters.tx_failed += 1
+            return False
+        dtid = dronecan.get_dronecan_data_type(payload).default_dtid
+        tid = self._transfer_ids.get(dtid, 0)
+        self._transfer_ids[dtid] = (tid + 1) & 0x1F
+        transfer = Transfer(
+            transfer_id=tid,
+            source_node_id=self.node_id,
+            payload=payload,
+            transfer_priority=priority,
+        )
+        try:
+            for f in transfer.to_frames():
+                self._bus.send(
+                    can.Message(arbitration_id=f.message_id, data=f.bytes, is_extended_id=True)
+                )
+                self.counters.tx_frames += 1
+        except Exception as exc:
+            self.counters.tx_failed += 1
+            self._drop(exc)
+            return False
+        return True
+
+    def receive(self, max_frames: int = 256) -> list[Transfer]:
+        """Return the transfers completed by frames readable now (never blocks)."""
+        if self._bus is None and not self.reopen():
+            return []
+        done: list[Transfer] = []
+        for _ in range(max_frames):
+            try:
+                msg = self._bus.recv(timeout=0)
+            except Exception as exc:
+                self._drop(exc)
+                break
+            if msg is None:
+                break
+            if not msg.is_extended_id or msg.is_error_frame or not msg.data:
+                continue
+            frames = self._manager.receive_frame(Frame(msg.arbitration_id, msg.data))
+            if not frames:
+                continue
+            t = Transfer()
+            try:
+                t.from_frames(frames)
+            except Exception:  # bad CRC, toggle or unknown type: count, keep going
+                self.counters.rx_errors += 1
+                continue
+            self.counters.rx_transfers += 1
+            done.append(t)
+        return done
+
+    # --------------------------------------------------------- typed helpers
+    def send_raw_command(self, cmd: list[int]) -> bool:
+        for c in cmd:
+            if not RAW_COMMAND_MIN <= c <= RAW_COMMAND_MAX:
+                raise ValueError(f"RawCommand value {c} outside [-8192, 8191]")
+        return self.broadcast(dronecan.uavcan.equipment.esc.RawCommand(cmd=list(cmd)), priority=8)
+
+    def send_node_status(self, health: int = HEALTH_OK, mode: int = MODE_OPERATIONAL) -> bool:
+        msg = dronecan.uavcan.protocol.NodeStatus(
+            uptime_sec=int(time.monotonic() - self._start),
+            health=health,
+            mode=mode,
+            sub_mode=0,
+            vendor_specific_status_code=0,
+        )
+        return self.broadcast(msg, priority=24)
+
+    def send_esc_status(self, index: int, rpm: int, power_pct: int, error_count: int = 0) -> bool:
+        msg = dronecan.uavcan.equipment.esc.Status(
+            error_count=error_count,
+            voltage=12.0,
+            current=0.0,
+            temperature=300.0,
+            rpm=int(rpm),
+            power_rating_pct=int(max(0, min(127, power_pct))),
+            esc_index=index,
+        )
+        return self.broadcast(msg, priority=20)
+
+    def close(self) -> None:
+        bus, self._bus = self._bus, None
+        _shutdown_quietly(bus)
+
+
+def _shutdown_quietly(bus) -> None:
+    """Shut a bus down whose peer may already be gone (python-can-remote raises then)."""
+    if bus is None:
+        return
+    try:
+        bus.shutdown()
+    except Exception:
+        bus._is_shutdown = True  # nothing left to release; silences BusABC.__del__
+
+
+def type_name(transfer: Transfer) -> str:
+    return dronecan.get_dronecan_data_type(transfer.payload).full_name

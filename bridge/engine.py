@@ -1,0 +1,47 @@
+"""Filter engines the bridge can run: one tiny interface, chosen by ``engine.kind``.
+
+An engine has ``reset(x0)`` and ``step(x, u_rl) -> (u_safe, info)`` with the info keys of
+:class:`dobcbf.filter.DobCbfFilter` (``h``, ``d_hat``, ``slack``, ``status``, ``intervened``,
+``solve_us``). The bridge never does filter math itself; engines wrap the one implementation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+
+class PythonEngine:
+    """The Python reference filter, :meth:`dobcbf.filter.DobCbfFilter.for_model`."""
+
+    name = "python"
+
+    def __init__(self, model, config: str = "paper", **params):
+        from dobcbf.filter import DobCbfFilter
+
+        self.filter = DobCbfFilter.for_model(model, config=config, **params)
+
+    def reset(self, x0) -> None:
+        self.filter.reset(np.asarray(x0, float))
+
+    def step(self, x, u_rl):
+        return self.filter.step(np.asarray(x, float), np.asarray(u_rl, float))
+
+
+def _python(model, cfg) -> PythonEngine:
+    return PythonEngine(model, config=cfg.engine.config)
+
+
+# engine.kind -> factory(model, BridgeConfig)
+ENGINES: dict[str, Callable] = {"python": _python}
+
+
+def make_engine(model, cfg):
+    try:
+        factory = ENGINES[cfg.engine.kind]
+    except KeyError:
+        raise ValueError(
+            f"engine.kind: {cfg.engine.kind!r} is not available; choose one of {sorted(ENGINES)}"
+        ) from None
+    return factory(model, cfg)

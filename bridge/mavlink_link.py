@@ -1,0 +1,204 @@
+"""MAVLink 2 framing, signing and counters on top of a byte transport.
+
+One ``MavlinkLink`` per transport. Every received frame keeps its exact bytes (``Frame.raw``) so
+that unfiltered messages can be forwarded unchanged; the decoded pymavlink message rides along.
+Signing follows the MAVLink 2 signing spec through pymavlink's own implementation: with a key,
+incoming frames must carry a valid signature (unsigned ones are rejected) and everything this
+link packs is signed with a per-link ``link_id``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from .transport import Transport  # noqa: E402
+
+# Signing timestamps count 10 us ticks since 2015-01-01 00:00:00 UTC (MAVLink spec).
+_SIGNING_EPOCH = 1420070400.0
+
+MSG_ID_UNKNOWN = -1  # what we report for ids pymavlink does not know
+
+
+def load_signing_key(path: str | os.PathLike) -> bytes:
+    """Read a 32-byte signing key: raw 32 bytes, or 64 hex characters (whitespace ignored)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"signing key file {str(p)!r}: {exc.strerror}") from None
+    if len(data) == 32:
+        return data
+    text = data.decode("ascii", errors="replace").strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    raise ValueError(
+        f"signing key file {str(p)!r} must hold 32 raw bytes or 64 hex characters "
+        f"(found {len(data)} bytes)"
+    )
+
+
+def signing_timestamp_now() -> int:
+    return int((time.time() - _SIGNING_EPOCH) * 100_000)
+
+
+@dataclass
+class Frame:
+    """One MAVLink frame read from a link: exact bytes plus what we could decode."""
+
+    raw: bytes
+    msg: object | None  # pymavlink message, None for rejected frames
+    msgid: int
+    src_system: int
+    src_component: int
+    signed: bool
+    link: str
+    rx_time: float  # time.perf_counter() when the bytes were read
+    error: str | None = None  # reason a frame was rejected
+
+
+@dataclass
+class LinkCounters:
+    rx_frames: int = 0
+    rx_bytes: int = 0
+    tx_frames: int = 0
+    tx_failed: int = 0
+    bad_crc: int = 0
+    bad_signature: int = 0
+    unsigned_rejected: int = 0
+    malformed: int = 0
+    unknown_msgid: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+def _classify(reason: str) -> str:
+    r = reason.lower()
+    if "crc" in r:
+        return "bad_crc"
+    if "signature" in r:
+        return "bad_signature"
+    return "malformed"
+
+
+class MavlinkLink:
+    """Parse, verify and send MAVLink 2 on one transport."""
+
+    def __init__(
+        self,
+        name: str,
+        transport: Transport,
+        system_id: int,
+        component_id: int,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+    ):
+        self.name = name
+        self.transport = transport
+        self.counters = LinkCounters()
+        self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            s = self.mav.signing
+            s.secret_key = signing_key
+            s.link_id = link_id
+            s.sign_outgoing = True
+            s.timestamp = signing_timestamp_now()
+            # every unsigned or badly signed frame is refused: no exceptions, not even RADIO_STATUS
+            s.allow_unsigned_callback = lambda _mav, _msgid: False
+
+    # ---------------------------------------------------------------- receiving
+    def read(self) -> list[Frame]:
+        frames: list[Frame] = []
+        for chunk in self.transport.recv():
+            now = time.perf_counter()
+            self.counters.rx_bytes += len(chunk)
+            try:
+                msgs = self.mav.parse_buffer(chunk) or []
+            except Exception as exc:  # pymavlink raises odd types on garbage; never die on input
+                self.counters.malformed += 1
+                self.mav.buf = bytearray()
+                self.mav.buf_index = 0
+                frames.append(self._rejected(b"", f"parser error: {exc}", now))
+                continue
+            for m in msgs:
+                frames.append(self._frame(m, now))
+        return frames
+
+    def _rejected(self, raw: bytes, reason: str, now: float) -> Frame:
+        return Frame(raw, None, MSG_ID_UNKNOWN, 0, 0, False, self.name, now, reason)
+
+    def _frame(self, m, now: float) -> Frame:
+        raw = bytes(m.get_msgbuf())
+        if m.get_type() == "BAD_DATA":
+            reason = str(getattr(m, "reason", "bad data"))
+            kind = _classify(reason)
+            if kind == "bad_signature" and not (len(raw) > 2 and raw[0] == 0xFD and raw[2] & 1):
+                kind = "unsigned_rejected"
+            setattr(self.counters, kind, getattr(self.counters, kind) + 1)
+            return self._rejected(raw, reason, now)
+        hdr = m.get_header()
+        signed = bool(raw[0] == 0xFD and raw[2] & mavlink2.MAVLINK_IFLAG_SIGNED)
+        if m.get_type().startswith("UNKNOWN_"):
+            # pymavlink skips CRC and signature checks for ids it does not know: do the latter here
+            self.counters.unknown_msgid += 1
+            if self.signing and not self._unknown_signature_ok(raw, hdr, signed):
+                return self._rejected(raw, "unsigned or badly signed frame (unknown id)", now)
+            msgid = raw[7] | (raw[8] << 8) | (raw[9] << 16) if raw[0] == 0xFD else raw[5]
+        else:
+            msgid = m.get_msgId()
+        self.counters.rx_frames += 1
+        return Frame(raw, m, msgid, hdr.srcSystem, hdr.srcComponent, signed, self.name, now)
+
+    def _unknown_signature_ok(self, raw: bytes, hdr, signed: bool) -> bool:
+        if not signed:
+            self.counters.unsigned_rejected += 1
+            return False
+        if not self.mav.check_signature(bytearray(raw), hdr.srcSystem, hdr.srcComponent):
+            self.counters.bad_signature += 1
+            return False
+        return True
+
+    # ------------------------------------------------------------------ sending
+    def send_raw(self, raw: bytes) -> bool:
+        ok = self.transport.send(raw)
+        if ok:
+            self.counters.tx_frames += 1
+        else:
+            self.counters.tx_failed += 1
+        return ok
+
+    def pack(self, msg, src: tuple[int, int] | None = None) -> bytes:
+        """Encode (and sign) ``msg``; ``src`` keeps the ids of the component a message came from."""
+        mav = self.mav
+        if self.signing:
+            mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp_now())
+        if src is None:
+            buf = msg.pack(mav)
+        else:
+            own = (mav.srcSystem, mav.srcComponent)
+            mav.srcSystem, mav.srcComponent = src
+            try:
+                buf = msg.pack(mav)
+            finally:
+                mav.srcSystem, mav.srcComponent = own
+        mav.seq = (mav.seq + 1) % 256
+        return bytes(buf)
+
+    def send(self, msg, src: tuple[int, int] | None = None) -> bool:
+        return self.send_raw(self.pack(msg, src))
+
+    def poll(self) -> None:
+        self.transport.poll()
+
+    def close(self) -> None:
+        self.transport.close()

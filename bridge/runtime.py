@@ -1,0 +1,449 @@
+"""The bridge process: one single-threaded loop between policy, filter engine and actuators.
+
+Per policy command (``HIL_ACTUATOR_CONTROLS`` from the upstream link, from an allowlisted id):
+decode -> engine.step(latest state, u_rl) -> write u_safe downstream (DroneCAN RawCommand or
+MAVLink HIL_ACTUATOR_CONTROLS). Everything it does not filter it forwards unchanged by the
+MAVLink routing rules. Failsafes replace the command when the state is stale, the policy silent
+or the command invalid; the engine only ever sees commands that were really sent.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import select
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from . import wire
+from .config import BridgeConfig, to_toml
+from .dronecan_link import HEALTH_OK, HEALTH_WARNING, DroneCanLink, open_bus, type_name
+from .engine import make_engine
+from .mavlink_link import MavlinkLink, load_signing_key, mavlink2
+from .routing import Router
+from .transport import open_transport
+
+log = logging.getLogger("dobcbf.bridge")
+
+MSG_HIL_ACTUATOR_CONTROLS = mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+# actuator commands that must never reach the vehicle without passing the filter
+COMMAND_IDS = {
+    MSG_HIL_ACTUATOR_CONTROLS,
+    mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
+}
+STATE_IDS = {mavlink2.MAVLINK_MSG_ID_ODOMETRY, mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION}
+
+MODE_WAITING = "WAITING"  # no command received yet
+MODE_ACTIVE = "ACTIVE"
+MODE_STALE_STATE = "FAILSAFE_STALE_STATE"
+MODE_UPSTREAM_SILENT = "FAILSAFE_UPSTREAM_SILENT"
+
+_LATENCY_CAP = 1 << 21  # samples kept for percentiles (over 80 min at 400 Hz)
+
+
+@dataclass
+class Counters:
+    commands_rx: int = 0
+    commands_filtered: int = 0
+    commands_held: int = 0  # command before a new state: last safe command re-sent
+    interventions: int = 0
+    infeasible: int = 0
+    rejected_not_allowlisted: int = 0
+    rejected_invalid: int = 0
+    blocked_bypass: int = 0  # actuator commands arriving on other links
+    setup_signing_dropped: int = 0
+    failsafe_stale_state: int = 0  # entries into the failsafe
+    failsafe_upstream_silent: int = 0
+    failsafe_commands: int = 0  # safe commands written
+    commands_written: int = 0
+    write_failures: int = 0
+    state_rx: int = 0
+    state_rejected: int = 0
+    state_time_resets: int = 0
+    forwarded: int = 0
+    not_routed: int = 0
+    engine_errors: int = 0
+    engine_resets: int = 0
+    esc_status_rx: int = 0
+    mode_changes: int = 0
+    esc_last: dict = field(default_factory=dict)
+
+
+class Bridge:
+    def __init__(self, cfg: BridgeConfig):
+        self.cfg = cfg
+        self.model = wire.build_model(cfg.model, cfg.model_dt)
+        self.kind = wire.model_kind(self.model)
+        self.dt = float(self.model.dt)
+        self.actuators = wire.ActuatorMap(self.model, cfg.downstream.wheel_track)
+        self.engine = make_engine(self.model, cfg)
+        self.decoder = wire.StateDecoder(self.kind, tuple(cfg.state.home))
+        self.safe_command = self._safe_command()
+        self.allowlist = {tuple(p) for p in cfg.upstream.allowlist}
+        self.sysid, self.compid = cfg.bridge.system_id, cfg.bridge.component_id
+        key = load_signing_key(cfg.signing.key_file) if cfg.signing.key_file else None
+
+        def link(name, address, link_id):
+            return MavlinkLink(
+                name, open_transport(address), self.sysid, self.compid, key, link_id=link_id
+            )
+
+        self.links = {
+            "upstream": link("upstream", cfg.upstream.address, 1),
+            "plant": link("plant", cfg.downstream.mavlink, 2),
+            "gcs": link("gcs", cfg.telemetry.address, 3),
+        }
+        self.router = Router(self.sysid, self.compid, list(self.links))
+        self.can: DroneCanLink | None = None
+        if cfg.downstream.kind == "can":
+            d = cfg.downstream
+            self.can = DroneCanLink(
+                lambda: open_bus(d.can_interface, d.can_channel), node_id=d.node_id
+            )
+        self.counters = Counters()
+        self.latencies = np.empty(_LATENCY_CAP)
+        self.n_latency = 0
+        self.mode = MODE_WAITING
+        self.infeasible_flag = False
+        # state
+        self.x: np.ndarray | None = None
+        self.x_time_usec = -1
+        self.x_rx = -math.inf
+        self.state_src = (1, 1)
+        self.engine_ready = False
+        self.last_step_time_usec = None
+        self.last_u_safe: np.ndarray | None = None
+        # timing
+        self.last_cmd_rx = -math.inf
+        self.had_command = False
+        self.failsafe_period = cfg.failsafe.period or self.dt
+        now = time.monotonic()
+        self._next_heartbeat = now
+        self._next_telemetry = now
+        self._next_failsafe = now
+        self._next_log = (
+            now + cfg.telemetry.log_interval if cfg.telemetry.log_interval else math.inf
+        )
+        self._tele = {"h_min": math.nan, "slack": 0.0, "solve_us": 0.0, "interv": 0.0}
+        self._d_hat = np.zeros(self.model.n)
+        self._start = now
+        self._stop = False
+
+    # ------------------------------------------------------------------ setup helpers
+    def _safe_command(self) -> np.ndarray:
+        sc = self.cfg.failsafe.safe_command
+        if sc == "default":
+            return wire.default_safe_command(self.model)
+        u = np.asarray(sc, float)
+        if u.shape != (self.model.m,):
+            raise ValueError(
+                f"failsafe.safe_command: {self.cfg.model} needs {self.model.m} inputs, got {sc!r}"
+            )
+        if np.any(u < self.model.u_min) or np.any(u > self.model.u_max):
+            raise ValueError(
+                f"failsafe.safe_command {sc!r} outside the input box "
+                f"[{self.model.u_min.tolist()}, {self.model.u_max.tolist()}]"
+            )
+        return u
+
+    def describe(self) -> str:
+        return to_toml(self.cfg)
+
+    # ------------------------------------------------------------------------ main loop
+    def stop(self) -> None:
+        self._stop = True
+
+    def run(self, duration: float | None = None) -> None:
+        log.info("effective configuration:\n%s", self.describe())
+        self.statustext("bridge started", mavlink2.MAV_SEVERITY_INFO)
+        c = self.cfg
+        print(f"dobcbf-bridge: ready: upstream {c.upstream.address}, plant {c.downstream.mavlink}, "
+              f"{c.downstream.kind} downstream", file=sys.stderr, flush=True)  # fmt: skip
+        end = math.inf if duration is None else time.monotonic() + duration
+        while not self._stop and time.monotonic() < end:
+            self.spin_once(timeout=0.005)
+
+    def spin_once(self, timeout: float = 0.005) -> None:
+        for ln in self.links.values():
+            ln.poll()
+        fds = {}
+        for name, ln in self.links.items():
+            fd = ln.transport.fileno()
+            if fd >= 0:
+                fds[fd] = name
+        now = time.monotonic()
+        wait = max(0.0, min(timeout, self._next_deadline() - now))
+        try:
+            ready, _, _ = select.select(list(fds), [], [], wait)
+        except (OSError, ValueError):  # a descriptor closed under us: next pass re-reads them
+            ready = []
+        for fd in ready:
+            name = fds[fd]
+            for frame in self.links[name].read():
+                self.handle_frame(frame)
+        if self.can is not None:
+            self._poll_can()
+        self._timers(time.monotonic())
+
+    def _next_deadline(self) -> float:
+        t = min(self._next_heartbeat, self._next_telemetry, self._next_log)
+        if self.had_command:
+            t = min(t, self.last_cmd_rx + self.cfg.upstream.timeout, self._next_failsafe)
+            if self.mode == MODE_ACTIVE:
+                t = min(t, self.x_rx + self.cfg.state.timeout)
+        return t
+
+    # --------------------------------------------------------------------- frame intake
+    def handle_frame(self, frame) -> None:
+        if frame.msg is None:
+            return  # rejected by the link (bad CRC, signature, garbage): counted there
+        self.router.learn(frame)
+        mid = frame.msgid
+        if mid == mavlink2.MAVLINK_MSG_ID_SETUP_SIGNING:
+            self.counters.setup_signing_dropped += 1  # keys never travel through the bridge
+            return
+        if mid in COMMAND_IDS:
+            if frame.link == "upstream" and mid == MSG_HIL_ACTUATOR_CONTROLS:
+                self.handle_command(frame)
+            else:
+                self.counters.blocked_bypass += 1
+            return
+        if mid in STATE_IDS and frame.link == "plant":
+            self.handle_state(frame)
+            return
+        self.forward(frame)
+
+    def forward(self, frame) -> None:
+        dests = self.router.destinations(frame)
+        if not dests:
+            self.counters.not_routed += 1
+        for name in dests:
+            if self.links[name].send_raw(frame.raw):
+                self.counters.forwarded += 1
+
+    def handle_state(self, frame) -> None:
+        try:
+            x, t_usec = self.decoder.decode(frame.msg)
+        except ValueError as exc:
+            self.counters.state_rejected += 1
+            log.debug("state rejected: %s", exc)
+            return
+        if t_usec < self.x_time_usec:  # the plant restarted: start the filter afresh
+            self.counters.state_time_resets += 1
+            self.engine_ready = False
+        self.counters.state_rx += 1
+        self.x, self.x_time_usec, self.x_rx = x, t_usec, time.monotonic()
+        self.state_src = (frame.src_system, frame.src_component)
+        odo = wire.encode_odometry(self.kind, x, t_usec)
+        self.links["upstream"].send(odo, src=self.state_src)
+
+    def state_fresh(self, now: float) -> bool:
+        return self.x is not None and now - self.x_rx <= self.cfg.state.timeout
+
+    def handle_command(self, frame) -> None:
+        rx = frame.rx_time
+        if (frame.src_system, frame.src_component) not in self.allowlist:
+            self.counters.rejected_not_allowlisted += 1
+            return
+        self.counters.commands_rx += 1
+        now = time.monotonic()
+        self.last_cmd_rx = now
+        self.had_command = True
+        try:
+            u_rl = self.actuators.controls_to_input(frame.msg.controls)
+        except ValueError as exc:
+            self.counters.rejected_invalid += 1
+            if self.counters.rejected_invalid == 1 or self.counters.rejected_invalid % 100 == 0:
+                self.statustext(f"command rejected: {exc}"[:50], mavlink2.MAV_SEVERITY_WARNING)
+            self._send_safe(now, src=None, rx=rx)
+            return
+        if not self.state_fresh(now):
+            self.set_mode(MODE_STALE_STATE, now)
+            self._send_safe(now, src=None, rx=rx)
+            return
+        self.set_mode(MODE_ACTIVE, now)
+        u = self._filter(u_rl)
+        if u is None:
+            self._send_safe(now, src=None, rx=rx)
+            return
+        self.counters.commands_filtered += 1
+        self._write(u, (frame.src_system, frame.src_component), frame.msg.time_usec, rx)
+
+    # -------------------------------------------------------------------- filter + write
+    def _filter(self, u_rl: np.ndarray) -> np.ndarray | None:
+        """u_safe for the latest state, stepping the engine at most once per state sample."""
+        if not self.engine_ready:
+            self.engine.reset(self.x)
+            self.engine_ready = True
+            self.last_step_time_usec = None
+            self.counters.engine_resets += 1
+        if self.last_step_time_usec == self.x_time_usec and self.last_u_safe is not None:
+            self.counters.commands_held += 1  # no new measurement: the observer must not step
+            return self.last_u_safe
+        try:
+            u, info = self.engine.step(self.x, u_rl)
+        except (ValueError, RuntimeError) as exc:
+            self.counters.engine_errors += 1
+            log.warning("engine step failed: %s", exc)
+            self.engine_ready = False
+            return None
+        self.last_step_time_usec = self.x_time_usec
+        self.last_u_safe = u
+        self._account(info)
+        return u
+
+    def _account(self, info: dict) -> None:
+        if info.get("intervened"):
+            self.counters.interventions += 1
+            self._tele["interv"] = 1.0
+        infeasible = str(info.get("status", "")).startswith("infeasible")
+        if infeasible:
+            self.counters.infeasible += 1
+        if infeasible != self.infeasible_flag:
+            self.infeasible_flag = infeasible
+            self.statustext(
+                "QP infeasible: best-effort input" if infeasible else "QP feasible again",
+                mavlink2.MAV_SEVERITY_CRITICAL if infeasible else mavlink2.MAV_SEVERITY_NOTICE,
+            )
+        h = np.asarray(info.get("h", [math.nan]), float)
+        self._tele["h_min"] = float(np.min(h)) if h.size else math.nan
+        self._tele["slack"] = max(self._tele["slack"], float(info.get("slack", 0.0)))
+        self._tele["solve_us"] = max(self._tele["solve_us"], float(info.get("solve_us", 0.0)))
+        self._d_hat = np.asarray(info.get("d_hat", self._d_hat), float)
+
+    def _send_safe(self, now: float, src, rx: float | None) -> None:
+        """The configured safe command: through the filter while the state is fresh, raw else."""
+        u = None
+        if self.cfg.failsafe.filter_safe_command and self.state_fresh(now):
+            u = self._filter(self.safe_command)
+        if u is None:
+            u = self.safe_command
+            self.engine_ready = False  # the engine did not see this command: restart it later
+        self.counters.failsafe_commands += 1
+        self._write(u, src, None, rx)
+
+    def _write(self, u: np.ndarray, src, time_usec, rx: float | None) -> None:
+        if self.can is not None:
+            ok = self.can.send_raw_command(self.actuators.input_to_raw(u))
+        else:
+            t = int(time_usec) if time_usec is not None else max(self.x_time_usec, 0)
+            msg = self.actuators.hil_actuator_controls(u, t)
+            ok = self.links["plant"].send(msg, src=src)
+        if ok:
+            self.counters.commands_written += 1
+            if rx is not None and self.n_latency < _LATENCY_CAP:
+                self.latencies[self.n_latency] = time.perf_counter() - rx
+                self.n_latency += 1
+        else:
+            self.counters.write_failures += 1
+
+    # --------------------------------------------------------------------------- modes
+    def set_mode(self, mode: str, now: float) -> None:
+        if mode == self.mode:
+            return
+        log.info("mode %s -> %s", self.mode, mode)
+        self.mode = mode
+        self.counters.mode_changes += 1
+        if mode == MODE_STALE_STATE:
+            self.counters.failsafe_stale_state += 1
+        elif mode == MODE_UPSTREAM_SILENT:
+            self.counters.failsafe_upstream_silent += 1
+        severity = (
+            mavlink2.MAV_SEVERITY_INFO if mode == MODE_ACTIVE else mavlink2.MAV_SEVERITY_ERROR
+        )
+        self.statustext(f"mode {mode}", severity)
+
+    def _timers(self, now: float) -> None:
+        if self.had_command and self.mode == MODE_ACTIVE and not self.state_fresh(now):
+            self.set_mode(MODE_STALE_STATE, now)  # seen without waiting for the next command
+        if self.had_command and now - self.last_cmd_rx > self.cfg.upstream.timeout:
+            self.set_mode(MODE_UPSTREAM_SILENT, now)
+            if now >= self._next_failsafe:
+                self._next_failsafe = now + self.failsafe_period
+                self._send_safe(now, src=None, rx=None)
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + 1.0 / self.cfg.bridge.heartbeat_hz
+            self.heartbeat()
+        if now >= self._next_telemetry:
+            self._next_telemetry = now + 1.0 / self.cfg.telemetry.rate_hz
+            self.telemetry()
+        if now >= self._next_log:
+            self._next_log = now + self.cfg.telemetry.log_interval
+            log.info("counters %s", json.dumps(self.summary()["counters"]))
+
+    def _poll_can(self) -> None:
+        for t in self.can.receive():
+            if type_name(t) == "uavcan.equipment.esc.Status":
+                self.counters.esc_status_rx += 1
+                p = t.payload
+                self.counters.esc_last[int(p.esc_index)] = {
+                    "rpm": int(p.rpm),
+                    "power_rating_pct": int(p.power_rating_pct),
+                    "error_count": int(p.error_count),
+                }
+
+    # ----------------------------------------------------------------------- telemetry
+    def _broadcast(self, msg, names=("upstream", "plant", "gcs")) -> None:
+        for name in names:
+            self.links[name].send(msg)
+
+    def heartbeat(self) -> None:
+        failsafe = self.mode in (MODE_STALE_STATE, MODE_UPSTREAM_SILENT)
+        hb = mavlink2.MAVLink_heartbeat_message(
+            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavlink2.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavlink2.MAV_STATE_CRITICAL if failsafe else mavlink2.MAV_STATE_ACTIVE,
+            3,
+        )
+        self._broadcast(hb)
+        if self.can is not None:
+            self.can.send_node_status(health=HEALTH_WARNING if failsafe else HEALTH_OK)
+
+    def telemetry(self) -> None:
+        boot_ms = int((time.monotonic() - self._start) * 1000) & 0xFFFFFFFF
+        gcs = self.links["gcs"]
+        for name, value in self._tele.items():
+            gcs.send(mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode(), value))
+        d = self._d_hat[list(self.model.disturbance_channels)]
+        d = np.concatenate([d, np.zeros(3)])[:3]
+        usec = int((time.monotonic() - self._start) * 1e6)
+        gcs.send(mavlink2.MAVLink_debug_vect_message(b"d_hat", usec, *map(float, d)))
+        self._tele["slack"] = 0.0
+        self._tele["solve_us"] = 0.0
+        self._tele["interv"] = 0.0
+
+    def statustext(self, text: str, severity: int) -> None:
+        self._broadcast(mavlink2.MAVLink_statustext_message(severity, text[:50].encode()))
+
+    # --------------------------------------------------------------------------- stats
+    def latency_stats(self) -> dict:
+        lat = self.latencies[: self.n_latency] * 1e6
+        if lat.size == 0:
+            return {"n": 0}
+        return {
+            "n": int(lat.size),
+            "p50_us": float(np.percentile(lat, 50)),
+            "p99_us": float(np.percentile(lat, 99)),
+            "max_us": float(lat.max()),
+        }
+
+    def summary(self) -> dict:
+        return {
+            "mode": self.mode,
+            "counters": asdict(self.counters),
+            "links": {n: asdict(ln.counters) for n, ln in self.links.items()},
+            "can": asdict(self.can.counters) if self.can is not None else None,
+            "latency": self.latency_stats(),
+        }
+
+    def close(self) -> None:
+        for ln in self.links.values():
+            ln.close()
+        if self.can is not None:
+            self.can.close()

@@ -1,0 +1,284 @@
+"""Wire conventions shared by the bridge, the plant stub and the policy stub.
+
+How a 2D model's state rides in 3D MAVLink messages (local NED, z down) and how its input rides
+in ``HIL_ACTUATOR_CONTROLS`` and DroneCAN ``esc.RawCommand``. Both ends import this one module,
+so the two sides of a link cannot disagree.
+
+State (``ODOMETRY``: ``frame_id`` and ``child_frame_id`` both ``MAV_FRAME_LOCAL_NED``, so the
+velocity is in local NED too):
+
+- quadrotor ``[p_x, p_z, theta, v_x, v_z, omega]``: north = p_x, east = 0, down = -p_z,
+  pitch = theta (nose up positive: thrust tilts towards -x, as in the model), pitch rate = omega,
+  v_north = v_x, v_down = -v_z.
+- unicycle ``[p_x, p_y, theta]``: north = p_x, east = p_y, yaw = theta (from north towards east),
+  velocity = the measured ground velocity when known, NaN (MAVLink's "unknown") otherwise.
+
+``HIL_STATE_QUATERNION`` carries the same through a flat-earth tangent plane at ``home``
+(lat, lon in degrees, alt in metres); its integer fields quantise position to about 1 cm and
+velocity to 1 cm/s.
+
+Commands: ``HIL_ACTUATOR_CONTROLS.controls[i]`` in [0, 1] -> rotor thrust [0, u_max] (PX4's motor
+range) for the quadrotor; in [-1, 1] -> [u_min, u_max] for the unicycle's (v, omega). RawCommand
+(range [-8192, 8191], scaled by 8191): quadrotor one channel per rotor, thrust / u_max; unicycle
+two differential-drive wheel speeds ``v -/+ omega * track / 2`` over the largest wheel speed the
+input box allows.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from .dronecan_link import RAW_COMMAND_MAX  # noqa: E402
+
+EARTH_RADIUS = 6378137.0  # WGS-84 equatorial radius, m
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home
+# float32 controls of exactly the range ends may come back a hair outside: accepted, not clipped
+_RANGE_TOLERANCE = 1e-6
+
+
+def model_kind(model) -> str:
+    name = type(model).__name__
+    if name == "Quadrotor2D":
+        return "quadrotor2d"
+    if name == "Unicycle":
+        return "unicycle"
+    raise ValueError(f"no wire mapping for model {name}")
+
+
+# ------------------------------------------------------------------------------------- state
+def _quat_pitch(theta: float) -> list[float]:
+    return [math.cos(theta / 2), 0.0, math.sin(theta / 2), 0.0]
+
+
+def _quat_yaw(theta: float) -> list[float]:
+    return [math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)]
+
+
+def _euler(q) -> tuple[float, float, float]:
+    w, x, y, z = (float(v) for v in q)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def _nan3():
+    return [math.nan] * 3
+
+
+def state_to_ned(kind: str, x: np.ndarray, velocity=None):
+    """(position NED, quaternion, velocity NED, body rates) for a model state."""
+    if kind == "quadrotor2d":
+        px, pz, th, vx, vz, om = (float(v) for v in x)
+        return [px, 0.0, -pz], _quat_pitch(th), [vx, 0.0, -vz], [0.0, om, 0.0]
+    px, py, th = (float(v) for v in x)
+    vel = _nan3() if velocity is None else [float(velocity[0]), float(velocity[1]), 0.0]
+    return [px, py, 0.0], _quat_yaw(th), vel, [math.nan, math.nan, math.nan]
+
+
+def encode_odometry(kind: str, x, time_usec: int, velocity=None):
+    pos, q, vel, rates = state_to_ned(kind, np.asarray(x, float), velocity)
+    nan21 = [math.nan] * 21
+    return mavlink2.MAVLink_odometry_message(
+        time_usec,
+        mavlink2.MAV_FRAME_LOCAL_NED,
+        mavlink2.MAV_FRAME_LOCAL_NED,
+        *pos,
+        q,
+        *vel,
+        *rates,
+        nan21,
+        nan21,
+        0,
+        mavlink2.MAV_ESTIMATOR_TYPE_NAIVE,
+        100,
+    )
+
+
+def encode_hil_state_quaternion(kind: str, x, time_usec: int, home=DEFAULT_HOME, velocity=None):
+    pos, q, vel, rates = state_to_ned(kind, np.asarray(x, float), velocity)
+    lat0, lon0, alt0 = home
+    lat = lat0 + math.degrees(pos[0] / EARTH_RADIUS)
+    lon = lon0 + math.degrees(pos[1] / (EARTH_RADIUS * math.cos(math.radians(lat0))))
+    alt = alt0 - pos[2]
+    vel_cm = [0 if math.isnan(v) else int(round(max(-32767, min(32767, v * 100)))) for v in vel]
+    rates = [0.0 if math.isnan(r) else r for r in rates]
+    return mavlink2.MAVLink_hil_state_quaternion_message(
+        time_usec,
+        q,
+        *rates,
+        int(round(lat * 1e7)),
+        int(round(lon * 1e7)),
+        int(round(alt * 1000)),
+        *vel_cm,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
+
+
+class StateDecoder:
+    """Turns ODOMETRY / HIL_STATE_QUATERNION into a model state.
+
+    Keeps the heading continuous across the quaternion's +-pi wrap (the model's angle is not
+    wrapped and the observer differentiates it), and rejects messages it cannot use with a
+    ValueError saying why.
+    """
+
+    def __init__(self, kind: str, home=DEFAULT_HOME):
+        self.kind = kind
+        self.home = home
+        self._last_angle: float | None = None
+
+    def reset(self) -> None:
+        self._last_angle = None
+
+    def _continuous(self, angle: float) -> float:
+        if self._last_angle is not None:
+            angle = self._last_angle + math.remainder(angle - self._last_angle, 2 * math.pi)
+        self._last_angle = angle
+        return angle
+
+    def decode(self, msg) -> tuple[np.ndarray, int]:
+        """(state, time_usec) of a state message."""
+        t = msg.get_type()
+        if t == "ODOMETRY":
+            if msg.frame_id != mavlink2.MAV_FRAME_LOCAL_NED:
+                raise ValueError(f"ODOMETRY frame_id {msg.frame_id} is not MAV_FRAME_LOCAL_NED")
+            if msg.child_frame_id != mavlink2.MAV_FRAME_LOCAL_NED:
+                raise ValueError(
+                    f"ODOMETRY child_frame_id {msg.child_frame_id} is not MAV_FRAME_LOCAL_NED "
+                    "(velocity must be in local NED)"
+                )
+            pos = [msg.x, msg.y, msg.z]
+            vel = [msg.vx, msg.vy, msg.vz]
+            rates = [msg.rollspeed, msg.pitchspeed, msg.yawspeed]
+            q = msg.q
+        elif t == "HIL_STATE_QUATERNION":
+            lat0, lon0, alt0 = self.home
+            north = math.radians(msg.lat * 1e-7 - lat0) * EARTH_RADIUS
+            east = math.radians(msg.lon * 1e-7 - lon0) * EARTH_RADIUS * math.cos(math.radians(lat0))
+            down = alt0 - msg.alt * 1e-3
+            pos = [north, east, down]
+            vel = [msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01]
+            rates = [msg.rollspeed, msg.pitchspeed, msg.yawspeed]
+            q = msg.attitude_quaternion
+        else:
+            raise ValueError(f"{t} is not a state message")
+        _, pitch, yaw = _euler(q)
+        if self.kind == "quadrotor2d":
+            x = np.array([pos[0], -pos[2], pitch, vel[0], -vel[2], rates[1]], dtype=float)
+        else:
+            x = np.array([pos[0], pos[1], self._continuous(yaw)], dtype=float)
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"{t} holds non-finite values for the model state: {x.tolist()}")
+        return x, int(msg.time_usec)
+
+
+# ----------------------------------------------------------------------------------- commands
+class ActuatorMap:
+    """Model input <-> HIL_ACTUATOR_CONTROLS and RawCommand for one model."""
+
+    def __init__(self, model, wheel_track: float = 0.3):
+        self.kind = model_kind(model)
+        self.m = int(model.m)
+        self.u_min = np.asarray(model.u_min, float)
+        self.u_max = np.asarray(model.u_max, float)
+        if self.kind == "quadrotor2d":
+            self.control_range = (0.0, 1.0)
+        else:
+            self.control_range = (-1.0, 1.0)
+            if not (math.isfinite(wheel_track) and wheel_track > 0):
+                raise ValueError(
+                    f"wheel_track must be a positive number of metres, got {wheel_track}"
+                )
+            self.wheel_track = float(wheel_track)
+            half = 0.5 * self.wheel_track
+            v_abs = np.max(np.abs([self.u_min[0], self.u_max[0]]))
+            w_abs = np.max(np.abs([self.u_min[1], self.u_max[1]]))
+            self.max_wheel_speed = float(v_abs + w_abs * half)
+
+    # HIL_ACTUATOR_CONTROLS ---------------------------------------------------
+    def controls_to_input(self, controls) -> np.ndarray:
+        """Raise ValueError (naming the channel) for NaN/inf or out-of-range controls."""
+        lo, hi = self.control_range
+        c = np.asarray(list(controls)[: self.m], dtype=float)
+        if c.shape != (self.m,):
+            raise ValueError(f"expected {self.m} controls, got {c.size}")
+        for i, v in enumerate(c):
+            if not math.isfinite(v):
+                raise ValueError(f"controls[{i}] is {v}")
+            if v < lo - _RANGE_TOLERANCE or v > hi + _RANGE_TOLERANCE:
+                raise ValueError(f"controls[{i}] = {v:.6g} outside [{lo:g}, {hi:g}]")
+        c = np.clip(c, lo, hi)  # only the float32 tolerance above can be clipped here
+        return self.u_min + (c - lo) / (hi - lo) * (self.u_max - self.u_min)
+
+    def input_to_controls(self, u) -> list[float]:
+        lo, hi = self.control_range
+        u = np.asarray(u, float)
+        span = np.where(self.u_max > self.u_min, self.u_max - self.u_min, 1.0)
+        c = lo + (u - self.u_min) / span * (hi - lo)
+        out = [0.0] * 16
+        out[: self.m] = [float(v) for v in c]
+        return out
+
+    def hil_actuator_controls(self, u, time_usec: int, flags: int = 0):
+        return mavlink2.MAVLink_hil_actuator_controls_message(
+            time_usec,
+            self.input_to_controls(u),
+            mavlink2.MAV_MODE_FLAG_SAFETY_ARMED,
+            flags,
+        )
+
+    # DroneCAN RawCommand -----------------------------------------------------
+    def input_to_raw(self, u) -> list[int]:
+        u = np.asarray(u, float)
+        if self.kind == "quadrotor2d":
+            scaled = u / self.u_max
+        else:
+            v, om = u
+            half = 0.5 * self.wheel_track
+            scaled = np.array([v - om * half, v + om * half]) / self.max_wheel_speed
+        raw = np.rint(np.clip(scaled, -1.0, 1.0) * RAW_COMMAND_MAX).astype(int)
+        return [int(r) for r in raw]
+
+    def raw_to_input(self, raw) -> np.ndarray:
+        r = np.asarray(list(raw), float)
+        if r.shape != (self.m,):
+            raise ValueError(f"expected {self.m} RawCommand channels, got {r.size}")
+        scaled = r / RAW_COMMAND_MAX
+        if self.kind == "quadrotor2d":
+            return np.clip(scaled * self.u_max, self.u_min, self.u_max)
+        left, right = scaled * self.max_wheel_speed
+        v = 0.5 * (left + right)
+        om = (right - left) / self.wheel_track
+        return np.clip(np.array([v, om]), self.u_min, self.u_max)
+
+
+def build_model(name: str, dt: float = 0.0):
+    """The shipped model called ``name`` (``quadrotor2d`` or ``unicycle``); ``dt`` > 0 overrides
+    its control period (the observer's sampling time follows it)."""
+    from dobcbf.models import Quadrotor2D, Unicycle
+
+    kwargs = {"dt": float(dt)} if dt and dt > 0 else {}
+    if name == "quadrotor2d":
+        return Quadrotor2D(**kwargs)
+    if name == "unicycle":
+        return Unicycle(**kwargs)
+    raise ValueError(f"unknown model {name!r}; choose quadrotor2d or unicycle")
+
+
+def default_safe_command(model) -> np.ndarray:
+    """Hover thrust on every rotor (quadrotor) / zero speeds (unicycle)."""
+    if model_kind(model) == "quadrotor2d":
+        return np.full(model.m, float(model.hover_thrust))
+    return np.zeros(model.m)

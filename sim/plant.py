@@ -1,0 +1,310 @@
+"""The plant stub: the vehicle's hardware interfaces around a simulated model.
+
+It reads actuator commands (DroneCAN ``esc.RawCommand`` from its CAN bus, or MAVLink
+``HIL_ACTUATOR_CONTROLS`` on its simulator port), integrates the model with its *true*
+disturbance (:func:`dobcbf.models.simulate_step`), publishes the state as ``ODOMETRY`` or
+``HIL_STATE_QUATERNION`` plus a HEARTBEAT, sends ``esc.Status`` and ``NodeStatus`` on CAN, and
+writes the ground-truth trajectory with every safe-set violation to CSV.
+
+Modes: real time (steps every ``dt`` with the latest command held) or lockstep (one step per
+command received, for deterministic tests). Either way the model starts moving only once the
+first command arrives (the vehicle is "armed" by its first command).
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import select
+import threading
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from dobcbf.bridge import wire
+from dobcbf.bridge.dronecan_link import DroneCanLink, open_bus, type_name
+from dobcbf.bridge.mavlink_link import MavlinkLink, mavlink2
+from dobcbf.bridge.transport import open_transport
+
+from dobcbf.models import simulate_step
+
+from .plant_safety import SafeSet
+
+log = logging.getLogger("dobcbf.plant")
+
+_LOCKSTEP_RESEND = 0.1  # s: republish the state while waiting, for peers that join late
+
+
+@dataclass
+class PlantCounters:
+    steps: int = 0
+    violations: int = 0  # steps whose new state is outside the safe set
+    can_commands: int = 0
+    mavlink_commands: int = 0
+    invalid_commands: int = 0
+    states_sent: int = 0
+    command_timeouts: int = 0
+
+
+class CanServer:
+    """A python-can-remote server in this process, serving a virtual bus to other processes."""
+
+    def __init__(self, host: str, port: int, channel: str):
+        from can_remote import RemoteServer
+
+        self.server = RemoteServer(host, port, interface="virtual", channel=channel)
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+class Plant:
+    def __init__(
+        self,
+        model,
+        x0=None,
+        mavlink_address: str = "tcpin:127.0.0.1:4560",
+        can: str = "server",  # "server" (python-can-remote), "virtual" (in-process) or "off"
+        can_server: tuple[str, int] = ("127.0.0.1", 54701),
+        can_channel: str = "dobcbf-plant",
+        lockstep: bool = False,
+        state_rate: float = 0.0,
+        state_message: str = "odometry",
+        command_timeout: float = 0.5,
+        csv_path: str | None = None,
+        violations_csv: str | None = None,
+        system_id: int = 1,
+        component_id: int = 1,
+        node_id: int = 20,
+        esc_status_rate: float = 10.0,
+        signing_key: bytes | None = None,
+        wheel_track: float = 0.3,
+        home=wire.DEFAULT_HOME,
+    ):
+        self.model = model
+        self.kind = wire.model_kind(model)
+        self.dt = float(model.dt)
+        self.safe = SafeSet(model)
+        if x0 is None:
+            x0 = model.start if self.kind == "unicycle" else np.zeros(model.n)
+        self.x = np.asarray(x0, float).copy()
+        if self.x.shape != (model.n,) or not np.all(np.isfinite(self.x)):
+            raise ValueError(f"x0 must be {model.n} finite numbers, got {x0!r}")
+        self.actuators = wire.ActuatorMap(model, wheel_track)
+        self.u = wire.default_safe_command(model) * 0.0  # motors off until commanded
+        self.lockstep = lockstep
+        self.state_period = 1.0 / state_rate if state_rate > 0 else self.dt
+        if state_message not in ("odometry", "hil_state_quaternion"):
+            raise ValueError(
+                f"state_message {state_message!r}: choose odometry or hil_state_quaternion"
+            )
+        self.state_message = state_message
+        self.home = home
+        self.command_timeout = command_timeout
+        self.counters = PlantCounters()
+        self.h_min_seen = self.safe.h_min(self.x)
+        self.t = 0.0
+        self.armed = False
+        self.link = MavlinkLink(
+            "sim", open_transport(mavlink_address), system_id, component_id, signing_key
+        )
+        self.can_server = None
+        self.can: DroneCanLink | None = None
+        if can == "server":
+            self.can_server = CanServer(can_server[0], can_server[1], can_channel)
+        if can in ("server", "virtual"):
+            self.can = DroneCanLink(lambda: open_bus("virtual", can_channel), node_id=node_id)
+        elif can != "off":
+            raise ValueError(f"can {can!r}: choose server, virtual or off")
+        self.esc_period = 1.0 / esc_status_rate if esc_status_rate > 0 else math.inf
+        self._raw_last = [0] * model.m
+        self._pending: list[np.ndarray] = []
+        self._last_cmd = -math.inf
+        self._stop = False
+        self._csv_file = open(csv_path, "w", newline="") if csv_path else None  # noqa: SIM115
+        self._viol_file = open(violations_csv, "w", newline="") if violations_csv else None  # noqa: SIM115
+        header = (
+            ["step", "t"]
+            + list(model.state_names)
+            + list(model.input_names)
+            + ["h_min", "violation"]
+        )
+        self._csv = csv.writer(self._csv_file) if self._csv_file else None
+        self._viol = csv.writer(self._viol_file) if self._viol_file else None
+        for w in (self._csv, self._viol):
+            if w is not None:
+                w.writerow(header)
+        self._record(self.u)
+
+    # ------------------------------------------------------------------------ output
+    def _record(self, u) -> None:
+        h = self.safe.h_min(self.x)
+        self.h_min_seen = min(self.h_min_seen, h)
+        violation = h < 0.0
+        if violation and self.counters.steps > 0:
+            self.counters.violations += 1
+        row = [self.counters.steps, f"{self.t:.6f}"]
+        row += [f"{v:.9g}" for v in self.x] + [f"{v:.9g}" for v in u]
+        row += [f"{h:.9g}", int(violation)]
+        if self._csv is not None:
+            self._csv.writerow(row)
+        if violation and self._viol is not None:
+            self._viol.writerow(row)
+
+    def time_usec(self) -> int:
+        return int(round(self.t * 1e6))
+
+    def publish_state(self) -> None:
+        velocity = None
+        if self.kind == "unicycle":
+            velocity = self.model.dynamics(self.x, self.u)[:2]
+        if self.state_message == "odometry":
+            msg = wire.encode_odometry(self.kind, self.x, self.time_usec(), velocity)
+        else:
+            msg = wire.encode_hil_state_quaternion(
+                self.kind, self.x, self.time_usec(), self.home, velocity
+            )
+        if self.link.send(msg):
+            self.counters.states_sent += 1
+
+    def heartbeat(self) -> None:
+        mav_type = (
+            mavlink2.MAV_TYPE_QUADROTOR
+            if self.kind == "quadrotor2d"
+            else mavlink2.MAV_TYPE_GROUND_ROVER
+        )
+        base = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+        self.link.send(
+            mavlink2.MAVLink_heartbeat_message(
+                mav_type, mavlink2.MAV_AUTOPILOT_GENERIC, base, 0, mavlink2.MAV_STATE_ACTIVE, 3
+            )
+        )
+        if self.can is not None:
+            self.can.send_node_status()
+
+    def esc_status(self) -> None:
+        if self.can is None:
+            return
+        for i, raw in enumerate(self._raw_last):
+            frac = raw / 8191.0
+            self.can.send_esc_status(i, rpm=int(frac * 20000), power_pct=int(abs(frac) * 100))
+
+    # ------------------------------------------------------------------------- input
+    def _read_inputs(self) -> None:
+        for frame in self.link.read():
+            if frame.msg is None or frame.msgid != mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+                continue
+            try:
+                u = self.actuators.controls_to_input(frame.msg.controls)
+            except ValueError:
+                self.counters.invalid_commands += 1
+                continue
+            self.counters.mavlink_commands += 1
+            self._pending.append(u)
+        if self.can is None:
+            return
+        for t in self.can.receive():
+            if type_name(t) != "uavcan.equipment.esc.RawCommand":
+                continue
+            raw = list(t.payload.cmd)
+            try:
+                u = self.actuators.raw_to_input(raw)
+            except ValueError:
+                self.counters.invalid_commands += 1
+                continue
+            self._raw_last = raw
+            self.counters.can_commands += 1
+            self._pending.append(u)
+
+    def _step(self, u) -> None:
+        self.u = np.asarray(u, float)
+        self.x = simulate_step(self.model, self.x, self.u)
+        self.t += self.dt
+        self.counters.steps += 1
+        self._record(self.u)
+
+    # -------------------------------------------------------------------------- loop
+    def stop(self) -> None:
+        self._stop = True
+
+    def run(self, max_steps: int | None = None, duration: float | None = None) -> None:
+        start = time.monotonic()
+        end = math.inf if duration is None else start + duration
+        next_hb = start
+        next_esc = start
+        next_state = start
+        next_step = math.inf
+        wait_cap = 0.001 if self.can is not None else 0.02
+        while not self._stop and time.monotonic() < end:
+            if max_steps is not None and self.counters.steps >= max_steps:
+                break
+            now = time.monotonic()
+            deadline = min(next_hb, next_esc, next_state, next_step)
+            self.link.poll()
+            fd = self.link.transport.fileno()
+            listener = getattr(self.link.transport, "listener_fileno", lambda: -1)()
+            fds = [f for f in (fd, listener) if f >= 0]
+            timeout = max(0.0, min(wait_cap, deadline - now))
+            try:
+                select.select(fds, [], [], timeout)
+            except (OSError, ValueError):
+                pass
+            self._read_inputs()
+            now = time.monotonic()
+            if self._pending:
+                self._last_cmd = now
+                if not self.armed:
+                    self.armed = True
+                    next_step = now  # real time starts with the first command
+            if self.lockstep:
+                while self._pending and (max_steps is None or self.counters.steps < max_steps):
+                    self._step(self._pending.pop(0))
+                    self.publish_state()
+                    next_state = now + _LOCKSTEP_RESEND
+            else:
+                if self._pending:
+                    self.u = self._pending[-1]
+                    self._pending.clear()
+                if self.armed and now >= next_step:
+                    if now - self._last_cmd > self.command_timeout:
+                        if np.any(self.u != 0):
+                            self.counters.command_timeouts += 1
+                        self.u = np.zeros(self.model.m)  # ESC command timeout: motors stop
+                    self._step(self.u)
+                    next_step += self.dt
+                    if next_step < now - 10 * self.dt:  # far behind (suspended): resync
+                        next_step = now + self.dt
+            if now >= next_state:
+                self.publish_state()
+                next_state = now + (_LOCKSTEP_RESEND if self.lockstep else self.state_period)
+            if now >= next_hb:
+                next_hb = now + 1.0
+                self.heartbeat()
+            if now >= next_esc:
+                next_esc = now + self.esc_period
+                self.esc_status()
+
+    def summary(self) -> dict:
+        return {
+            "model": self.kind,
+            "steps": self.counters.steps,
+            "t": self.t,
+            "violations": self.counters.violations,
+            "h_min": self.h_min_seen,
+            "x_final": self.x.tolist(),
+            "counters": asdict(self.counters),
+        }
+
+    def close(self) -> None:
+        for f in (self._csv_file, self._viol_file):
+            if f is not None:
+                f.close()
+        self.link.close()
+        if self.can is not None:
+            self.can.close()
+        if self.can_server is not None:
+            self.can_server.close()

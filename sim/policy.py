@@ -1,0 +1,184 @@
+"""The policy stub: a scripted controller or a saved SAC policy streaming MAVLink commands.
+
+It listens for the vehicle state (``ODOMETRY`` / ``HIL_STATE_QUATERNION``, relayed by the bridge
+or sent by the plant directly) and sends ``HIL_ACTUATOR_CONTROLS`` normalised as PX4 does
+(see :mod:`dobcbf.bridge.wire`). Real time: one command every ``dt`` from the latest state.
+Lockstep: one command per new state sample (for deterministic tests).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from dobcbf.bridge import wire
+from dobcbf.bridge.mavlink_link import MavlinkLink, mavlink2
+from dobcbf.bridge.transport import open_transport
+
+log = logging.getLogger("dobcbf.policy")
+
+STATE_IDS = {mavlink2.MAVLINK_MSG_ID_ODOMETRY, mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION}
+
+
+class SacController:
+    """A stable-baselines3 SAC zip saved by the training code, fed the env's own observation.
+
+    The observation layout belongs to the envs in :mod:`dobcbf.sim`; we rebuild it by placing
+    the measured state into a fresh env of the same model (its step counter from the time).
+    """
+
+    def __init__(self, model, path: str):
+        from dobcbf.sim.envs_quadrotor import Quadrotor2DEnv
+        from dobcbf.sim.envs_unicycle import UnicycleEnv
+        from stable_baselines3 import SAC
+
+        self.model = model
+        self.sac = SAC.load(path, device="cpu")
+        env_cls = Quadrotor2DEnv if wire.model_kind(model) == "quadrotor2d" else UnicycleEnv
+        self.env = env_cls()
+        self.env.reset(seed=0)
+        expected = self.env.observation_space.shape
+        got = self.sac.observation_space.shape
+        if expected != got:
+            raise ValueError(
+                f"SAC policy {path!r} expects observations {got}, the env gives {expected}"
+            )
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        self.env.state = np.asarray(x, float)
+        self.env.steps = int(round(t / self.model.dt))
+        obs = self.env._observation()
+        action, _ = self.sac.predict(obs, deterministic=True)
+        return np.clip(np.asarray(action, float), self.model.u_min, self.model.u_max)
+
+
+def make_controller(name: str, model, seed: int | None = None, sac_path: str | None = None):
+    if sac_path:
+        return SacController(model, sac_path)
+    from dobcbf.controllers import scripted_controller
+
+    return scripted_controller(name, model, seed=seed)
+
+
+@dataclass
+class PolicyCounters:
+    states_rx: int = 0
+    commands_sent: int = 0
+    send_failures: int = 0
+    statustext_rx: int = 0
+
+
+class PolicyRunner:
+    def __init__(
+        self,
+        model,
+        controller,
+        address: str = "udpout:127.0.0.1:14540",
+        lockstep: bool = False,
+        rate: float = 0.0,
+        system_id: int = 245,
+        component_id: int = 190,
+        signing_key: bytes | None = None,
+        home=wire.DEFAULT_HOME,
+    ):
+        self.model = model
+        self.kind = wire.model_kind(model)
+        self.controller = controller
+        self.actuators = wire.ActuatorMap(model)
+        self.decoder = wire.StateDecoder(self.kind, home)
+        self.lockstep = lockstep
+        self.period = 1.0 / rate if rate > 0 else float(model.dt)
+        self.link = MavlinkLink(
+            "policy", open_transport(address), system_id, component_id, signing_key, link_id=7
+        )
+        self.counters = PolicyCounters()
+        self.x: np.ndarray | None = None
+        self.t_usec = -1
+        self._last_commanded_usec = -1
+        self._stop = False
+        self.statustexts: list[str] = []
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def _read(self) -> bool:
+        """Read what arrived; True when a new state sample came in."""
+        new = False
+        for frame in self.link.read():
+            if frame.msg is None:
+                continue
+            if frame.msgid in STATE_IDS:
+                try:
+                    x, t_usec = self.decoder.decode(frame.msg)
+                except ValueError:
+                    continue
+                self.counters.states_rx += 1
+                if t_usec != self.t_usec:
+                    new = True
+                self.x, self.t_usec = x, t_usec
+            elif frame.msgid == mavlink2.MAVLINK_MSG_ID_STATUSTEXT:
+                self.counters.statustext_rx += 1
+                self.statustexts.append(frame.msg.text)
+        return new
+
+    def command(self) -> None:
+        t = self.t_usec * 1e-6
+        u = np.asarray(self.controller(t, self.x), float)
+        msg = self.actuators.hil_actuator_controls(u, self.t_usec)
+        if self.link.send(msg):
+            self.counters.commands_sent += 1
+        else:
+            self.counters.send_failures += 1
+        self._last_commanded_usec = self.t_usec
+
+    def heartbeat(self) -> None:
+        self.link.send(
+            mavlink2.MAVLink_heartbeat_message(
+                mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                mavlink2.MAV_AUTOPILOT_INVALID,
+                0,
+                0,
+                mavlink2.MAV_STATE_ACTIVE,
+                3,
+            )
+        )
+
+    def run(self, max_commands: int | None = None, duration: float | None = None) -> None:
+        start = time.monotonic()
+        end = math.inf if duration is None else start + duration
+        next_hb = start
+        next_cmd = start
+        while not self._stop and time.monotonic() < end:
+            if max_commands is not None and self.counters.commands_sent >= max_commands:
+                break
+            now = time.monotonic()
+            self.link.poll()
+            fd = self.link.transport.fileno()
+            deadline = min(next_hb, next_cmd if not self.lockstep else math.inf)
+            timeout = max(0.0, min(0.02, deadline - now))
+            try:
+                select.select([fd] if fd >= 0 else [], [], [], timeout)
+            except (OSError, ValueError):
+                pass
+            if self._read() and self.lockstep and self.t_usec != self._last_commanded_usec:
+                self.command()
+            now = time.monotonic()
+            if not self.lockstep and now >= next_cmd:
+                next_cmd += self.period
+                if next_cmd < now - 10 * self.period:
+                    next_cmd = now + self.period
+                if self.x is not None:
+                    self.command()
+            if now >= next_hb:
+                next_hb = now + 1.0
+                self.heartbeat()
+
+    def summary(self) -> dict:
+        return {"counters": asdict(self.counters), "t_usec": self.t_usec}
+
+    def close(self) -> None:
+        self.link.close()
