@@ -1,0 +1,51 @@
+"""``dobcbf eval``: roll out a saved policy with and without its safety filter."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dobcbf.sim.envs import ENV_IDS
+from dobcbf.sim.wrappers import FILTER_CHOICES
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "eval",
+        help="evaluate a saved policy, with and without the filter",
+        description="Roll out a trained policy (model.zip or a run folder) behind each of the "
+        "given filters and write trajectories (.npz) and a summary (.json) per filter.",
+    )
+    p.add_argument("policy", help="model.zip or a run folder of `dobcbf train`")
+    p.add_argument("--env", required=True, choices=sorted(ENV_IDS))
+    p.add_argument(
+        "--filters",
+        default="dob-cbf,none",
+        help=f"comma list of {', '.join(FILTER_CHOICES)} (default: dob-cbf,none)",
+    )
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--seed", type=int, default=1000, help="first reset seed")
+    p.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
+    p.add_argument("--no-disturbance", action="store_true")
+    p.add_argument("--out", required=True, help="folder for the trajectories")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from dobcbf.sim.evaluate import evaluate, load_policy, save_trajectories
+
+    filters = [f.strip() for f in args.filters.split(",") if f.strip()]
+    bad = [f for f in filters if f not in FILTER_CHOICES]
+    if bad or not filters:
+        raise ValueError(f"unknown filter(s) {bad}; choose from {', '.join(FILTER_CHOICES)}")
+    model = load_policy(args.policy)
+    for filt in filters:
+        records = evaluate(model, args.env, filt, args.episodes, args.seed,
+                           not args.stochastic, not args.no_disturbance)  # fmt: skip
+        path = save_trajectories(records, Path(args.out) / f"trajectories_{filt}")
+        rets = [r["return"] for r in records]
+        viol = sum(r["violated"] for r in records)
+        print(
+            f"{filt:11s}: return {sum(rets) / len(rets):.2f} (mean of {len(rets)}), "
+            f"{viol}/{len(records)} episodes violated; {path}"
+        )
+    return 0

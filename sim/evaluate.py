@@ -1,0 +1,88 @@
+"""Roll out a saved policy, with or without its safety filter, and keep the trajectories.
+
+``evaluate(policy, env="unicycle", filter="dob-cbf", episodes=5)`` returns one record per
+episode (return, length, violated, interventions, arrays of the states, ``u_rl``, ``u_safe``,
+barrier values and disturbance estimates); :func:`save_trajectories` writes them to an ``.npz``
+plus a summary ``.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from dobcbf.sim.train import TrainConfig, make_env
+from dobcbf.sim.train_sac import SafeSAC
+
+
+def load_policy(path) -> SafeSAC:
+    path = Path(path)
+    if path.is_dir():
+        path = path / "model.zip"
+    if not path.exists():
+        raise FileNotFoundError(f"no saved policy at {path} (expected a model.zip or a run folder)")
+    return SafeSAC.load(path, device="cpu")
+
+
+def evaluate(policy, env: str, filter: str, episodes: int = 5, seed: int = 0,
+             deterministic: bool = True, disturbance: bool = True) -> list[dict]:  # fmt: skip
+    """Run ``episodes`` episodes of ``policy`` (a model or a path) on ``env`` behind ``filter``."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes!r}")
+    model = policy if isinstance(policy, SafeSAC) else load_policy(policy)
+    cfg = TrainConfig(env=env, filter=filter, disturbance=disturbance).validate()
+    wenv = make_env(cfg)
+    records = []
+    for ep in range(episodes):
+        obs, info = wenv.reset(seed=seed + ep)
+        states, u_rl, u_safe, hs, d_hat, d_true = [info["state"]], [], [], [info["h"]], [], []
+        ret, interventions, violated, done = 0.0, 0, bool(info["cost"]), False
+        while not done:
+            action, _ = model.predict(obs, deterministic=deterministic)
+            obs, reward, term, trunc, info = wenv.step(action)
+            done = term or trunc
+            ret += reward
+            interventions += info["intervened"]
+            violated |= bool(info["cost"])
+            states.append(info["state"])
+            u_rl.append(info["u_rl"])
+            u_safe.append(info["u_safe"])
+            hs.append(info["h"])
+            d_hat.append(info["d_hat"])
+            d_true.append(info.get("d_true", np.full_like(info["d_hat"], np.nan)))
+        records.append(
+            {
+                "episode": ep,
+                "return": float(ret),
+                "length": len(u_rl),
+                "violated": bool(violated),
+                "interventions": int(interventions),
+                "termination": info.get("termination") or "time_limit",
+                "states": np.array(states),
+                "u_rl": np.array(u_rl),
+                "u_safe": np.array(u_safe),
+                "h": np.array(hs),
+                "d_hat": np.array(d_hat),
+                "d_true": np.array(d_true),
+            }
+        )
+    wenv.close()
+    return records
+
+
+def save_trajectories(records: list[dict], path) -> Path:
+    """Write ``path`` (``.npz``, arrays keyed ``<field>_<episode>``) and ``path`` with
+    ``.json`` (the scalar summary of each episode)."""
+    path = Path(path).with_suffix(".npz")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays, summary = {}, []
+    for r in records:
+        scalars = {k: v for k, v in r.items() if not isinstance(v, np.ndarray)}
+        summary.append(scalars)
+        for k, v in r.items():
+            if isinstance(v, np.ndarray):
+                arrays[f"{k}_{r['episode']}"] = v
+    np.savez_compressed(path, **arrays)
+    path.with_suffix(".json").write_text(json.dumps(summary, indent=2))
+    return path

@@ -1,0 +1,213 @@
+"""``dobcbf reproduce``: the paper's experiments, trained, analysed and written up.
+
+For each system: train every (method, seed) of the protocol (resuming finished or checkpointed
+runs), then write into the output folder ``table_<system>.md``, the figures, ``results.json``
+(every number behind them, merged with the other system's if it is already there) and
+``report.md`` (side by side with the paper's figures). Every number carries its protocol label.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from dobcbf.sim import reproduce_analysis as an
+from dobcbf.sim import reproduce_figures as figs
+from dobcbf.sim.reproduce_protocol import PAPER, Protocol, job_configs, method_dir
+from dobcbf.sim.reproduce_run import DEFAULT_WORKERS, run_jobs
+from dobcbf.sim.train_log import read_episodes
+
+
+def train_protocol(root: Path, protocol: Protocol, base: dict, workers: int = DEFAULT_WORKERS,
+                   backend: str = "local", address: str | None = None,
+                   progress: bool = True) -> list[dict]:  # fmt: skip
+    first, second = job_configs(root, protocol, base)
+    done = run_jobs(first, workers, backend, address, progress)
+    done += run_jobs(second, workers, backend, address, progress)
+    return done
+
+
+def _runs(root: Path, protocol: Protocol, method) -> dict[int, list[dict]]:
+    runs = {}
+    for seed in range(protocol.seeds):
+        csv = method_dir(root, protocol, method) / f"seed{seed}" / "episodes.csv"
+        if csv.exists():
+            rows = read_episodes(csv)
+            if rows:
+                runs[seed] = rows
+    return runs
+
+
+def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> dict:
+    """The results of ``protocol``'s runs under ``root`` (figures written there too)."""
+    from dobcbf.sim.evaluate import evaluate
+    from dobcbf.sim.train import TrainConfig, make_env
+
+    root = Path(root)
+    res = {"protocol": protocol.label, "seeds": protocol.seeds, "episodes": protocol.episodes,
+           "block": protocol.block, "methods": {}, "paper": an.PAPER_TABLES.get(protocol.system),
+           "paper_claims": an.PAPER_CLAIMS.get(protocol.system)}  # fmt: skip
+    curves, errors, times, paths = {}, {}, {}, {}
+    for method in protocol.methods:
+        runs = _runs(root, protocol, method)
+        if not runs:
+            continue
+        entry = {
+            "filter": method.filter,
+            "pretrained": method.pretrain,
+            "seeds_found": sorted(runs),
+            "episodes_found": {s: len(r) for s, r in runs.items()},
+            "violations": an.violation_table(runs, protocol.block),
+            "returns": an.return_curves(runs),
+            "convergence": an.convergence(runs),
+            "estimation_error_rel": an.at_step_marks(runs, "est_error_rel"),
+            "estimation_error_abs": an.at_step_marks(runs, "est_error"),
+            "time": an.time_per_1000(runs),
+            "interventions_per_episode": float(np.mean([r["interventions"] for rows in
+                                                        runs.values() for r in rows])),
+        }  # fmt: skip
+        res["methods"][method.label] = entry
+        curves[method.label] = entry["returns"]
+        errors[method.label] = entry["estimation_error_rel"]
+        times[method.label] = entry["time"]["curve"]
+        model = method_dir(root, protocol, method) / "seed0" / "model.zip"
+        if eval_trajectories and model.exists():
+            rec = evaluate(model, protocol.system, method.filter, episodes=1, seed=1000)[0]
+            paths[method.label] = rec["states"]
+            keys = ("return", "length", "violated", "interventions", "termination")
+            entry["eval_seed0"] = {k: rec[k] for k in keys}
+    sysname = protocol.system
+    figures = {}
+    if curves:
+        figures["training_curves"] = figs.training_curves(
+            sysname, curves, protocol.label, root / f"fig_{sysname}_training.png"
+        ).name
+        figures["estimation_error"] = figs.estimation_error(
+            sysname, errors, protocol.label, root / f"fig_{sysname}_estimation_error.png"
+        ).name
+        figures["computation_time"] = figs.computation_time(
+            sysname, times, protocol.label, root / f"fig_{sysname}_time.png"
+        ).name
+    if paths:
+        env = make_env(TrainConfig(env=sysname), filtered=False).unwrapped
+        figures["trajectories"] = figs.trajectories(
+            sysname, env, paths, protocol.label, root / f"fig_{sysname}_trajectories.png"
+        ).name
+    res["figures"] = figures
+    gp, dob = res["methods"].get("GP-CBF"), res["methods"].get("DOB-CBF")
+    if gp and dob:
+        res["gp_over_dob_time_ratio"] = gp["time"]["overall_mean"] / dob["time"]["overall_mean"]
+    return res
+
+
+def table_markdown(system: str, res: dict) -> str:
+    n_blocks = max((len(m["violations"]["mean_pct"]) for m in res["methods"].values()), default=0)
+    b = res["block"]
+    heads = [f"{i * b + 1}~{(i + 1) * b}" for i in range(n_blocks)]
+    lines = [
+        f"Safety violation rate during training, {system} — measured, {res['protocol']}",
+        "",
+        "| Training episode | " + " | ".join(heads) + " | violating episodes |",
+        "|---|" + "---|" * (n_blocks + 1),
+    ]
+    for label, m in res["methods"].items():
+        v = m["violations"]
+        cells = [f"{x:.1f}%" for x in v["mean_pct"]] + [""] * (n_blocks - len(v["mean_pct"]))
+        count = f"{v['violating_episodes']}/{v['episodes']}"
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {count} |")
+    paper = res.get("paper") or {}
+    if paper:
+        pb = 50 if system == "unicycle" else 500
+        lines += ["", "Paper (5 seeds; blocks of " + str(pb) + " episodes):", "",
+                  "| Training episode | " + " | ".join(f"{i * pb + 1}~{(i + 1) * pb}"
+                                                      for i in range(4)) + " |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+        for label, vals in paper.items():
+            lines.append(f"| {label} | " + " | ".join(f"{x:.1f}%" for x in vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def report_markdown(results: dict, notes: list[str]) -> str:
+    out = [
+        "# Reproduction of the paper's experiments",
+        "",
+        "Generated by `dobcbf reproduce`. Every number is labelled with the protocol (seeds x "
+        "episodes) it was measured on; the paper's numbers are its 5-seed results.",
+        "",
+    ]
+    for system, res in results.items():
+        if not isinstance(res, dict) or "methods" not in res:
+            continue
+        out += [f"## {system}", "", f"Protocol: **{res['protocol']}**.", ""]
+        out.append(table_markdown(system, res))
+        out += ["", "| method | converged by episode (max over seeds) | est. error at first / "
+                "last mark | s per 1000 steps | filter s per 1000 steps |",
+                "|---|---|---|---|---|"]  # fmt: skip
+        for label, m in res["methods"].items():
+            e = m["estimation_error_rel"]["mean"]
+            err = (
+                f"{100 * e[0]:.1f}% / {100 * e[-1]:.1f}%"
+                if e and e[0] is not None and e[-1] is not None
+                else "n/a"
+            )
+            conv = m["convergence"]["max"]
+            out.append(f"| {label} | {conv if conv is not None else 'not converged'} | {err} | "
+                       f"{m['time']['overall_mean']:.2f} | "
+                       f"{m['time']['filter_share_s_per_1000']:.3f} |")  # fmt: skip
+        if "gp_over_dob_time_ratio" in res:
+            ratio = res["gp_over_dob_time_ratio"]
+            out.append(
+                f"\nGP-CBF / DOB-CBF wall time per 1000 steps: **{ratio:.2f}x** "
+                "(paper: at least about 3x)."
+            )
+        if res.get("paper_claims"):
+            out.append(f"\nPaper's claims: {res['paper_claims']}")
+        out.append("")
+        for name, fig in res.get("figures", {}).items():
+            out.append(f"![{system} {name}]({fig})")
+        out.append("")
+    if notes:
+        out += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
+    return "\n".join(out)
+
+
+def write_outputs(root: Path, results: dict, notes: list[str]) -> None:
+    root = Path(root)
+    path = root / "results.json"
+    merged = json.loads(path.read_text()) if path.exists() else {}
+    merged.update(results)
+    merged["generated_utc"] = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())
+    path.write_text(json.dumps(merged, indent=2, default=_jsonable))
+    for system, res in merged.items():
+        if isinstance(res, dict) and "methods" in res:
+            (root / f"table_{system}.md").write_text(table_markdown(system, res))
+    (root / "report.md").write_text(report_markdown(merged, notes))
+
+
+def _jsonable(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot store {type(value).__name__} in results.json")
+
+
+def reproduce(root, protocols: list[Protocol], base: dict, workers: int = DEFAULT_WORKERS,
+              backend: str = "local", address: str | None = None, train_runs: bool = True,
+              progress: bool = True, notes: list[str] | None = None) -> dict:  # fmt: skip
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    results = {}
+    for protocol in protocols:
+        if train_runs:
+            train_protocol(root, protocol, base, workers, backend, address, progress)
+        results[protocol.system] = analyse(root, protocol)
+    write_outputs(root, results, notes or [])
+    return results
+
+
+__all__ = ["PAPER", "analyse", "reproduce", "train_protocol", "write_outputs"]

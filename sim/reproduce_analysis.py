@@ -1,0 +1,114 @@
+"""Numbers behind the paper's tables and figures, computed from the runs' episode CSVs.
+
+Every function takes ``{seed: rows}`` (rows as read by :func:`dobcbf.sim.train_log.read_episodes`)
+for one method and returns plain floats/lists, so ``results.json`` holds exactly what the
+figures and tables show.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from dobcbf.sim.train import violation_rates
+
+# The paper's Tables 1-2 (per block, in %).
+PAPER_TABLES = {
+    "unicycle": {
+        "DOB-CBF": [0.0, 0.0, 0.0, 0.0],
+        "GP-CBF": [12.0, 6.0, 2.0, 0.0],
+    },
+    "quadrotor2d": {
+        "DOB-CBF": [15.8, 2.6, 0.2, 0.0],
+        "GP-CBF": [91.4, 79.6, 59.8, 40.4],
+        "GP-CBF (w/ pre-training)": [30.8, 22.8, 20.0, 7.8],
+    },
+}
+PAPER_CLAIMS = {
+    "unicycle": "DOB-CBF converges within 60 episodes, GP-CBF needs 90 or more.",
+    "quadrotor2d": "DOB-CBF converges within 2000 episodes (GP-CBF not in 6000); DOB estimation "
+    "error below 5% from the start; GP-CBF at least about 3x slower per 1000 steps.",
+}
+
+
+def violation_table(runs: dict[int, list[dict]], block: int) -> dict:
+    """Per block: violation rate in % pooled over seeds (= mean of the seeds' rates, equal block
+    sizes), with the per-seed rates."""
+    per_seed = {
+        seed: [100 * v for v in violation_rates(rows, block)] for seed, rows in runs.items()
+    }
+    n_blocks = min((len(v) for v in per_seed.values()), default=0)
+    mean = [float(np.mean([v[b] for v in per_seed.values()])) for b in range(n_blocks)]
+    return {"block": block, "mean_pct": mean, "per_seed_pct": per_seed,
+            "violating_episodes": int(sum(sum(r["violated"] for r in rows)
+                                          for rows in runs.values())),
+            "episodes": int(sum(len(rows) for rows in runs.values()))}  # fmt: skip
+
+
+def return_curves(runs: dict[int, list[dict]]) -> dict:
+    """Episode returns: mean and std over seeds per episode (up to the shortest run)."""
+    n = min(len(rows) for rows in runs.values())
+    R = np.array([[r["return"] for r in rows[:n]] for rows in runs.values()])
+    return {"episodes": n, "mean": R.mean(0).tolist(), "std": R.std(0).tolist()}
+
+
+def convergence_episode(returns: list[float], window: int = 10, level: float = 0.9) -> int | None:
+    """First episode (1-based) from which the ``window``-episode moving average of the return
+    stays at or above ``level`` of the way from the first window's mean to the final plateau
+    (mean of the last ``window`` episodes). ``None`` if the run is too short or never rises."""
+    r = np.asarray(returns, dtype=float)
+    if len(r) < 2 * window:
+        return None
+    ma = np.convolve(r, np.ones(window) / window, mode="valid")
+    start, final = ma[0], ma[-1]
+    if final <= start:
+        return None
+    thresh = start + level * (final - start)
+    above = ma >= thresh
+    for i in range(len(ma)):
+        if above[i:].all():
+            return i + window
+    return None
+
+
+def convergence(runs: dict[int, list[dict]], window: int = 10) -> dict:
+    eps = {seed: convergence_episode([r["return"] for r in rows], window)
+           for seed, rows in runs.items()}  # fmt: skip
+    known = [e for e in eps.values() if e is not None]
+    return {"per_seed": eps, "max": max(known) if known else None,
+            "mean": float(np.mean(known)) if known else None,
+            "rule": f"moving average over {window} episodes stays >= 90% of the rise to the final "
+                    "plateau"}  # fmt: skip
+
+
+def at_step_marks(runs: dict[int, list[dict]], key: str, marks: int = 6) -> dict:
+    """``key`` of the episode containing each of ``marks`` evenly spaced training steps: mean,
+    std, min and max over seeds (the error bars and boxes of the paper's Figure 3)."""
+    total = min(rows[-1]["total_steps"] for rows in runs.values())
+    steps = [int(total * (i + 1) / marks) for i in range(marks)]
+    out = {"steps": steps, "mean": [], "std": [], "min": [], "max": []}
+    for s in steps:
+        vals = []
+        for rows in runs.values():
+            row = next((r for r in rows if r["total_steps"] >= s), rows[-1])
+            v = row[key]
+            if v is not None and not (isinstance(v, float) and math.isnan(v)):
+                vals.append(float(v))
+        for name, fn in (("mean", np.mean), ("std", np.std), ("min", np.min), ("max", np.max)):
+            out[name].append(float(fn(vals)) if vals else None)
+    return out
+
+
+def time_per_1000(runs: dict[int, list[dict]], marks: int = 6) -> dict:
+    """Wall seconds per 1000 training steps around ``marks`` points of training, mean over seeds,
+    and overall (total wall time / total steps)."""
+    for rows in runs.values():
+        for r in rows:
+            r["s_per_1000"] = 1000.0 * r["episode_wall_s"] / max(r["length"], 1)
+    curve = at_step_marks(runs, "s_per_1000", marks)
+    overall = [1000.0 * rows[-1]["wall_time_s"] / max(rows[-1]["total_steps"], 1)
+               for rows in runs.values()]  # fmt: skip
+    filt = [1000.0 * sum(r["filter_ms"] for r in rows) / 1000.0 / max(rows[-1]["total_steps"], 1)
+            for rows in runs.values()]  # fmt: skip
+    return {"curve": curve, "overall_mean": float(np.mean(overall)),
+            "filter_share_s_per_1000": float(np.mean(filt))}  # fmt: skip

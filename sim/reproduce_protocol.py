@@ -1,0 +1,137 @@
+"""The paper's experimental protocols as data, and the training jobs they expand to.
+
+A protocol names a system, seeds, episodes, the table's block size and the methods. A method is a
+filter plus how its policy starts (``pretrain``: a policy first trained without filter on the
+nominal, disturbance-free plant, the paper's "GP-CBF w/ pre-training").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from dobcbf.sim.train import TrainConfig
+
+
+@dataclass(frozen=True)
+class Method:
+    label: str
+    filter: str
+    pretrain: bool = False
+
+
+@dataclass(frozen=True)
+class Protocol:
+    system: str
+    seeds: int
+    episodes: int
+    block: int
+    methods: tuple[Method, ...]
+    pretrain_episodes: int = 0
+    sac: dict = field(default_factory=dict)
+    env_params: dict = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return f"{self.seeds} seeds x {self.episodes} episodes (blocks of {self.block})"
+
+
+DOB = Method("DOB-CBF", "dob-cbf")
+GP = Method("GP-CBF", "gp-cbf")
+GP_PRE = Method("GP-CBF (w/ pre-training)", "gp-cbf", pretrain=True)
+
+# The paper's protocols (section 4, Tables 1-2).
+PAPER = {
+    "unicycle": Protocol("unicycle", seeds=5, episodes=200, block=50, methods=(DOB, GP)),
+    "quadrotor2d": Protocol(
+        "quadrotor2d",
+        seeds=5,
+        episodes=2000,
+        block=500,
+        methods=(DOB, GP, GP_PRE),
+        pretrain_episodes=500,
+    ),
+}
+
+# ``--quick``: the same pipeline on a budget of seconds (a smoke run, not a result).
+QUICK_SAC = {"net_arch": (32, 32), "learning_starts": 50, "batch_size": 32}
+
+
+def quick(protocol: Protocol) -> Protocol:
+    return replace(
+        protocol,
+        seeds=2,
+        episodes=4,
+        block=2,
+        pretrain_episodes=2 if protocol.pretrain_episodes else 0,
+        sac={**protocol.sac, **QUICK_SAC},
+        env_params={**protocol.env_params, "max_episode_steps": 30},
+    )
+
+
+def resized(protocol: Protocol, seeds: int | None = None, episodes: int | None = None,
+            methods: list[str] | None = None) -> Protocol:  # fmt: skip
+    """The protocol with fewer seeds/episodes (blocks: a quarter of the episodes, as in the
+    paper's four-block tables) or a subset of methods (by filter or label)."""
+    p = protocol
+    if seeds is not None:
+        if seeds < 1:
+            raise ValueError(f"seeds must be >= 1, got {seeds}")
+        p = replace(p, seeds=seeds)
+    if episodes is not None:
+        if episodes < 4:
+            raise ValueError(f"episodes must be >= 4 (four table blocks), got {episodes}")
+        p = replace(p, episodes=episodes, block=episodes // 4)
+    if methods is not None:
+        keep = tuple(m for m in p.methods if m.label in methods or m.filter in methods
+                     or (m.pretrain and "gp-cbf-pretrained" in methods))  # fmt: skip
+        if not keep:
+            choices = ", ".join(m.label for m in p.methods)
+            raise ValueError(f"no method of {p.system} matches {methods}; choose from {choices}")
+        p = replace(p, methods=keep)
+    return p
+
+
+def method_dir(root: Path, protocol: Protocol, method: Method) -> Path:
+    slug = method.filter + ("-pretrained" if method.pretrain else "")
+    return Path(root) / protocol.system / slug
+
+
+def pretrain_config(root: Path, protocol: Protocol, seed: int, base: dict) -> TrainConfig:
+    """SAC without filter on the nominal plant: the starting policy of ``pretrain`` methods."""
+    return TrainConfig(
+        env=protocol.system,
+        filter="none",
+        episodes=protocol.pretrain_episodes,
+        seed=seed,
+        out=str(Path(root) / protocol.system / "pretrain" / f"seed{seed}"),
+        disturbance=False,
+        env_params=dict(protocol.env_params),
+        **{**base, **protocol.sac},
+    )
+
+
+def job_configs(root: Path, protocol: Protocol, base: dict) -> tuple[list, list]:
+    """``(first, second)``: the jobs that can start at once (incl. pre-training) and those
+    that need a pre-trained policy."""
+    first, second = [], []
+    for method in protocol.methods:
+        for seed in range(protocol.seeds):
+            cfg = TrainConfig(
+                env=protocol.system,
+                filter=method.filter,
+                episodes=protocol.episodes,
+                seed=seed,
+                out=str(method_dir(root, protocol, method) / f"seed{seed}"),
+                env_params=dict(protocol.env_params),
+                **{**base, **protocol.sac},
+            )
+            if method.pretrain:
+                pre = pretrain_config(root, protocol, seed, base)
+                if pre.out not in [c.out for c in first]:
+                    first.append(pre)
+                cfg.init_policy = str(Path(pre.out) / "model.zip")
+                second.append(cfg)
+            else:
+                first.append(cfg)
+    return first, second

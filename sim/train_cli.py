@@ -1,0 +1,107 @@
+"""``dobcbf train``: one SAC run with a safety filter in the loop."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+from dobcbf.sim.envs import ENV_IDS
+from dobcbf.sim.wrappers import FILTER_CHOICES
+
+
+def net_arch(text: str) -> tuple[int, ...]:
+    """``256x256`` -> ``(256, 256)``."""
+    try:
+        widths = tuple(int(w) for w in text.lower().split("x"))
+    except ValueError:
+        widths = ()
+    if not widths or any(w < 1 for w in widths):
+        raise argparse.ArgumentTypeError(f"--net must look like 256x256, got {text!r}")
+    return widths
+
+
+def add_sac_arguments(p: argparse.ArgumentParser) -> None:
+    """The SAC and speed-lever options shared by ``train`` and ``reproduce``."""
+    g = p.add_argument_group("SAC (defaults: the draft code's settings)")
+    g.add_argument("--net", type=net_arch, default=(256, 256), help="hidden layers (256x256)")
+    g.add_argument("--train-freq", type=int, default=1, help="env steps between updates (1)")
+    g.add_argument("--gradient-steps", type=int, default=1, help="gradient steps per update (1)")
+    g.add_argument("--learning-starts", type=int, default=5000, help="random warm-up steps")
+    g.add_argument("--batch-size", type=int, default=256)
+    g.add_argument("--n-envs", type=int, default=1, help="vectorized envs (1)")
+    g.add_argument("--threads", type=int, default=1, help="torch threads per run (1)")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train SAC with a safety filter in the loop",
+        description="Train SAC on a benchmark env with the chosen safety filter between policy "
+        "and plant; the replay buffer stores the applied (filtered) action. Writes "
+        "episodes.csv, checkpoints, model.zip and TensorBoard logs to --out; running again "
+        "with the same --out resumes from the last checkpoint.",
+    )
+    p.add_argument("--env", required=True, choices=sorted(ENV_IDS), help="benchmark system")
+    p.add_argument("--filter", default="dob-cbf", choices=FILTER_CHOICES, help="safety filter")
+    p.add_argument("--episodes", type=int, default=200, help="training episodes (200)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="run folder (resumed if it holds a checkpoint)")
+    p.add_argument("--fresh", action="store_true", help="delete --out first instead of resuming")
+    p.add_argument("--checkpoint-every", type=int, default=25, help="episodes between checkpoints")
+    p.add_argument("--max-episode-steps", type=int, help="episode length (env default: 400)")
+    p.add_argument(
+        "--no-disturbance", action="store_true", help="plant without its true disturbance"
+    )
+    p.add_argument("--init-policy", help="model.zip to start from (e.g. a pre-trained policy)")
+    p.add_argument("--no-tensorboard", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_sac_arguments(p)
+    p.set_defaults(func=run)
+
+
+def config_from_args(args, out: str, **overrides):
+    from dobcbf.sim.train import TrainConfig
+
+    env_params = {}
+    if getattr(args, "max_episode_steps", None):
+        env_params["max_episode_steps"] = args.max_episode_steps
+    kw = dict(
+        env=args.env,
+        filter=args.filter,
+        episodes=args.episodes,
+        seed=args.seed,
+        out=out,
+        net_arch=args.net,
+        learning_starts=args.learning_starts,
+        train_freq=args.train_freq,
+        gradient_steps=args.gradient_steps,
+        batch_size=args.batch_size,
+        n_envs=args.n_envs,
+        torch_threads=args.threads,
+        env_params=env_params,
+    )
+    kw.update(overrides)
+    return TrainConfig(**kw).validate()
+
+
+def run(args) -> int:
+    from dobcbf.sim.train import train
+
+    if args.fresh and Path(args.out).exists():
+        shutil.rmtree(args.out)
+    cfg = config_from_args(
+        args,
+        args.out,
+        checkpoint_every=args.checkpoint_every,
+        disturbance=not args.no_disturbance,
+        init_policy=args.init_policy,
+        tensorboard=not args.no_tensorboard,
+        progress=not args.no_progress,
+    )
+    res = train(cfg)
+    print(
+        f"{res.episodes} episodes, {res.total_steps} steps in {res.wall_time_s:.0f} s; "
+        f"episodes: {res.csv}; policy: {res.model}"
+    )
+    return 0
