@@ -12,7 +12,7 @@ implies ``phi_{m-1}_dot + beta_m(phi_{m-1}) >= 0`` (``grad_c``: the disturbance 
 with a per-channel bound the tightening is ``sum_j |grad_j| delta_j``). For the shipped barriers
 ``grad_c(phi_{m-1}) = grad_c(L_f^{m-1} h)``, which is the paper's eq. 11.
 
-Each barrier returns ``(phi_{m-1}, grad phi_{m-1})``; :func:`dob_cbf_row` turns that into
+Each barrier returns ``(h, phi_{m-1}, grad phi_{m-1})``; :func:`dob_cbf_row` turns that into
 ``a . u + b >= 0``. Barriers never call a solver.
 """
 
@@ -76,8 +76,9 @@ class Barrier:
     def h(self, x: np.ndarray) -> float:
         raise NotImplementedError
 
-    def top(self, x: np.ndarray, fx: np.ndarray) -> tuple[float, np.ndarray]:
-        """``(phi_{m-1}(x), grad phi_{m-1}(x))``; ``fx = f(x)`` is passed to avoid recomputing."""
+    def top(self, x: np.ndarray, fx: np.ndarray) -> tuple[float, float, np.ndarray]:
+        """``(h(x), phi_{m-1}(x), grad phi_{m-1}(x))``; ``fx = f(x)`` is passed in so it is
+        computed once per step for all barriers."""
         raise NotImplementedError
 
 
@@ -102,14 +103,16 @@ class KeepInDisc(Barrier):
         return 0.5 * (self.radius**2 - np.sum(e * e, axis=-1))
 
     def top(self, x, fx):
-        e = x[self.pos] - self.center
-        v = x[self.vel]
-        h = 0.5 * (self.radius**2 - e @ e)
+        (i, j), (k, l) = self.pos, self.vel
+        ex, ey = float(x[i]) - self.center[0], float(x[j]) - self.center[1]
+        vx, vy = float(x[k]), float(x[l])
+        h = 0.5 * (self.radius**2 - ex * ex - ey * ey)
         b1 = self.class_k[0]
+        slope = b1.derivative(h)
         grad = np.zeros(self.model.n)
-        grad[self.pos] = -v - b1.derivative(h) * e
-        grad[self.vel] = -e
-        return -(e @ v) + b1(h), grad
+        grad[i], grad[j] = -vx - slope * ex, -vy - slope * ey
+        grad[k], grad[l] = -ex, -ey
+        return h, -(ex * vx + ey * vy) + b1(h), grad
 
 
 class KeepOutDisc(Barrier):
@@ -139,11 +142,16 @@ class KeepOutDisc(Barrier):
         return 0.5 * (np.sum(e * e, axis=-1) - self.radius**2)
 
     def top(self, x, fx):
-        e, th = self._offset(x)
+        (i, j), k = self.pos, self.heading
+        th = float(x[k])
+        c, s = math.cos(th), math.sin(th)
+        ex = float(x[i]) + self.look_ahead * c - self.center[0]
+        ey = float(x[j]) + self.look_ahead * s - self.center[1]
         grad = np.zeros(self.model.n)
-        grad[self.pos] = e
-        grad[self.heading] = self.look_ahead * (e[1] * math.cos(th) - e[0] * math.sin(th))
-        return 0.5 * (e @ e - self.radius**2), grad
+        grad[i], grad[j] = ex, ey
+        grad[k] = self.look_ahead * (ey * c - ex * s)
+        h = 0.5 * (ex * ex + ey * ey - self.radius**2)
+        return h, h, grad
 
 
 class AutodiffBarrier(Barrier):
@@ -187,16 +195,17 @@ class AutodiffBarrier(Barrier):
         return float(self._phi(i, self._tensor(x)))
 
     def top(self, x, fx):
-        grad, val = self._phi_and_grad(self._tensor(x))
-        return float(val), grad.numpy()
+        t = self._tensor(x)
+        grad, val = self._phi_and_grad(t)
+        return float(self._h(t)), float(val), grad.numpy()
 
 
 def dob_cbf_row(barrier: Barrier, x, fx, gx, d_hat, delta: float,
                 delta_vector: np.ndarray | None, channel_mask: np.ndarray):  # fmt: skip
     """The DOB-CBF row ``a . u + b >= 0`` of ``barrier`` at ``x`` (eqs. 10-12), with ``fx = f(x)``,
     ``gx = g(x)``, the estimate ``d_hat`` and its bound (scalar ``delta`` or per-channel
-    ``delta_vector``)."""
-    phi, grad = barrier.top(x, fx)
+    ``delta_vector``). Returns ``(a, b, h(x))``."""
+    h, phi, grad = barrier.top(x, fx)
     if delta_vector is not None:
         tightening = np.abs(grad) @ delta_vector
     else:
@@ -204,7 +213,7 @@ def dob_cbf_row(barrier: Barrier, x, fx, gx, d_hat, delta: float,
         tightening = math.sqrt(gc @ gc) * delta
     a = grad @ gx
     b = grad @ (fx + d_hat) - tightening + barrier.class_k[-1](phi)
-    return a, float(b)
+    return a, float(b), h
 
 
 def paper_barriers(model: ControlAffineModel, **params) -> list[Barrier]:

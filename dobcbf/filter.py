@@ -104,21 +104,20 @@ class DobCbfFilter:
         u_rl = check_finite_array("u_rl", u_rl, (self.model.m,))
         t0 = time.perf_counter()
         if self.observer is not None:
-            d_hat = self.observer.update(x, self._u_prev)
+            obs = self.observer
+            # x and u_prev were validated here and by the QP; skip the observer's own checks
+            d_hat = obs.update(x, None) if self._u_prev is None else obs._propagate(x, self._u_prev)
             t = self.observer.t
             delta = self.observer.bound(t)
             delta_vec = self.observer.bound_vector(t)
         else:
             d_hat, delta, delta_vec = np.zeros(self.model.n), 0.0, None
         fx, gx = self.model.f(x), self.model.g(x)
-        A = np.empty((len(self.barriers), self.model.m))
-        b = np.empty(len(self.barriers))
-        for i, bar in enumerate(self.barriers):
-            A[i], b[i] = dob_cbf_row(bar, x, fx, gx, d_hat, delta, delta_vec, self._mask)
+        A, b, h = self._rows(x, fx, gx, d_hat, delta, delta_vec)
         res = self.qp.solve(u_rl, A, b)
         self._u_prev = res.u
         info = {
-            "h": np.array([bar.h(x) for bar in self.barriers]),
+            "h": h,
             "d_hat": d_hat,
             "bound": delta,
             "intervened": res.status != "unchanged",
@@ -129,6 +128,14 @@ class DobCbfFilter:
             "rows": (A, b),
         }
         return res.u.copy(), info
+
+    def _rows(self, x, fx, gx, d_hat, delta, delta_vec):
+        """One DOB-CBF row per barrier: ``A u + b >= 0``, and the barrier values ``h``."""
+        k = len(self.barriers)
+        A, b, h = np.empty((k, self.model.m)), np.empty(k), np.empty(k)
+        for i, bar in enumerate(self.barriers):
+            A[i], b[i], h[i] = dob_cbf_row(bar, x, fx, gx, d_hat, delta, delta_vec, self._mask)
+        return A, b, h
 
 
 class GpCbfFilter:
@@ -235,14 +242,11 @@ class GpCbfFilter:
         mean, std = self.predict(x)
         inner = self._inner
         fx, gx = self.model.f(x), self.model.g(x)
-        A = np.empty((len(self.barriers), self.model.m))
-        b = np.empty(len(self.barriers))
-        for i, bar in enumerate(self.barriers):
-            A[i], b[i] = dob_cbf_row(bar, x, fx, gx, mean, 0.0, self.k_d * std, inner._mask)
+        A, b, h = inner._rows(x, fx, gx, mean, 0.0, self.k_d * std)
         res = inner.qp.solve(u_rl, A, b)
         self._x_prev, self._u_prev = x, res.u
         info = {
-            "h": np.array([bar.h(x) for bar in self.barriers]),
+            "h": h,
             "d_hat": mean,
             "bound": float(np.linalg.norm(self.k_d * std)),
             "intervened": res.status != "unchanged",

@@ -63,6 +63,11 @@ class ControlAffineModel:
     def true_disturbance(self, x, u):
         raise NotImplementedError
 
+    def nominal_rate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``f(x) + g(x) u`` for numpy states ``(..., n)`` (models may override it with a faster
+        closed form: the observer calls it every step)."""
+        return self.f(x) + self.g(x) @ u
+
     def dynamics(self, x, u, disturbance=True):
         """``x_dot``. ``disturbance``: ``True`` adds the true disturbance (if the model has it on),
         ``False`` gives the nominal model, a callable ``d(x, u)`` is added in its place."""
@@ -160,6 +165,13 @@ class Unicycle(ControlAffineModel):
         return _lib(x).zeros_like(x)
 
     def g(self, x):
+        if isinstance(x, np.ndarray):  # fast path: the filter's hot loop
+            th = x[..., 2]
+            out = np.zeros(x.shape[:-1] + (3, 2))
+            out[..., 0, 0] = np.cos(th)
+            out[..., 1, 0] = np.sin(th)
+            out[..., 2, 1] = 1.0
+            return out
         lib = _lib(x)
         th = x[..., 2]
         zero, one = lib.zeros_like(th), lib.ones_like(th)
@@ -241,16 +253,28 @@ class Quadrotor2D(ControlAffineModel):
         return self.mass * self.gravity / 2.0
 
     def f(self, x):
+        if isinstance(x, np.ndarray):
+            out = np.zeros(x.shape)
+            out[..., 0:3] = x[..., 3:6]
+            out[..., 4] = -self.gravity
+            return out
         lib = _lib(x)
         zero = lib.zeros_like(x[..., 0])
         return lib.stack([x[..., 3], x[..., 4], x[..., 5], zero, zero - self.gravity, zero], -1)
 
     def g(self, x):
+        k = self.arm / self.inertia
+        if isinstance(x, np.ndarray):
+            th = x[..., 2]
+            out = np.zeros(x.shape[:-1] + (6, 2))
+            out[..., 3, :] = (-np.sin(th) / self.mass)[..., None]
+            out[..., 4, :] = (np.cos(th) / self.mass)[..., None]
+            out[..., 5, 0], out[..., 5, 1] = -k, k
+            return out
         lib = _lib(x)
         th = x[..., 2]
         zero = lib.zeros_like(th)
         s, c = -lib.sin(th) / self.mass, lib.cos(th) / self.mass
-        k = self.arm / self.inertia
         rows = [
             lib.stack([zero, zero], -1),
             lib.stack([zero, zero], -1),
@@ -260,6 +284,16 @@ class Quadrotor2D(ControlAffineModel):
             lib.stack([zero - k, zero + k], -1),
         ]
         return lib.stack(rows, -2)
+
+    def nominal_rate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        out = np.empty(x.shape)
+        out[..., 0:3] = x[..., 3:6]
+        th = x[..., 2]
+        total = (u[0] + u[1]) / self.mass
+        out[..., 3] = -np.sin(th) * total
+        out[..., 4] = np.cos(th) * total - self.gravity
+        out[..., 5] = (u[1] - u[0]) * self.arm / self.inertia
+        return out
 
     def true_disturbance(self, x, u):
         lib = _lib(x)

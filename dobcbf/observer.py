@@ -93,10 +93,17 @@ class DisturbanceObserver:
         # Exponential-integrator weights for one sub-step h: exact for a forcing linear in time.
         h = self.T / substeps
         ah = self.a * h
-        self._decay = math.exp(-ah)
         c0 = -math.expm1(-ah) / self.a
         c1 = c0 - (1.0 - math.exp(-ah) * (1.0 + ah)) / (self.a * self.a * h)
-        self._w_left, self._w_right = c0 - c1, c1
+        # Unrolled over the sub-steps: xhat(T) = decay^K xhat(0) + sum_k weights[k] forcing[k].
+        K = substeps
+        weights = np.zeros(K + 1)
+        for k in range(K):
+            later = math.exp(-ah * (K - 1 - k))
+            weights[k] += later * (c0 - c1)
+            weights[k + 1] += later * c1
+        self._weights = weights
+        self._decay_T = math.exp(-aT)
         self._gain = self.a / math.expm1(aT)
         self._nodes = np.linspace(0.0, 1.0, substeps + 1)[:, None]
         self._started = False
@@ -130,12 +137,13 @@ class DisturbanceObserver:
         return self._propagate(x, u)
 
     def _propagate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``update`` for inputs already validated (the filter's hot path)."""
         model = self.model
         xs = self.x_prev + self._nodes * (x - self.x_prev)  # interpolated measurements
-        forcing = model.f(xs) + model.g(xs) @ u + self.d_hat + self.a * xs
-        x_hat = self.x_hat
-        for k in range(self.substeps):
-            x_hat = self._decay * x_hat + self._w_left * forcing[k] + self._w_right * forcing[k + 1]
+        forcing = model.nominal_rate(xs, u) + self.a * xs
+        # d_hat is constant over the period: its weights sum to (1 - exp(-aT)) / a
+        x_hat = self._decay_T * self.x_hat + self._weights @ forcing
+        x_hat += (-math.expm1(-self.a * self.T) / self.a) * self.d_hat
         self.x_hat = x_hat
         self.d_hat = -self._gain * (x_hat - x) * self.mask
         self.x_prev = x

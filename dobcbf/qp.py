@@ -52,6 +52,7 @@ class CbfQp:
         self.rows = rows
         self.P = np.asfortranarray(P, dtype=float)
         self.u_min, self.u_max = u_min.astype(float), u_max.astype(float)
+        self._lo, self._hi = self.u_min.tolist(), self.u_max.tolist()
         self._h_l = np.full(rows, -np.inf)
         self._main = _dense_solver()
         self._main.setup(self.P, np.zeros(self.m), None, None,
@@ -72,8 +73,7 @@ class CbfQp:
     def solve(self, u_rl: np.ndarray, A: np.ndarray, b: np.ndarray) -> QpResult:
         """Rows ``A u + b >= 0`` (``A``: ``(rows, m)``)."""
         t0 = time.perf_counter()
-        if (np.all(A @ u_rl + b >= -FEASIBLE_TOL) and np.all(u_rl >= self.u_min)
-                and np.all(u_rl <= self.u_max)):  # fmt: skip
+        if (A @ u_rl + b).min() >= -FEASIBLE_TOL and self._in_box(u_rl):
             return QpResult(u_rl.copy(), "unchanged", 0.0, (time.perf_counter() - t0) * 1e6)
         G = np.asfortranarray(-A)
         c = -(self.P @ u_rl)
@@ -97,6 +97,9 @@ class CbfQp:
         u = self._project(self._main.result.x if status2 == piqp.PIQP_SOLVED else z[: self.m])
         slack = float(max(0.0, -np.min(A @ u + b)))
         return QpResult(u, "infeasible_relaxed", slack, (time.perf_counter() - t0) * 1e6)
+
+    def _in_box(self, u: np.ndarray) -> bool:
+        return all(lo <= v <= hi for lo, v, hi in zip(self._lo, u.tolist(), self._hi))
 
     def _project(self, u: np.ndarray) -> np.ndarray:
         # Interior-point iterates can sit 1e-12 outside the box: keep the output inside U exactly.

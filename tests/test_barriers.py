@@ -30,9 +30,9 @@ def test_autodiff_equals_analytic(model, make, h_fn, degree, gains):
     auto = AutodiffBarrier(model, h_fn, degree, class_k=gains)
     rng = np.random.default_rng(1)
     for x in rng.uniform(model.x_min, model.x_max, size=(50, model.n)):
-        p1, g1 = bar.top(x, model.f(x))
-        p2, g2 = auto.top(x, model.f(x))
-        assert abs(p1 - p2) <= 1e-9
+        h1, p1, g1 = bar.top(x, model.f(x))
+        h2, p2, g2 = auto.top(x, model.f(x))
+        assert abs(p1 - p2) <= 1e-9 and abs(h1 - h2) <= 1e-12
         np.testing.assert_allclose(g1, g2, atol=1e-9, rtol=0)
         assert abs(bar.h(x) - auto.h(x)) <= 1e-12
 
@@ -73,10 +73,10 @@ def test_row_is_phi_dot_plus_class_k_with_exact_disturbance():
     d = q.true_disturbance(x, u)
     mask = np.zeros(6)
     mask[[3, 4, 5]] = 1
-    a, b = dob_cbf_row(bar, x, q.f(x), q.g(x), d, 0.0, None, mask)
+    a, b, _ = dob_cbf_row(bar, x, q.f(x), q.g(x), d, 0.0, None, mask)
     eps = 1e-6
     xd = q.dynamics(x, u)
-    phi = lambda y: bar.top(y, q.f(y))[0]  # noqa: E731
+    phi = lambda y: bar.top(y, q.f(y))[1]  # noqa: E731
     phi_dot = (phi(x + eps * xd) - phi(x - eps * xd)) / (2 * eps)
     assert abs(a @ u + b - (phi_dot + 20.0 * phi(x))) < 1e-6
 
@@ -86,11 +86,11 @@ def test_tightening_uses_the_channel_bound():
     bar = KeepInDisc(q, 0.85)
     x = np.array([0.3, 0.6, 0.0, 0.0, 0.0, 0.0])
     mask = np.array([0, 0, 0, 1.0, 1.0, 1.0])
-    _, b0 = dob_cbf_row(bar, x, q.f(x), q.g(x), np.zeros(6), 0.0, None, mask)
-    _, b1 = dob_cbf_row(bar, x, q.f(x), q.g(x), np.zeros(6), 2.0, None, mask)
+    _, b0, _ = dob_cbf_row(bar, x, q.f(x), q.g(x), np.zeros(6), 0.0, None, mask)
+    _, b1, _ = dob_cbf_row(bar, x, q.f(x), q.g(x), np.zeros(6), 2.0, None, mask)
     assert np.isclose(b0 - b1, 2.0 * np.hypot(0.3, 0.6))  # ||[L_f h]_x|| delta
     vec = np.array([0, 0, 0, 1.0, 3.0, 1e6])
-    _, b2 = dob_cbf_row(bar, x, q.f(x), q.g(x), np.zeros(6), 0.0, vec, mask)
+    _, b2, _ = dob_cbf_row(bar, x, q.f(x), q.g(x), np.zeros(6), 0.0, vec, mask)
     assert np.isclose(b0 - b2, 0.3 * 1.0 + 0.6 * 3.0)  # the omega channel does not enter
 
 

@@ -80,3 +80,11 @@ def test_arena_and_keep_in_radius_are_model_data():
     assert uni.obstacles.shape == (1, 3)
     assert Unicycle().obstacles.shape == (5, 3)
     assert Quadrotor2D(safe_radius=0.9).safe_radius == 0.9
+
+
+@pytest.mark.parametrize("model", [Unicycle(), Quadrotor2D()])
+def test_nominal_rate_fast_path_equals_f_plus_g_u(model):
+    rng = np.random.default_rng(4)
+    xs = rng.uniform(model.x_min, model.x_max, size=(9, model.n))
+    u = rng.uniform(model.u_min, model.u_max)
+    np.testing.assert_allclose(model.nominal_rate(xs, u), model.f(xs) + model.g(xs) @ u, atol=1e-12)
