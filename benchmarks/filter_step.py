@@ -41,8 +41,9 @@ def bench(model, controller, x0, steps, config):
         (fast_path if info["status"] == "unchanged" else qp_path).append(dt)
         A, b = info["rows"]
         t1 = time.perf_counter()
-        solver.setup(np.asfortranarray(filt.P), -filt.P @ u_rl, None, None,
-                     np.asfortranarray(-A), np.full(len(b), -np.inf), b, model.u_min, model.u_max)  # fmt: skip
+        G, h_l = np.asfortranarray(-A), np.full(len(b), -np.inf)
+        P = np.asfortranarray(filt.P)
+        solver.setup(P, -filt.P @ u_rl, None, None, G, h_l, b, model.u_min, model.u_max)
         solver.solve()
         piqp_us.append((time.perf_counter() - t1) * 1e6)
         x = simulate_step(model, x, u)
@@ -58,22 +59,27 @@ def main() -> None:
     p.add_argument("--config", default="paper")
     args = p.parse_args()
     quad, uni = Quadrotor2D(), Unicycle()
+    x_quad, x_uni = np.array([0, 0.1, 0, 0, 0, 0.0]), np.array([-2.5, -2.5, 0.0])
     cases = [
-        ("quadrotor2d (PD tracking)", quad, QuadrotorPdTracker(quad), np.array([0, 0.1, 0, 0, 0, 0.0])),
-        ("unicycle, 5 obstacles (random commands)", uni, RandomCommand(uni, 0), np.array([-2.5, -2.5, 0.0])),
-        ("unicycle, 5 obstacles (adversarial)", uni, UnicycleAdversarial(uni), np.array([-2.5, -2.5, 0.0])),
-    ]  # fmt: skip
+        ("quadrotor2d (PD tracking)", quad, QuadrotorPdTracker(quad), x_quad),
+        ("unicycle, 5 obstacles (random commands)", uni, RandomCommand(uni, 0), x_uni),
+        ("unicycle, 5 obstacles (adversarial)", uni, UnicycleAdversarial(uni), x_uni),
+    ]
     print(f"DobCbfFilter.step, config={args.config}, {args.steps} steps per case (microseconds)")
-    print(f"{'case':<42} {'median':>7} {'p99':>7}  {'QP path med/p99 (n)':>22}  "
-          f"{'fast path med (n)':>18}  {'bare piqp med':>13}  {'step/piqp':>9}")  # fmt: skip
+    print(
+        f"{'case':<42} {'median':>7} {'p99':>7}  {'QP path med/p99 (n)':>22}  "
+        f"{'fast path med (n)':>18}  {'bare piqp med':>13}  {'step/piqp':>9}"
+    )
     for label, model, ctrl, x0 in cases:
         total, qp_path, fast, piqp_us = bench(model, ctrl, x0, args.steps, args.config)
         med, p99, _ = _stats(total)
         qm, qp99, qn = _stats(qp_path) if qp_path else (float("nan"),) * 2 + (0,)
         fm, _, fn = _stats(fast) if fast else (float("nan"), 0, 0)
         pm = np.median(piqp_us)
-        print(f"{label:<42} {med:7.1f} {qp99 if False else p99:7.1f}  "
-              f"{qm:8.1f}/{qp99:6.1f} ({qn:5d})  {fm:10.1f} ({fn:5d})  {pm:13.1f}  {med / pm:9.2f}")  # fmt: skip
+        print(
+            f"{label:<42} {med:7.1f} {p99:7.1f}  {qm:8.1f}/{qp99:6.1f} ({qn:5d})  "
+            f"{fm:10.1f} ({fn:5d})  {pm:13.1f}  {med / pm:9.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -60,8 +60,9 @@ def _class_k_tuple(gains, m: int) -> tuple[ClassK, ...]:
     gains = list(gains)
     if len(gains) != m:
         raise ValueError(f"class_k needs {m} entries (one per order), got {len(gains)}")
-    return tuple(g if isinstance(g, ClassK) else ClassK(g, f"class_k[{i}]")
-                 for i, g in enumerate(gains))  # fmt: skip
+    return tuple(
+        g if isinstance(g, ClassK) else ClassK(g, f"class_k[{i}]") for i, g in enumerate(gains)
+    )
 
 
 class Barrier:
@@ -89,8 +90,15 @@ class KeepInDisc(Barrier):
 
     name = "keep_in_disc"
 
-    def __init__(self, model: ControlAffineModel, radius: float, center=(0.0, 0.0),
-                 class_k=20.0, position=(0, 1), velocity=(3, 4)):  # fmt: skip
+    def __init__(
+        self,
+        model: ControlAffineModel,
+        radius: float,
+        center=(0.0, 0.0),
+        class_k=20.0,
+        position=(0, 1),
+        velocity=(3, 4),
+    ):
         self.model = model
         self.radius = check_positive("radius", radius)
         self.center = check_finite_array("center", center, (2,))
@@ -122,8 +130,16 @@ class KeepOutDisc(Barrier):
 
     name = "keep_out_disc"
 
-    def __init__(self, model: ControlAffineModel, center, radius: float, look_ahead: float = 0.03,
-                 class_k=1.0, position=(0, 1), heading=2):  # fmt: skip
+    def __init__(
+        self,
+        model: ControlAffineModel,
+        center,
+        radius: float,
+        look_ahead: float = 0.03,
+        class_k=1.0,
+        position=(0, 1),
+        heading=2,
+    ):
         self.model = model
         self.center = check_finite_array("center", center, (2,))
         self.radius = check_positive("radius", radius)
@@ -162,8 +178,14 @@ class AutodiffBarrier(Barrier):
 
     name = "autodiff"
 
-    def __init__(self, model: ControlAffineModel, h: Callable, relative_degree: int,
-                 class_k=1.0, name: str = "autodiff"):  # fmt: skip
+    def __init__(
+        self,
+        model: ControlAffineModel,
+        h: Callable,
+        relative_degree: int,
+        class_k=1.0,
+        name: str = "autodiff",
+    ):
         import torch
         import torch.func
 
@@ -200,8 +222,16 @@ class AutodiffBarrier(Barrier):
         return float(self._h(t)), float(val), grad.numpy()
 
 
-def dob_cbf_row(barrier: Barrier, x, fx, gx, d_hat, delta: float,
-                delta_vector: np.ndarray | None, channel_mask: np.ndarray):  # fmt: skip
+def dob_cbf_row(
+    barrier: Barrier,
+    x,
+    fx,
+    gx,
+    d_hat,
+    delta: float,
+    delta_vector: np.ndarray | None,
+    channel_mask: np.ndarray,
+):
     """The DOB-CBF row ``a . u + b >= 0`` of ``barrier`` at ``x`` (eqs. 10-12), with ``fx = f(x)``,
     ``gx = g(x)``, the estimate ``d_hat`` and its bound (scalar ``delta`` or per-channel
     ``delta_vector``). Returns ``(a, b, h(x))``."""
@@ -229,8 +259,9 @@ def paper_barriers(model: ControlAffineModel, **params) -> list[Barrier]:
         look = params.pop("look_ahead", 0.03)
         gamma = params.pop("gamma", 1.0)
         _no_extra(params)
-        return [KeepOutDisc(model, row[:2], margin * row[2], look, gamma)
-                for row in model.obstacles]  # fmt: skip
+        return [
+            KeepOutDisc(model, row[:2], margin * row[2], look, gamma) for row in model.obstacles
+        ]
     if isinstance(model, Quadrotor2D):
         gamma = params.pop("gamma", 20.0)
         _no_extra(params)

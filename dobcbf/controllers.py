@@ -25,8 +25,15 @@ class QuadrotorPdTracker:
     """PD tracking of :func:`quadrotor_reference` (gains of the authors' draft code): a desired
     acceleration sets the thrust direction and magnitude, an attitude PD sets the moment."""
 
-    def __init__(self, model: Quadrotor2D, kp=(10.0, 10.0), kd=(10.0, 10.0),
-                 kp_att: float = 1000.0, kd_att: float = 100.0, **reference):  # fmt: skip
+    def __init__(
+        self,
+        model: Quadrotor2D,
+        kp=(10.0, 10.0),
+        kd=(10.0, 10.0),
+        kp_att: float = 1000.0,
+        kd_att: float = 100.0,
+        **reference,
+    ):
         self.model = model
         self.kp, self.kd = np.asarray(kp, float), np.asarray(kd, float)
         self.kp_att, self.kd_att = kp_att, kd_att
@@ -103,8 +110,11 @@ class UnicycleGoalSeeker:
         g = self.model.goal
         heading = math.atan2(g[1] - x[1], g[0] - x[0])
         err = math.remainder(heading - x[2], 2.0 * math.pi)
-        return np.clip(np.array([self.model.u_max[0], self.turn_gain * err]),
-                       self.model.u_min, self.model.u_max)  # fmt: skip
+        return np.clip(
+            np.array([self.model.u_max[0], self.turn_gain * err]),
+            self.model.u_min,
+            self.model.u_max,
+        )
 
 
 def scripted_controller(name: str, model, seed: int | None = None):
@@ -112,12 +122,14 @@ def scripted_controller(name: str, model, seed: int | None = None):
     ``pd-track`` (quadrotor reference tracker; unicycle: goal seeker), ``outward``, ``random``."""
     quad = isinstance(model, Quadrotor2D)
     table = {
-        "adversarial": (lambda: QuadrotorOutward(model)) if quad
+        "adversarial": (lambda: QuadrotorOutward(model))
+        if quad
         else (lambda: UnicycleAdversarial(model)),
-        "pd-track": (lambda: QuadrotorPdTracker(model)) if quad
+        "pd-track": (lambda: QuadrotorPdTracker(model))
+        if quad
         else (lambda: UnicycleGoalSeeker(model)),
         "random": lambda: RandomCommand(model, seed),
-    }  # fmt: skip
+    }
     if quad:
         table["outward"] = lambda: QuadrotorOutward(model)
     if name not in table:

@@ -73,11 +73,23 @@ def demo_systems(seed: int = 0):
         return quad.safe_radius - np.hypot(x[0], x[1])
 
     return [
-        ("unicycle, full speed at the nearest obstacle", uni, lambda: UnicycleAdversarial(uni),
-         unicycle_initial_state, 60, uni_safe),
-        ("quadrotor2d, tracking a reference that leaves the circle, updraft", quad,
-         lambda: QuadrotorPdTracker(quad), quadrotor_initial_state, 400, quad_safe),
-    ]  # fmt: skip
+        (
+            "unicycle, full speed at the nearest obstacle",
+            uni,
+            lambda: UnicycleAdversarial(uni),
+            unicycle_initial_state,
+            60,
+            uni_safe,
+        ),
+        (
+            "quadrotor2d, tracking a reference that leaves the circle, updraft",
+            quad,
+            lambda: QuadrotorPdTracker(quad),
+            quadrotor_initial_state,
+            400,
+            quad_safe,
+        ),
+    ]
 
 
 def run_demo(episodes: int, seed: int, out=print) -> dict:
@@ -88,14 +100,18 @@ def run_demo(episodes: int, seed: int, out=print) -> dict:
         x0s = [sample(model, rng) for _ in range(episodes)]
         for name in FILTERS:
             t0 = time.perf_counter()
-            runs = [rollout(model, make_filter(name, model), controller(), x0, steps, safe)
-                    for x0 in x0s]  # fmt: skip
+            runs = [
+                rollout(model, make_filter(name, model), controller(), x0, steps, safe)
+                for x0 in x0s
+            ]
             violated = sum(r["violated"] for r in runs)
             worst = min(r["min_h"] for r in runs)
             results[(model.__class__.__name__, name)] = violated
             secs = time.perf_counter() - t0
-            out(f"  {name:<12} violating runs {violated:>3}/{episodes}   "
-                f"closest approach {worst * 100:+7.2f} cm   ({secs:.1f} s)")  # fmt: skip
+            out(
+                f"  {name:<12} violating runs {violated:>3}/{episodes}   "
+                f"closest approach {worst * 100:+7.2f} cm   ({secs:.1f} s)"
+            )
     return results
 
 

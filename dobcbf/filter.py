@@ -44,8 +44,13 @@ class DobCbfFilter:
     ``ValueError`` on bad input (NaN/inf, wrong shape).
     """
 
-    def __init__(self, model: ControlAffineModel, barriers: Sequence[Barrier],
-                 observer: DisturbanceObserver | None, P=None):  # fmt: skip
+    def __init__(
+        self,
+        model: ControlAffineModel,
+        barriers: Sequence[Barrier],
+        observer: DisturbanceObserver | None,
+        P=None,
+    ):
         if not barriers:
             raise ValueError("barriers must hold at least one barrier")
         self.model = model
@@ -153,9 +158,17 @@ class GpCbfFilter:
     ``learn_episodes`` episodes.
     """
 
-    def __init__(self, model: ControlAffineModel, barriers: Sequence[Barrier], k_d: float = 3.0,
-                 max_points: int = 3000, refit_every: int | None = None,
-                 learn_episodes: int = 100, P=None, seed: int = 0):  # fmt: skip
+    def __init__(
+        self,
+        model: ControlAffineModel,
+        barriers: Sequence[Barrier],
+        k_d: float = 3.0,
+        max_points: int = 3000,
+        refit_every: int | None = None,
+        learn_episodes: int = 100,
+        P=None,
+        seed: int = 0,
+    ):
         from dobcbf._validate import check_positive
 
         self.k_d = check_positive("k_d", k_d)

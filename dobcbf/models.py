@@ -112,8 +112,13 @@ class ControlAffineModel:
 class _Arena:
     """Default unicycle arena of the authors' draft code: five unit discs."""
 
-    obstacles: tuple = ((0.0, 0.0, 1.0), (1.5, 1.5, 1.0), (-1.5, 1.5, 1.0), (1.5, -1.5, 1.0),
-                        (-1.5, -1.5, 1.0))  # fmt: skip
+    obstacles: tuple = (
+        (0.0, 0.0, 1.0),
+        (1.5, 1.5, 1.0),
+        (-1.5, 1.5, 1.0),
+        (1.5, -1.5, 1.0),
+        (-1.5, -1.5, 1.0),
+    )
 
 
 class Unicycle(ControlAffineModel):
@@ -307,8 +312,9 @@ class Quadrotor2D(ControlAffineModel):
         return lib.stack([zero, zero, zero, ax, az, zero + alpha], -1)
 
 
-def simulate_step(model: ControlAffineModel, x, u, dt: float | None = None,
-                  disturbance=True, substeps: int = 4):  # fmt: skip
+def simulate_step(
+    model: ControlAffineModel, x, u, dt: float | None = None, disturbance=True, substeps: int = 4
+):
     """Integrate ``model`` over ``dt`` (default ``model.dt``) with ``u`` held constant: classical
     RK4 in ``substeps`` sub-steps. Works on a state ``(n,)`` or a batch ``(B, n)``;
     ``disturbance`` as in :meth:`ControlAffineModel.dynamics`."""

@@ -55,9 +55,17 @@ class CbfQp:
         self._lo, self._hi = self.u_min.tolist(), self.u_max.tolist()
         self._h_l = np.full(rows, -np.inf)
         self._main = _dense_solver()
-        self._main.setup(self.P, np.zeros(self.m), None, None,
-                         np.asfortranarray(np.zeros((rows, self.m))), self._h_l,
-                         np.ones(rows), self.u_min, self.u_max)  # fmt: skip
+        self._main.setup(
+            self.P,
+            np.zeros(self.m),
+            None,
+            None,
+            np.asfortranarray(np.zeros((rows, self.m))),
+            self._h_l,
+            np.ones(rows),
+            self.u_min,
+            self.u_max,
+        )
         # Slack problem over z = (u, s): min s + reg/2 ||u - u_rl||_P^2, rows a.u + s >= -b, s >= 0.
         m1 = self.m + 1
         P1 = np.zeros((m1, m1))
@@ -67,8 +75,17 @@ class CbfQp:
         self._G1 = np.zeros((rows, m1), order="F")
         self._G1[:, self.m] = -1.0
         self._slack = _dense_solver()
-        self._slack.setup(self._P1, np.zeros(m1), None, None, self._G1, self._h_l, np.ones(rows),
-                          np.append(self.u_min, 0.0), np.append(self.u_max, np.inf))  # fmt: skip
+        self._slack.setup(
+            self._P1,
+            np.zeros(m1),
+            None,
+            None,
+            self._G1,
+            self._h_l,
+            np.ones(rows),
+            np.append(self.u_min, 0.0),
+            np.append(self.u_max, np.inf),
+        )
 
     def solve(self, u_rl: np.ndarray, A: np.ndarray, b: np.ndarray) -> QpResult:
         """Rows ``A u + b >= 0`` (``A``: ``(rows, m)``)."""

@@ -28,8 +28,9 @@ def test_unicycle_adversarial_dob_safe_nominal_violates():
     dob_runs = [
         rollout(uni, dob, UnicycleAdversarial(uni), x0, 60, _min_barrier(dob)) for x0 in x0s
     ]
-    nom_runs = [rollout(uni, nominal, UnicycleAdversarial(uni), x0, 60, _min_barrier(nominal))
-                for x0 in x0s]  # fmt: skip
+    nom_runs = [
+        rollout(uni, nominal, UnicycleAdversarial(uni), x0, 60, _min_barrier(nominal)) for x0 in x0s
+    ]
     assert all(r["min_h"] >= -1e-9 for r in dob_runs), min(r["min_h"] for r in dob_runs)
     # the slip speeds the vehicle up when it heads in -x: the nominal CBF is late on those runs
     assert sum(r["violated"] for r in nom_runs) >= 5
@@ -60,8 +61,10 @@ def test_paper_quadrotor_barrier_cannot_stop_tilted_pushes(controller):
     filt = DobCbfFilter.for_model(quad, config="paper")
     ctrl = QuadrotorOutward(quad) if controller == "outward" else RandomCommand(quad, 0)
     rng = np.random.default_rng(0)
-    runs = [rollout(quad, filt, ctrl, quadrotor_initial_state(quad, rng), 300, _min_barrier(filt))
-            for _ in range(5)]  # fmt: skip
+    runs = [
+        rollout(quad, filt, ctrl, quadrotor_initial_state(quad, rng), 300, _min_barrier(filt))
+        for _ in range(5)
+    ]
     assert not any(r["violated"] for r in runs)
 
 

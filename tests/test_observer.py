@@ -47,8 +47,9 @@ def test_unicycle_error_below_lemma_bound(kind):
     uni = Unicycle()
     # l_d, b_d cover each disturbance (input-dependent: |dd/dx| <= 0.2 * 1.5, |d| <= 0.3)
     obs = DisturbanceObserver(uni, l_d=0.4, b_d=0.4)
-    errs, _ = _run(uni, obs, RandomCommand(uni, 0), np.array([0.0, 0.0, 0.3]), 150,
-                   _uni_disturbances()[kind])  # fmt: skip
+    errs, _ = _run(
+        uni, obs, RandomCommand(uni, 0), np.array([0.0, 0.0, 0.3]), 150, _uni_disturbances()[kind]
+    )
     assert np.all(errs[1:] <= obs.bound(obs.T))
     assert errs[0] <= obs.bound(0.0)
 
@@ -57,8 +58,14 @@ def test_unicycle_error_below_lemma_bound(kind):
 def test_quadrotor_error_below_lemma_bound(kind):
     q = Quadrotor2D()
     obs = DisturbanceObserver(q, l_d=4.0, b_d=30.0)
-    errs, _ = _run(q, obs, QuadrotorPdTracker(q), np.array([0, 0.3, 0, 0, 0, 0.0]), 200,
-                   _quad_disturbances(q)[kind])  # fmt: skip
+    errs, _ = _run(
+        q,
+        obs,
+        QuadrotorPdTracker(q),
+        np.array([0, 0.3, 0, 0, 0, 0.0]),
+        200,
+        _quad_disturbances(q)[kind],
+    )
     assert np.all(errs[1:] <= obs.bound(obs.T))
     assert errs[0] <= obs.bound(0.0)
 
