@@ -71,7 +71,10 @@ class ControlAffineModel:
     def dynamics(self, x, u, disturbance=True):
         """``x_dot``. ``disturbance``: ``True`` adds the true disturbance (if the model has it on),
         ``False`` gives the nominal model, a callable ``d(x, u)`` is added in its place."""
-        xd = self.f(x) + (self.g(x) @ u[..., :, None])[..., 0]
+        if isinstance(x, np.ndarray) and u.ndim == 1:
+            xd = self.nominal_rate(x, u)
+        else:
+            xd = self.f(x) + (self.g(x) @ u[..., :, None])[..., 0]
         if callable(disturbance):
             xd = xd + disturbance(x, u)
         elif disturbance and self.disturbance:
@@ -301,6 +304,14 @@ class Quadrotor2D(ControlAffineModel):
         return out
 
     def true_disturbance(self, x, u):
+        if isinstance(x, np.ndarray) and u.ndim == 1:  # fast path for simulation
+            th, vx, vz = x[..., 2], x[..., 3], x[..., 4]
+            total = -self.thrust_loss * (u[0] + u[1]) / self.mass
+            out = np.zeros(x.shape)
+            out[..., 3] = -np.sin(th) * total - self.drag * vx * np.abs(vx) + self.wind[0]
+            out[..., 4] = np.cos(th) * total - self.drag * vz * np.abs(vz) + self.wind[1]
+            out[..., 5] = -self.thrust_loss * (u[1] - u[0]) * self.arm / self.inertia
+            return out
         lib = _lib(x)
         th, vx, vz = x[..., 2], x[..., 3], x[..., 4]
         loss1, loss2 = -self.thrust_loss * u[..., 0], -self.thrust_loss * u[..., 1]

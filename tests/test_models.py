@@ -88,3 +88,12 @@ def test_nominal_rate_fast_path_equals_f_plus_g_u(model):
     xs = rng.uniform(model.x_min, model.x_max, size=(9, model.n))
     u = rng.uniform(model.u_min, model.u_max)
     np.testing.assert_allclose(model.nominal_rate(xs, u), model.f(xs) + model.g(xs) @ u, atol=1e-12)
+
+
+def test_quadrotor_disturbance_fast_path_equals_generic():
+    q = Quadrotor2D()
+    rng = np.random.default_rng(5)
+    xs = rng.uniform(q.x_min, q.x_max, size=(9, 6))
+    u = rng.uniform(q.u_min, q.u_max)
+    generic = q.true_disturbance(torch.tensor(xs), torch.tensor(np.tile(u, (9, 1)))).numpy()
+    np.testing.assert_allclose(q.true_disturbance(xs, u), generic, atol=1e-12)
