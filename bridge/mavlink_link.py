@@ -126,13 +126,20 @@ class MavlinkLink:
                 msgs = self.mav.parse_buffer(chunk) or []
             except Exception as exc:  # pymavlink raises odd types on garbage; never die on input
                 self.counters.malformed += 1
-                self.mav.buf = bytearray()
-                self.mav.buf_index = 0
+                self._reset_parser()
                 frames.append(self._rejected(b"", f"parser error: {exc}", now))
                 continue
             for m in msgs:
                 frames.append(self._frame(m, now))
+            if self.transport.datagram and self.mav.buf_len() > 0:
+                self.counters.malformed += 1  # a truncated frame at the end of a datagram
+                self._reset_parser()
         return frames
+
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
     def _rejected(self, raw: bytes, reason: str, now: float) -> Frame:
         return Frame(raw, None, MSG_ID_UNKNOWN, 0, 0, False, self.name, now, reason)

@@ -70,6 +70,7 @@ class Counters:
     engine_resets: int = 0
     esc_status_rx: int = 0
     mode_changes: int = 0
+    internal_errors: int = 0
     esc_last: dict = field(default_factory=dict)
 
 
@@ -184,7 +185,11 @@ class Bridge:
         for fd in ready:
             name = fds[fd]
             for frame in self.links[name].read():
-                self.handle_frame(frame)
+                try:
+                    self.handle_frame(frame)
+                except Exception:  # a bug must not take the vehicle's actuators down with it
+                    self.counters.internal_errors += 1
+                    log.exception("internal error on a %s frame from %s", frame.msgid, name)
         if self.can is not None:
             self._poll_can()
         self._timers(time.monotonic())

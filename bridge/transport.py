@@ -82,6 +82,9 @@ class Transport(abc.ABC):
     """A non-blocking byte pipe to one or more peers."""
 
     address: Address
+    # True for message-oriented backends: every chunk from recv() holds whole frames only, so a
+    # partial frame at its end is garbage and is not carried over into the next chunk
+    datagram: bool = False
 
     @abc.abstractmethod
     def fileno(self) -> int:
@@ -113,6 +116,8 @@ class Transport(abc.ABC):
 
 class UdpInTransport(Transport):
     """Bound UDP socket; remembers who talks to it and answers all of them."""
+
+    datagram = True
 
     def __init__(self, address: Address, peer_timeout: float = 5.0):
         self.address = address
@@ -164,6 +169,8 @@ class UdpInTransport(Transport):
 
 class UdpOutTransport(Transport):
     """UDP socket aimed at one fixed peer (the ground-station style link)."""
+
+    datagram = True
 
     def __init__(self, address: Address):
         self.address = address

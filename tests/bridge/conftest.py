@@ -1,5 +1,4 @@
 import pytest
-
 from hil_harness import Chain
 
 

@@ -67,7 +67,9 @@ class Proc:
             rc = self.p.wait(timeout)
         except subprocess.TimeoutExpired:
             self.stop()
-            raise AssertionError(f"{self.name} did not finish in {timeout} s:\n{self.output}")
+            raise AssertionError(
+                f"{self.name} did not finish in {timeout} s:\n{self.output}"
+            ) from None
         self._reader.join(2)
         return rc
 
@@ -133,9 +135,7 @@ class Chain:
         return p
 
     def policy(self, controller: str, *extra: str, direct: bool = False) -> Proc:
-        target = (
-            f"tcp:127.0.0.1:{self.sim_port}" if direct else f"udpout:127.0.0.1:{self.up_port}"
-        )
+        target = f"tcp:127.0.0.1:{self.sim_port}" if direct else f"udpout:127.0.0.1:{self.up_port}"
         args = [
             "dobcbf.sim.policy_cli", "--model", self.model, "--controller", controller,
             "--lockstep", "--connect", target, "--log-level", "WARNING",
