@@ -187,6 +187,8 @@ class GpCbfFilter:
         self._gps = None
         self.episodes = 0
         self.fit_seconds = 0.0
+        self._x_prev: np.ndarray | None = None
+        self._u_prev: np.ndarray | None = None
 
     @classmethod
     def for_model(cls, model: ControlAffineModel, **params):
@@ -247,6 +249,8 @@ class GpCbfFilter:
             self.fit()
 
     def step(self, x, u_rl):
+        if self.episodes == 0:
+            raise RuntimeError("GpCbfFilter.step called before reset(x0)")
         x = check_finite_array("x", x, (self.model.n,))
         u_rl = check_finite_array("u_rl", u_rl, (self.model.m,))
         if self._x_prev is not None and self.learning:

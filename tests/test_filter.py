@@ -141,3 +141,5 @@ def test_gp_cbf_learns_the_disturbance():
     assert info["bound"] > 0 and len(filt._X) == 3 * 59
     with pytest.raises(ValueError, match="k_d"):
         GpCbfFilter.for_model(uni, k_d=-1)
+    with pytest.raises(RuntimeError, match="reset"):
+        GpCbfFilter.for_model(uni).step(np.zeros(3), np.zeros(2))
