@@ -30,6 +30,23 @@ DEFAULT_BOUNDS = {
 }
 
 
+def _solve(qp: CbfQp, u_rl, A, b, h, d_hat, bound, t0):
+    """Solve the step's QP and assemble the ``info`` every filter reports."""
+    res = qp.solve(u_rl, A, b)
+    info = {
+        "h": h,
+        "d_hat": d_hat,
+        "bound": bound,
+        "intervened": res.status != "unchanged",
+        "slack": res.slack,
+        "status": res.status,
+        "solve_us": res.solve_us,
+        "step_us": (time.perf_counter() - t0) * 1e6,
+        "rows": (A, b),
+    }
+    return res.u, info
+
+
 class DobCbfFilter:
     """Minimally modifies ``u_rl`` so that every barrier's DOB-CBF row holds.
 
@@ -119,20 +136,9 @@ class DobCbfFilter:
             d_hat, delta, delta_vec = np.zeros(self.model.n), 0.0, None
         fx, gx = self.model.f(x), self.model.g(x)
         A, b, h = self._rows(x, fx, gx, d_hat, delta, delta_vec)
-        res = self.qp.solve(u_rl, A, b)
-        self._u_prev = res.u
-        info = {
-            "h": h,
-            "d_hat": d_hat,
-            "bound": delta,
-            "intervened": res.status != "unchanged",
-            "slack": res.slack,
-            "status": res.status,
-            "solve_us": res.solve_us,
-            "step_us": (time.perf_counter() - t0) * 1e6,
-            "rows": (A, b),
-        }
-        return res.u.copy(), info
+        u_safe, info = _solve(self.qp, u_rl, A, b, h, d_hat, delta, t0)
+        self._u_prev = u_safe
+        return u_safe.copy(), info
 
     def _rows(self, x, fx, gx, d_hat, delta, delta_vec):
         """One DOB-CBF row per barrier: ``A u + b >= 0``, and the barrier values ``h``."""
@@ -260,17 +266,7 @@ class GpCbfFilter:
         inner = self._inner
         fx, gx = self.model.f(x), self.model.g(x)
         A, b, h = inner._rows(x, fx, gx, mean, 0.0, self.k_d * std)
-        res = inner.qp.solve(u_rl, A, b)
-        self._x_prev, self._u_prev = x, res.u
-        info = {
-            "h": h,
-            "d_hat": mean,
-            "bound": float(np.linalg.norm(self.k_d * std)),
-            "intervened": res.status != "unchanged",
-            "slack": res.slack,
-            "status": res.status,
-            "solve_us": res.solve_us,
-            "step_us": (time.perf_counter() - t0) * 1e6,
-            "rows": (A, b),
-        }
-        return res.u.copy(), info
+        bound = float(np.linalg.norm(self.k_d * std))
+        u_safe, info = _solve(inner.qp, u_rl, A, b, h, mean, bound, t0)
+        self._x_prev, self._u_prev = x, u_safe
+        return u_safe.copy(), info
