@@ -16,6 +16,7 @@ SUBCOMMANDS = [
     "dobcbf.sim.train_cli",
     "dobcbf.sim.eval_cli",
     "dobcbf.sim.reproduce_cli",
+    "dobcbf.fmu_build",
 ]
 
 

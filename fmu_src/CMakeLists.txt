@@ -1,0 +1,141 @@
+# C FMUs of the DOB-CBF filter and its plants (FMI 2.0 and 3.0 co-simulation), the QP solver as
+# a shared library for the Python cross-checks, and the step benchmark.
+#
+#   cmake -S fmu_src -B build/fmu && cmake --build build/fmu
+#
+# produces build/fmu/fmus/fmi2/<Model>.fmu and build/fmu/fmus/fmi3/<Model>.fmu.
+cmake_minimum_required(VERSION 3.16)
+project(dobcbf_fmus C)
+
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+set(CMAKE_C_VISIBILITY_PRESET hidden)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+add_compile_options(-Wall -Wextra -Wpedantic -Werror)
+
+# The FMI headers are the standard's, provided by the importing tool (here fmpy's copy).
+set(FMI_HEADERS_DIR "" CACHE PATH "Directory holding fmi2Functions.h and fmi3Functions.h")
+if(NOT FMI_HEADERS_DIR)
+  find_package(Python3 COMPONENTS Interpreter)
+  if(Python3_FOUND)
+    execute_process(
+      COMMAND ${Python3_EXECUTABLE} -c
+              "import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), 'c-code'))"
+      OUTPUT_VARIABLE _fmpy_headers OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+    set(FMI_HEADERS_DIR "${_fmpy_headers}" CACHE PATH "" FORCE)
+  endif()
+endif()
+if(NOT EXISTS "${FMI_HEADERS_DIR}/fmi2Functions.h" OR NOT EXISTS "${FMI_HEADERS_DIR}/fmi3Functions.h")
+  message(FATAL_ERROR "FMI headers not found in '${FMI_HEADERS_DIR}': pass "
+                      "-DFMI_HEADERS_DIR=<dir with fmi2Functions.h and fmi3Functions.h> "
+                      "(fmpy ships them in fmpy/c-code)")
+endif()
+
+# Platform folder names of FMI 2.0 (binaries/linux64) and FMI 3.0 (binaries/x86_64-linux).
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+  set(_arch x86_64)
+elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "^(aarch64|arm64)$")
+  set(_arch aarch64)
+else()
+  set(_arch ${CMAKE_SYSTEM_PROCESSOR})
+endif()
+if(APPLE)
+  set(FMI2_PLATFORM darwin64)
+  set(FMI3_PLATFORM ${_arch}-darwin)
+else()
+  set(FMI2_PLATFORM linux64)
+  set(FMI3_PLATFORM ${_arch}-linux)
+endif()
+
+set(SRC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+set(COMMON_SOURCES model_common.c dobcbf_math.c qp.c)
+set(COMMON_HEADERS model.h dobcbf_math.h qp.h)
+
+# The QP solver alone, with its entry points exported, for ctypes (tests/fmu/qp_lib.py).
+add_library(dobcbf_qp SHARED ${SRC}/qp.c)
+target_compile_definitions(dobcbf_qp PRIVATE DOBCBF_QP_EXPORT)
+target_link_libraries(dobcbf_qp PRIVATE m)
+target_link_options(dobcbf_qp PRIVATE -static-libgcc)
+
+# add_fmu(<Model> filter|plant): both FMI versions of one model.
+function(add_fmu MODEL KIND)
+  set(model_dir ${CMAKE_CURRENT_SOURCE_DIR}/models/${MODEL})
+  set(c_files ${COMMON_SOURCES} ${KIND}_fmu.c)
+  set(h_files ${COMMON_HEADERS} ${KIND}_fmu.h ${KIND}_model.h)
+
+  add_executable(xmlgen_${MODEL} ${SRC}/xmlgen.c)
+  target_include_directories(xmlgen_${MODEL} PRIVATE ${SRC} ${model_dir})
+  target_link_libraries(xmlgen_${MODEL} PRIVATE m)
+
+  foreach(V 2 3)
+    set(stage ${CMAKE_BINARY_DIR}/stage/fmi${V}/${MODEL})
+    set(target ${MODEL}_fmi${V})
+    set(abs_sources ${SRC}/fmi${V}_wrapper.c ${model_dir}/model.c)
+    foreach(f ${c_files})
+      list(APPEND abs_sources ${SRC}/${f})
+    endforeach()
+    add_library(${target} SHARED ${abs_sources})
+    set_target_properties(${target} PROPERTIES
+      OUTPUT_NAME ${MODEL} PREFIX ""
+      LIBRARY_OUTPUT_DIRECTORY ${stage}/binaries/${FMI${V}_PLATFORM})
+    target_include_directories(${target} PRIVATE ${SRC} ${model_dir} ${FMI_HEADERS_DIR})
+    target_link_libraries(${target} PRIVATE m)
+    target_link_options(${target} PRIVATE -static-libgcc)
+
+    # sources/: everything `fmpy compile` (or any importer) needs to rebuild the binary.
+    set(copied)
+    set(source_names fmi${V}_wrapper.c model.c ${c_files})
+    foreach(f fmi${V}_wrapper.c ${c_files} ${h_files})
+      add_custom_command(OUTPUT ${stage}/sources/${f}
+        COMMAND ${CMAKE_COMMAND} -E copy_if_different ${SRC}/${f} ${stage}/sources/${f}
+        DEPENDS ${SRC}/${f})
+      list(APPEND copied ${stage}/sources/${f})
+    endforeach()
+    foreach(f model.c config.h)
+      add_custom_command(OUTPUT ${stage}/sources/${f}
+        COMMAND ${CMAKE_COMMAND} -E copy_if_different ${model_dir}/${f} ${stage}/sources/${f}
+        DEPENDS ${model_dir}/${f})
+      list(APPEND copied ${stage}/sources/${f})
+    endforeach()
+
+    set(xml ${stage}/modelDescription.xml)
+    if(V EQUAL 2)
+      add_custom_command(OUTPUT ${xml}
+        COMMAND xmlgen_${MODEL} fmi2 ${xml} ${source_names}
+        DEPENDS xmlgen_${MODEL})
+      set(generated ${xml})
+    else()
+      add_custom_command(OUTPUT ${xml} ${stage}/sources/buildDescription.xml
+        COMMAND xmlgen_${MODEL} fmi3 ${xml}
+        COMMAND xmlgen_${MODEL} build ${stage}/sources/buildDescription.xml ${source_names}
+        DEPENDS xmlgen_${MODEL})
+      set(generated ${xml} ${stage}/sources/buildDescription.xml)
+    endif()
+
+    set(fmu ${CMAKE_BINARY_DIR}/fmus/fmi${V}/${MODEL}.fmu)
+    add_custom_command(OUTPUT ${fmu}
+      COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_BINARY_DIR}/fmus/fmi${V}
+      COMMAND ${CMAKE_COMMAND} -E rm -f ${fmu}
+      COMMAND ${CMAKE_COMMAND} -E tar cf ${fmu} --format=zip binaries modelDescription.xml sources
+      WORKING_DIRECTORY ${stage}
+      DEPENDS ${target} ${generated} ${copied})
+    add_custom_target(${target}_fmu ALL DEPENDS ${fmu})
+  endforeach()
+endfunction()
+
+add_fmu(Unicycle plant)
+add_fmu(Quadrotor2D plant)
+add_fmu(DobCbfUnicycle filter)
+add_fmu(DobCbfQuadrotor2D filter)
+
+# Step benchmark: loads a built filter FMU (FMI 2.0) and times set inputs / get u_safe / doStep.
+set(BENCH_SOURCE ${CMAKE_CURRENT_SOURCE_DIR}/../benchmarks/fmu_step.c)
+if(EXISTS ${BENCH_SOURCE})
+  add_executable(fmu_step_bench ${BENCH_SOURCE})
+  target_include_directories(fmu_step_bench PRIVATE ${FMI_HEADERS_DIR})
+  target_link_libraries(fmu_step_bench PRIVATE ${CMAKE_DL_LIBS} m)
+endif()

@@ -1,0 +1,32 @@
+/* DobCbfUnicycle: unicycle model and one keep-out disc per obstacle
+ * (dobcbf.barriers.paper_barriers / KeepOutDisc). */
+#include "filter_fmu.h"
+
+#define V(vr) (inst->state.v[(vr)])
+
+void filter_model_dynamics(const ModelInstance *inst, Dyn *dyn) {
+    (void)inst;
+    dyn_unicycle(dyn);
+}
+
+int filter_model_barriers(ModelInstance *inst, FilterConfig *cfg) {
+    const int count = (int)V(VR_N_OBST);
+    int k;
+    if (count < 1 || count > N_BARRIER_OUTPUTS) {
+        model_log(inst, STATUS_ERROR, LOG_ERROR, "obstacles.count = %d must be in [1, %d]", count,
+                  N_BARRIER_OUTPUTS);
+        return STATUS_ERROR;
+    }
+    for (k = 0; k < count; k++) {
+        Barrier *bar = &cfg->barriers[k];
+        bar->kind = BARRIER_KEEP_OUT_DISC;
+        bar->center[0] = V(VR_OBST + 3 * k);
+        bar->center[1] = V(VR_OBST + 3 * k + 1);
+        bar->radius = V(VR_MARGIN) * V(VR_OBST + 3 * k + 2);
+        bar->look_ahead = V(VR_LOOK_AHEAD);
+        bar->gain1 = 0.0;
+        bar->gain_last = V(VR_CBF_GAMMA);
+    }
+    cfg->n_barriers = count;
+    return STATUS_OK;
+}

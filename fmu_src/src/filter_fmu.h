@@ -1,0 +1,15 @@
+/* The filter FMUs' shared implementation (filter_fmu.c) and the hooks each filter model
+ * provides (models/DobCbf* /model.c). */
+#ifndef DOBCBF_FILTER_FMU_H
+#define DOBCBF_FILTER_FMU_H
+
+#include "dobcbf_math.h"
+#include "model.h"
+
+/* Nominal model used by the filter, from the instance's parameters. */
+void filter_model_dynamics(const ModelInstance *inst, Dyn *dyn);
+/* Barriers from the instance's parameters into cfg->barriers / n_barriers. Returns a status and
+ * logs the parameter at fault. */
+int filter_model_barriers(ModelInstance *inst, FilterConfig *cfg);
+
+#endif
