@@ -70,11 +70,11 @@ class EngineSection:
 
 @dataclass
 class FailsafeSection:
-    # "default": hover thrust per rotor (quadrotor) / zero speeds (unicycle); or explicit inputs
+    # "default"/"hold": quadrotor holds position (PD), unicycle stops; "hover", "zero" or a list
+    # of inputs: constant (see bridge/failsafe.py)
     safe_command: object = "default"
-    filter_safe_command: bool = (
-        True  # pass the safe command through the filter while state is fresh
-    )
+    # pass the safe command through the filter while the state is fresh
+    filter_safe_command: bool = True
     period: float = 0.0  # s between failsafe commands when upstream is silent; 0: the model's dt
 
 
@@ -261,9 +261,10 @@ def validate(cfg: BridgeConfig) -> None:
         raise ValueError(f"engine.config: {e.config!r} is not 'paper' or 'nominal'")
     f = cfg.failsafe
     sc = f.safe_command
-    if not (sc == "default" or isinstance(sc, list)):
+    if not (sc in ("default", "hold", "hover", "zero") or isinstance(sc, list)):
         raise ValueError(
-            f'failsafe.safe_command: expected "default" or a list of inputs, got {sc!r}'
+            "failsafe.safe_command: expected default, hold, hover, zero or a list of inputs, "
+            f"got {sc!r}"
         )
     if isinstance(sc, list) and not all(
         isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in sc

@@ -23,6 +23,7 @@ from . import wire
 from .config import BridgeConfig, to_toml
 from .dronecan_link import HEALTH_OK, HEALTH_WARNING, DroneCanLink, open_bus, type_name
 from .engine import make_engine
+from .failsafe import SafeCommand
 from .mavlink_link import MavlinkLink, load_signing_key, mavlink2
 from .routing import Router
 from .transport import open_transport
@@ -49,7 +50,7 @@ _LATENCY_CAP = 1 << 21  # samples kept for percentiles (over 80 min at 400 Hz)
 class Counters:
     commands_rx: int = 0
     commands_filtered: int = 0
-    commands_held: int = 0  # command before a new state: last safe command re-sent
+    commands_held: int = 0  # commands before a new state sample: not written (one per sample)
     interventions: int = 0
     infeasible: int = 0
     rejected_not_allowlisted: int = 0
@@ -83,7 +84,7 @@ class Bridge:
         self.actuators = wire.ActuatorMap(self.model, cfg.downstream.wheel_track)
         self.engine = make_engine(self.model, cfg)
         self.decoder = wire.StateDecoder(self.kind, tuple(cfg.state.home))
-        self.safe_command = self._safe_command()
+        self.safe_command = SafeCommand(self.model, cfg.failsafe.safe_command)
         self.allowlist = {tuple(p) for p in cfg.upstream.allowlist}
         self.sysid, self.compid = cfg.bridge.system_id, cfg.bridge.component_id
         key = load_signing_key(cfg.signing.key_file) if cfg.signing.key_file else None
@@ -135,22 +136,6 @@ class Bridge:
         self._stop = False
 
     # ------------------------------------------------------------------ setup helpers
-    def _safe_command(self) -> np.ndarray:
-        sc = self.cfg.failsafe.safe_command
-        if sc == "default":
-            return wire.default_safe_command(self.model)
-        u = np.asarray(sc, float)
-        if u.shape != (self.model.m,):
-            raise ValueError(
-                f"failsafe.safe_command: {self.cfg.model} needs {self.model.m} inputs, got {sc!r}"
-            )
-        if np.any(u < self.model.u_min) or np.any(u > self.model.u_max):
-            raise ValueError(
-                f"failsafe.safe_command {sc!r} outside the input box "
-                f"[{self.model.u_min.tolist()}, {self.model.u_max.tolist()}]"
-            )
-        return u
-
     def describe(self) -> str:
         return to_toml(self.cfg)
 
@@ -271,6 +256,11 @@ class Bridge:
             self._send_safe(now, src=None, rx=rx)
             return
         self.set_mode(MODE_ACTIVE, now)
+        if not self.has_new_state():
+            # one command per state sample: the observer must not step twice on one measurement,
+            # and the actuators already hold the command written for this sample
+            self.counters.commands_held += 1
+            return
         u = self._filter(u_rl)
         if u is None:
             self._send_safe(now, src=None, rx=rx)
@@ -279,16 +269,17 @@ class Bridge:
         self._write(u, (frame.src_system, frame.src_component), frame.msg.time_usec, rx)
 
     # -------------------------------------------------------------------- filter + write
+    def has_new_state(self) -> bool:
+        """True when the latest state sample has not been filtered on yet."""
+        return not self.engine_ready or self.last_step_time_usec != self.x_time_usec
+
     def _filter(self, u_rl: np.ndarray) -> np.ndarray | None:
-        """u_safe for the latest state, stepping the engine at most once per state sample."""
+        """u_safe for the latest state sample (callers check :meth:`has_new_state` first)."""
         if not self.engine_ready:
             self.engine.reset(self.x)
             self.engine_ready = True
             self.last_step_time_usec = None
             self.counters.engine_resets += 1
-        if self.last_step_time_usec == self.x_time_usec and self.last_u_safe is not None:
-            self.counters.commands_held += 1  # no new measurement: the observer must not step
-            return self.last_u_safe
         try:
             u, info = self.engine.step(self.x, u_rl)
         except (ValueError, RuntimeError) as exc:
@@ -321,12 +312,17 @@ class Bridge:
         self._d_hat = np.asarray(info.get("d_hat", self._d_hat), float)
 
     def _send_safe(self, now: float, src, rx: float | None) -> None:
-        """The configured safe command: through the filter while the state is fresh, raw else."""
+        """The configured safe command: through the filter while the state is fresh, raw else.
+
+        With a fresh state it goes out at most once per state sample (like filtered commands)."""
         u = None
-        if self.cfg.failsafe.filter_safe_command and self.state_fresh(now):
-            u = self._filter(self.safe_command)
+        fresh = self.state_fresh(now)
+        if self.cfg.failsafe.filter_safe_command and fresh:
+            if not self.has_new_state():
+                return
+            u = self._filter(self.safe_command(self.x_time_usec * 1e-6, self.x))
         if u is None:
-            u = self.safe_command
+            u = self.safe_command(self.x_time_usec * 1e-6, self.x if fresh else None)
             self.engine_ready = False  # the engine did not see this command: restart it later
         self.counters.failsafe_commands += 1
         self._write(u, src, None, rx)
@@ -352,6 +348,8 @@ class Bridge:
             return
         log.info("mode %s -> %s", self.mode, mode)
         self.mode = mode
+        if mode in (MODE_STALE_STATE, MODE_UPSTREAM_SILENT):
+            self.safe_command.engage(self.x if self.state_fresh(now) else None)
         self.counters.mode_changes += 1
         if mode == MODE_STALE_STATE:
             self.counters.failsafe_stale_state += 1

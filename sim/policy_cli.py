@@ -69,6 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     signal.signal(signal.SIGTERM, lambda *_: runner.stop())
     signal.signal(signal.SIGINT, lambda *_: runner.stop())
+    source = f"SAC {args.sac}" if args.sac else f"controller {args.controller}"
+    print(f"dobcbf-policy: ready: {source} -> {args.connect}", file=sys.stderr, flush=True)
     try:
         runner.run(max_commands=args.max_commands, duration=args.duration)
     finally:
