@@ -21,7 +21,10 @@ from fmpy.logging import addLoggerProxy
 
 @functools.cache
 def unpacked(path: str) -> tuple[object, str]:
-    """Model description and unzip directory of an FMU (extracted once per test session)."""
+    """Model description and unzip directory of an FMU (extracted once per test session); an
+    already extracted FMU directory is used in place."""
+    if Path(path).is_dir():
+        return read_model_description(path), path
     return read_model_description(path), extract(path)
 
 

@@ -47,24 +47,63 @@ def scenarios() -> list[Scenario]:
     updraft = dict(wind=(0.0, 2.5))
     weak = dict(wind=(0.0, 2.5), u_max=0.2)
     return [
-        Scenario("quadrotor_paper_track", "DobCbfQuadrotor2D", "paper",
-                 lambda: Quadrotor2D(**updraft), QuadrotorPdTracker,
-                 (0.05, 0.1, 0.0, 0.0, 0.0, 0.0), 400),
-        Scenario("quadrotor_nominal_track", "DobCbfQuadrotor2D", "nominal",
-                 lambda: Quadrotor2D(**updraft), QuadrotorPdTracker,
-                 (0.05, 0.1, 0.0, 0.0, 0.0, 0.0), 400),
+        Scenario(
+            "quadrotor_paper_track",
+            "DobCbfQuadrotor2D",
+            "paper",
+            lambda: Quadrotor2D(**updraft),
+            QuadrotorPdTracker,
+            (0.05, 0.1, 0.0, 0.0, 0.0, 0.0),
+            400,
+        ),
+        Scenario(
+            "quadrotor_nominal_track",
+            "DobCbfQuadrotor2D",
+            "nominal",
+            lambda: Quadrotor2D(**updraft),
+            QuadrotorPdTracker,
+            (0.05, 0.1, 0.0, 0.0, 0.0, 0.0),
+            400,
+        ),
         # Little thrust authority against wind: the QP becomes infeasible and is relaxed.
-        Scenario("quadrotor_paper_weak_outward", "DobCbfQuadrotor2D", "paper",
-                 lambda: Quadrotor2D(**weak), QuadrotorOutward,
-                 (0.0, 0.5, 0.0, 0.0, 0.0, 0.0), 200,
-                 {"u_max[1]": 0.2, "u_max[2]": 0.2}),
-        Scenario("unicycle_paper_adversarial", "DobCbfUnicycle", "paper",
-                 Unicycle, UnicycleAdversarial, (-2.5, -2.5, 0.3), 120),
-        Scenario("unicycle_nominal_adversarial", "DobCbfUnicycle", "nominal",
-                 Unicycle, UnicycleAdversarial, (-2.5, -2.5, 0.3), 120),
-        Scenario("unicycle_paper_random", "DobCbfUnicycle", "paper",
-                 Unicycle, lambda m: RandomCommand(m, seed=3), (2.6, -0.2, 2.0), 150),
-    ]  # fmt: skip
+        Scenario(
+            "quadrotor_paper_weak_outward",
+            "DobCbfQuadrotor2D",
+            "paper",
+            lambda: Quadrotor2D(**weak),
+            QuadrotorOutward,
+            (0.0, 0.5, 0.0, 0.0, 0.0, 0.0),
+            200,
+            {"u_max[1]": 0.2, "u_max[2]": 0.2},
+        ),
+        Scenario(
+            "unicycle_paper_adversarial",
+            "DobCbfUnicycle",
+            "paper",
+            Unicycle,
+            UnicycleAdversarial,
+            (-2.5, -2.5, 0.3),
+            120,
+        ),
+        Scenario(
+            "unicycle_nominal_adversarial",
+            "DobCbfUnicycle",
+            "nominal",
+            Unicycle,
+            UnicycleAdversarial,
+            (-2.5, -2.5, 0.3),
+            120,
+        ),
+        Scenario(
+            "unicycle_paper_random",
+            "DobCbfUnicycle",
+            "paper",
+            Unicycle,
+            lambda m: RandomCommand(m, seed=3),
+            (2.6, -0.2, 2.0),
+            150,
+        ),
+    ]
 
 
 def columns(model, n_h: int) -> tuple[list[str], list[str]]:
@@ -94,9 +133,19 @@ def run(sc: Scenario) -> tuple[list[str], np.ndarray]:
         u_rl = np.asarray(controller(t, x), dtype=float)
         u, info = filt.step(x, u_rl)
         rows.append(
-            [t, *x, *u_rl, *u, *info["d_hat"], *info["h"], float(info["intervened"]),
-             info["slack"], float(STATUS_CODES[info["status"]]), info["bound"]]
-        )  # fmt: skip
+            [
+                t,
+                *x,
+                *u_rl,
+                *u,
+                *info["d_hat"],
+                *info["h"],
+                float(info["intervened"]),
+                info["slack"],
+                float(STATUS_CODES[info["status"]]),
+                info["bound"],
+            ]
+        )
         x = simulate_step(model, x, u)
     return ["time", *inputs, *outputs], np.array(rows)
 

@@ -1,0 +1,279 @@
+"""What importers rely on: valid model descriptions, the documented variables, life cycle, reset,
+several instances, FMU state, logging, bad input, rebuilding from sources/."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+from fmu_runner import FmuInstance
+from make_vectors import read
+
+from dobcbf.fmu_build import MODELS
+from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
+
+VERSIONS = [2, 3]
+FILTERS = ("DobCbfUnicycle", "DobCbfQuadrotor2D")
+STATES = {
+    "DobCbfUnicycle": Unicycle.state_names,
+    "Unicycle": Unicycle.state_names,
+    "DobCbfQuadrotor2D": Quadrotor2D.state_names,
+    "Quadrotor2D": Quadrotor2D.state_names,
+}
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_validate_finds_no_problems(fmu_build, model, fmi_version):
+    assert validate_fmu(str(fmu_build.fmu(model, fmi_version))) == []
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+@pytest.mark.parametrize("model", MODELS)
+def test_model_description_declares_the_documented_interface(fmu_build, model, fmi_version):
+    path = fmu_build.fmu(model, fmi_version)
+    md = read_model_description(str(path))
+    cs = md.coSimulation
+    assert cs.canHandleVariableCommunicationStepSize and cs.canGetAndSetFMUstate
+    assert cs.canSerializeFMUstate
+    assert md.defaultExperiment is not None and float(md.defaultExperiment.stepSize) > 0
+    assert md.variableNamingConvention == "structured"
+    by_name = {v.name: v for v in md.modelVariables}
+    states = STATES[model]
+    if model in FILTERS:
+        inputs = [f"x.{s}" for s in states] + ["u_rl[1]", "u_rl[2]"]
+        outputs = ["u_safe[1]", "u_safe[2]", *[f"d_hat.{s}" for s in states], "h[1]"]
+        outputs += ["intervened", "slack", "qp_status"]
+    else:
+        inputs, outputs = ["u[1]", "u[2]"], [f"x.{s}" for s in states]
+    for name in inputs:
+        assert by_name[name].causality == "input", name
+    for name in outputs:
+        assert by_name[name].causality == "output", name
+    for name in inputs + outputs:
+        v = by_name[name]
+        if v.type in ("Real", "Float64") and not name.startswith(("slack", "h[")):
+            assert v.unit, f"{name} has no unit"
+    # u_safe is direct feedthrough of every input; the plant's outputs depend on none.
+    dependencies = {u.variable.name: u.dependencies for u in md.outputs}
+    input_vars = {by_name[n] for n in inputs}
+    if model in FILTERS:
+        assert set(dependencies["u_safe[1]"]) == input_vars
+    else:
+        assert dependencies["x.p_x"] == []
+    # sources/ for rebuilding: FMI 2 SourceFiles, FMI 3 buildDescription.xml
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+    sources = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
+    assert sources and all(f"sources/{f}" in names for f in sources)
+    assert ("sources/buildDescription.xml" in names) == (fmi_version == 3)
+    platform = "x86_64-linux" if fmi_version == 3 else "linux64"
+    assert f"binaries/{platform}/{model}.so" in names
+
+
+def filter_instance(fmu_build, model="DobCbfQuadrotor2D", fmi_version=2, name="f", **kw):
+    return FmuInstance(fmu_build.fmu(model, fmi_version), name=name, **kw)
+
+
+def replay(inst, rows, header, outputs, h, steps):
+    """Feed the inputs of ``steps`` vector rows; the outputs seen at each."""
+    inputs = [c for c in header if c.startswith(("x.", "u_rl["))]
+    seen = []
+    for row in rows[:steps]:
+        values = dict(zip(header, row))
+        for c in inputs:
+            inst.set(c, values[c])
+        seen.append(inst.get_many(outputs))
+        inst.step(values["time"], h)
+    return np.array(seen)
+
+
+VECTOR = "quadrotor_paper_track"
+OUTPUTS = ["u_safe[1]", "u_safe[2]", "d_hat.v_x", "d_hat.v_z", "d_hat.omega", "h[1]", "bound"]
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_reset_restarts_the_run(fmu_build, fmi_version):
+    header, rows, meta = read(VECTOR)
+    inst = filter_instance(fmu_build, fmi_version=fmi_version)
+    inst.initialize()
+    first = replay(inst, rows, header, OUTPUTS, meta["step_size"], 60)
+    inst.reset()
+    inst.initialize()
+    again = replay(inst, rows, header, OUTPUTS, meta["step_size"], 60)
+    np.testing.assert_array_equal(first, again)
+    inst.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_several_instances_share_no_state(fmu_build, fmi_version):
+    header, rows, meta = read(VECTOR)
+    h = meta["step_size"]
+    alone = filter_instance(fmu_build, fmi_version=fmi_version, name="alone")
+    alone.initialize()
+    expected = replay(alone, rows, header, OUTPUTS, h, 80)
+    alone.close()
+    # two instances interleaved step by step, the second fed a different (shifted) trace
+    a = filter_instance(fmu_build, fmi_version=fmi_version, name="a")
+    b = filter_instance(fmu_build, fmi_version=fmi_version, name="b")
+    a.initialize()
+    b.initialize()
+    got = []
+    for k in range(80):
+        got.append(replay(a, rows[k:], header, OUTPUTS, h, 1)[0])
+        replay(b, rows[k + 100 :], header, OUTPUTS, h, 1)
+    np.testing.assert_array_equal(np.array(got), expected)
+    a.close()
+    b.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_fmu_state_and_serialization_restore_the_observer(fmu_build, fmi_version):
+    header, rows, meta = read(VECTOR)
+    h = meta["step_size"]
+    inst = filter_instance(fmu_build, fmi_version=fmi_version)
+    inst.initialize()
+    replay(inst, rows, header, OUTPUTS, h, 50)
+    state = inst.fmu.getFMUState()
+    blob = inst.fmu.serializeFMUState(state)
+    later = replay(inst, rows[50:], header, OUTPUTS, h, 40)
+    inst.fmu.setFMUState(state)
+    np.testing.assert_array_equal(replay(inst, rows[50:], header, OUTPUTS, h, 40), later)
+    # the serialized copy restores it too, in a fresh instance
+    other = filter_instance(fmu_build, fmi_version=fmi_version, name="other")
+    other.initialize()
+    restored = other.fmu.deserializeFMUState(blob)
+    other.fmu.setFMUState(restored)
+    np.testing.assert_array_equal(replay(other, rows[50:], header, OUTPUTS, h, 40), later)
+    inst.fmu.freeFMUState(state)
+    other.fmu.freeFMUState(restored)
+    inst.close()
+    other.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_out_of_range_parameter_is_rejected_with_its_name(fmu_build, fmi_version):
+    inst = filter_instance(fmu_build, fmi_version=fmi_version)
+    for name, value in (("dob.a", -1.0), ("cbf.radius", 0.0), ("dob.substeps", 0), ("config", 7)):
+        with pytest.raises(FMICallException):
+            inst.set(name, value)
+        assert any(name in m for m in inst.errors()), (name, inst.errors())
+    assert inst.get("dob.a") == 1.0  # the previous value is kept
+    inst.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_inconsistent_parameters_fail_initialization(fmu_build, fmi_version):
+    inst = filter_instance(fmu_build, fmi_version=fmi_version)
+    inst.set("u_min[1]", 1.0)
+    inst.set("u_max[1]", 0.5)
+    with pytest.raises(FMICallException):
+        inst.initialize()
+    assert any("u_min[1]" in m and "u_max[1]" in m for m in inst.errors())
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_non_finite_input_is_an_error_and_never_a_nan_output(fmu_build, fmi_version):
+    inst = filter_instance(fmu_build, fmi_version=fmi_version)
+    inst.initialize()
+    before = inst.get_many(OUTPUTS)
+    for value in (math.nan, math.inf, -math.inf):
+        with pytest.raises(FMICallException):
+            inst.set("x.v_z", value)
+        assert any("x.v_z" in m for m in inst.errors())
+    after = inst.get_many(OUTPUTS)
+    assert np.all(np.isfinite(after)) and after == before
+    inst.step(0.0, 0.01)  # the instance keeps working
+    assert np.all(np.isfinite(inst.get_many(OUTPUTS)))
+    inst.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_calls_out_of_order_are_errors(fmu_build, fmi_version):
+    inst = filter_instance(fmu_build, fmi_version=fmi_version)
+    with pytest.raises(FMICallException):
+        inst.step(0.0, 0.01)  # before initialization
+    assert any("doStep" in m for m in inst.errors())
+    inst.initialize()
+    with pytest.raises(FMICallException):
+        inst.set("config", 2)  # fixed parameter after initialization
+    with pytest.raises(FMICallException):
+        inst.step(0.0, -0.01)
+    inst.set("cbf.gamma", 10.0)  # tunable: allowed
+    inst.step(0.0, 0.01)
+    inst.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_logging_goes_through_the_importer_callback_by_category(fmu_build, fmi_version):
+    header, rows, meta = read(VECTOR)
+    inst = filter_instance(fmu_build, fmi_version=fmi_version)
+    inst.fmu.setDebugLogging(True, ["logFilter"])
+    inst.initialize()
+    replay(inst, rows, header, OUTPUTS, meta["step_size"], 400)
+    categories = {c for _, c, _ in inst.messages}
+    assert categories == {"logFilter"}  # only the enabled category (no errors happened)
+    assert any("intervened" in m for _, _, m in inst.messages)
+    with pytest.raises(FMICallException):
+        inst.fmu.setDebugLogging(True, ["noSuchCategory"])
+    inst.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_step_size_other_than_T_is_handled_with_a_warning(fmu_build, fmi_version):
+    inst = filter_instance(fmu_build, fmi_version=fmi_version)
+    inst.initialize()
+    inst.set("x.p_z", 0.5)
+    t = 0.0
+    for h in (0.005, 0.02, 0.01):
+        inst.step(t, h)
+        t += h
+        assert np.all(np.isfinite(inst.get_many(OUTPUTS)))
+    assert any(s == 1 and "dob.T" in m for s, _, m in inst.messages)
+    inst.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+@pytest.mark.parametrize("plant", ["Unicycle", "Quadrotor2D"])
+@pytest.mark.parametrize("disturbance", [True, False])
+def test_plant_matches_python_simulation(fmu_build, plant, fmi_version, disturbance):
+    model = Unicycle() if plant == "Unicycle" else Quadrotor2D()
+    x = model.start.copy() if plant == "Unicycle" else np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0])
+    rng = np.random.default_rng(5)
+    inst = FmuInstance(fmu_build.fmu(plant, fmi_version), name=plant)
+    inst.initialize({"disturbance": disturbance})
+    names = [f"x.{s}" for s in model.state_names]
+    for k in range(30):
+        np.testing.assert_allclose(inst.get_many(names), x, rtol=0, atol=1e-12)
+        u = rng.uniform(model.u_min, model.u_max)
+        inst.set("u[1]", u[0])
+        inst.set("u[2]", u[1])
+        inst.step(k * model.dt, model.dt)
+        x = simulate_step(model, x, u, disturbance=disturbance)
+    inst.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_fmpy_compile_rebuilds_the_binary_from_sources(fmu_build, fmi_version, tmp_path):
+    """An importer on another platform rebuilds from sources/ (here: fmpy's CMake build)."""
+    from fmpy.build import build_platform_binary
+
+    unzipped = tmp_path / "fmu"
+    with zipfile.ZipFile(fmu_build.fmu("DobCbfQuadrotor2D", fmi_version)) as z:
+        z.extractall(unzipped)
+    shutil.rmtree(unzipped / "binaries")
+    (tmp_path / "build").mkdir()
+    build_platform_binary(str(unzipped.resolve()), build_dir=str(tmp_path / "build"))
+    header, rows, meta = read(VECTOR)
+    rebuilt = FmuInstance(unzipped, name="rebuilt")
+    rebuilt.initialize()
+    got = replay(rebuilt, rows, header, OUTPUTS, meta["step_size"], 100)
+    expected = rows[:100][:, [header.index(c) for c in OUTPUTS]]
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
+    rebuilt.close()
