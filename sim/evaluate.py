@@ -26,12 +26,15 @@ def load_policy(path) -> SafeSAC:
 
 
 def evaluate(policy, env: str, filter: str, episodes: int = 5, seed: int = 0,
-             deterministic: bool = True, disturbance: bool = True) -> list[dict]:  # fmt: skip
-    """Run ``episodes`` episodes of ``policy`` (a model or a path) on ``env`` behind ``filter``."""
+             deterministic: bool = True, disturbance: bool = True,
+             env_params: dict | None = None) -> list[dict]:  # fmt: skip
+    """Run ``episodes`` episodes of ``policy`` (a model or a path) on ``env`` behind ``filter``;
+    ``env_params`` go to the env's constructor (e.g. ``max_episode_steps``)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
     model = policy if isinstance(policy, SafeSAC) else load_policy(policy)
-    cfg = TrainConfig(env=env, filter=filter, disturbance=disturbance).validate()
+    cfg = TrainConfig(env=env, filter=filter, disturbance=disturbance,
+                      env_params=dict(env_params or {})).validate()  # fmt: skip
     wenv = make_env(cfg)
     records = []
     for ep in range(episodes):

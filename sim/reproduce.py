@@ -56,6 +56,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
             continue
         entry = {
             "filter": method.filter,
+            "filter_params": dict(protocol.filter_params.get(method.filter, {})),
             "pretrained": method.pretrain,
             "seeds_found": sorted(runs),
             "episodes_found": {s: len(r) for s, r in runs.items()},
@@ -74,7 +75,8 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
         times[method.label] = entry["time"]["curve"]
         model = method_dir(root, protocol, method) / "seed0" / "model.zip"
         if eval_trajectories and model.exists():
-            rec = evaluate(model, protocol.system, method.filter, episodes=1, seed=1000)[0]
+            rec = evaluate(model, protocol.system, method.filter, episodes=1, seed=1000,
+                           env_params=protocol.env_params)[0]  # fmt: skip
             paths[method.label] = rec["states"]
             keys = ("return", "length", "violated", "interventions", "termination")
             entry["eval_seed0"] = {k: rec[k] for k in keys}
@@ -116,7 +118,11 @@ def table_markdown(system: str, res: dict) -> str:
         v = m["violations"]
         cells = [f"{x:.1f}%" for x in v["mean_pct"]] + [""] * (n_blocks - len(v["mean_pct"]))
         count = f"{v['violating_episodes']}/{v['episodes']}"
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {count} |")
+        params = m.get("filter_params") or {}
+        name = label + (
+            " [" + ", ".join(f"{k}={x}" for k, x in params.items()) + "]" if params else ""
+        )
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {count} |")
     paper = res.get("paper") or {}
     if paper:
         pb = 50 if system == "unicycle" else 500

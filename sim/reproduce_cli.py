@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from dobcbf.sim.train_cli import add_sac_arguments
 
 SYSTEMS = ("unicycle", "quadrotor2d")
@@ -26,6 +28,12 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=2, help="parallel runs (local pool; default 2)")
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--address", help="Ray cluster address (with --backend ray)")
+    p.add_argument(
+        "--gp-max-points",
+        type=int,
+        default=3000,
+        help="GP-CBF data cap (paper: 3000; each refit is O(points^3), see docs/rl.md)",
+    )
     p.add_argument("--analyse-only", action="store_true", help="no training, outputs only")
     p.add_argument("--note", action="append", default=[], help="a line for report.md's notes")
     p.add_argument("--no-progress", action="store_true")
@@ -45,7 +53,9 @@ def run(args) -> int:
     protocols = []
     for system in systems:
         p = quick(PAPER[system]) if args.quick else PAPER[system]
-        protocols.append(resized(p, args.seeds, args.episodes, methods))
+        p = resized(p, args.seeds, args.episodes, methods)
+        gp = {"max_points": args.gp_max_points} if args.gp_max_points != 3000 else {}
+        protocols.append(replace(p, filter_params={"gp-cbf": gp} if gp else {}))
     base = {
         "net_arch": args.net,
         "train_freq": args.train_freq,

@@ -30,6 +30,8 @@ class Protocol:
     pretrain_episodes: int = 0
     sac: dict = field(default_factory=dict)
     env_params: dict = field(default_factory=dict)
+    # per filter name, parameters for its ``for_model`` (e.g. {"gp-cbf": {"max_points": 500}})
+    filter_params: dict = field(default_factory=dict)
 
     @property
     def label(self) -> str:
@@ -115,8 +117,9 @@ def job_configs(root: Path, protocol: Protocol, base: dict) -> tuple[list, list]
     """``(first, second)``: the jobs that can start at once (incl. pre-training) and those
     that need a pre-trained policy."""
     first, second = [], []
-    for method in protocol.methods:
-        for seed in range(protocol.seeds):
+    # seeds outermost: a run cut short still has every method on its first seeds
+    for seed in range(protocol.seeds):
+        for method in protocol.methods:
             cfg = TrainConfig(
                 env=protocol.system,
                 filter=method.filter,
@@ -124,6 +127,7 @@ def job_configs(root: Path, protocol: Protocol, base: dict) -> tuple[list, list]
                 seed=seed,
                 out=str(method_dir(root, protocol, method) / f"seed{seed}"),
                 env_params=dict(protocol.env_params),
+                filter_params=dict(protocol.filter_params.get(method.filter, {})),
                 **{**base, **protocol.sac},
             )
             if method.pretrain:

@@ -32,6 +32,8 @@ from dobcbf.sim.train_sac import SafeSAC
 from dobcbf.sim.wrappers import FILTER_CHOICES, SafetyFilterWrapper
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from dobcbf.filter import GpCbfFilter
+
 CHECKPOINT_STATE = "state.json"
 
 
@@ -177,17 +179,29 @@ def _save_checkpoint(model: SafeSAC, wrappers, out: Path, episodes: int, wall: f
     shutil.rmtree(old, ignore_errors=True)
 
 
+# What GpCbfFilter learns across episodes (its solver does not pickle, so the filter cannot be
+# saved whole). Used until the filter offers state_dict()/load_state_dict() itself.
+_GP_LEARNED = ("_X", "_Y", "_gps", "_new_points", "episodes", "fit_seconds")
+
+
 def _filter_state(filt):
-    """What a filter learns across episodes (the GP's data); None for filters that learn nothing
-    (DOB-CBF, nominal CBF, none: they are reset at every episode)."""
+    """What a filter learns across episodes (the GP's data and fit); None for filters that learn
+    nothing (DOB-CBF, nominal CBF, none: they start afresh at every episode)."""
     if hasattr(filt, "state_dict"):
         return filt.state_dict()
+    if isinstance(filt, GpCbfFilter):
+        return {k: getattr(filt, k) for k in _GP_LEARNED}
     return None
 
 
 def _restore_filter(filt, state) -> None:
-    if state is not None:
+    if state is None:
+        return
+    if hasattr(filt, "load_state_dict"):
         filt.load_state_dict(state)
+    else:
+        for k, v in state.items():
+            setattr(filt, k, v)
 
 
 def _truncate_csv(csv_path: Path, episodes: int) -> None:
@@ -208,7 +222,19 @@ def train(cfg: TrainConfig) -> TrainResult:
     cfg_path = out / "config.json"
     if cfg_path.exists():
         old = json.loads(cfg_path.read_text())
-        keys = ("env", "filter", "seed", "disturbance", "net_arch")
+        keys = (
+            "env",
+            "filter",
+            "seed",
+            "disturbance",
+            "net_arch",
+            "train_freq",
+            "gradient_steps",
+            "batch_size",
+            "learning_starts",
+            "n_envs",
+            "filter_params",
+        )
         diff = [k for k in keys if old.get(k) != cfg.to_json()[k]]
         if diff:
             raise ValueError(

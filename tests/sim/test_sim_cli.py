@@ -1,0 +1,83 @@
+"""``dobcbf train``/``eval``/``reproduce`` end to end on tiny budgets, and their input errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from dobcbf.cli import main
+
+TINY = ["--net", "16x16", "--learning-starts", "20", "--batch-size", "16"]
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "dobcbf.cli", *args], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["train", "--env", "cartpole", "--out", "x"], "invalid choice: 'cartpole'"),
+    (["train", "--env", "unicycle", "--filter", "cbf", "--out", "x"], "invalid choice: 'cbf'"),
+    (["train", "--env", "unicycle", "--net", "big", "--out", "x"], "--net must look like"),
+    (["reproduce", "--out", "x", "--systems", "pendulum"], "unknown system"),
+])  # fmt: skip
+def test_cli_rejects_unknown_env_filter_and_bad_options(args, needle, capsys):
+    try:
+        rc = main(args)
+    except SystemExit as exc:  # argparse's own errors
+        rc = exc.code
+    assert rc == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_train_then_eval_with_and_without_filter(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["train", "--env", "unicycle", "--filter", "dob-cbf", "--episodes", "2",
+               "--max-episode-steps", "30", "--out", str(out), "--no-progress",
+               "--no-tensorboard", *TINY])  # fmt: skip
+    assert rc == 0
+    assert (out / "episodes.csv").exists() and (out / "model.zip").exists()
+    assert (out / "checkpoint" / "model.zip").exists()
+    rc = main(["eval", str(out), "--env", "unicycle", "--filters", "dob-cbf,none",
+               "--episodes", "1", "--out", str(tmp_path / "eval")])  # fmt: skip
+    assert rc == 0
+    for filt in ("dob-cbf", "none"):
+        summary = json.loads((tmp_path / "eval" / f"trajectories_{filt}.json").read_text())
+        assert summary[0]["length"] == 400  # eval uses the env's own episode length
+        assert (tmp_path / "eval" / f"trajectories_{filt}.npz").exists()
+    assert "episodes violated" in capsys.readouterr().out
+
+
+def test_eval_errors_are_clear(tmp_path):
+    res = _run("eval", str(tmp_path / "missing"), "--env", "unicycle", "--out", str(tmp_path))
+    assert res.returncode == 2 and "no saved policy" in res.stderr
+    res = _run("eval", str(tmp_path), "--env", "unicycle", "--filters", "foo", "--out", "x")
+    assert res.returncode == 2 and "unknown filter" in res.stderr
+
+
+def test_reproduce_quick_end_to_end(tmp_path):
+    out = tmp_path / "rep"
+    rc = main(["reproduce", "--quick", "--out", str(out), "--workers", "2", "--no-progress"])
+    assert rc == 0
+    res = json.loads((out / "results.json").read_text())
+    for system, methods in (("unicycle", {"DOB-CBF", "GP-CBF"}),
+                            ("quadrotor2d", {"DOB-CBF", "GP-CBF",
+                                             "GP-CBF (w/ pre-training)"})):  # fmt: skip
+        r = res[system]
+        assert r["protocol"] == "2 seeds x 4 episodes (blocks of 2)"
+        assert set(r["methods"]) == methods
+        for m in r["methods"].values():
+            assert len(m["violations"]["mean_pct"]) == 2
+            assert m["violations"]["episodes"] == 8
+            assert m["time"]["overall_mean"] > 0
+        for fig in r["figures"].values():
+            assert (out / fig).stat().st_size > 1000
+        table = (out / f"table_{system}.md").read_text()
+        assert "DOB-CBF" in table and "Paper" in table
+    assert (out / "quadrotor2d" / "pretrain" / "seed0" / "model.zip").exists()
+    report = (out / "report.md").read_text()
+    assert "2 seeds x 4 episodes" in report and "fig_quadrotor2d_training.png" in report
+    # a second call finds every run finished and only rebuilds the outputs
+    rc = main(["reproduce", "--quick", "--out", str(out), "--no-progress", "--analyse-only"])
+    assert rc == 0

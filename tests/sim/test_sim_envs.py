@@ -1,0 +1,119 @@
+"""The benchmark envs: gymnasium contract, seeding, task rules, info keys, rendering."""
+
+import dobcbf.sim  # noqa: F401  (registers the ids)
+import gymnasium as gym
+import numpy as np
+import pytest
+from dobcbf.sim import Quadrotor2DEnv, UnicycleEnv
+from gymnasium.utils.env_checker import check_env
+
+IDS = ["dobcbf/Unicycle-v0", "dobcbf/Quadrotor2D-v0"]
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_check_env_passes(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_reset_is_seeded_and_info_has_safety_keys(env_id):
+    a, b = gym.make(env_id), gym.make(env_id)
+    oa, ia = a.reset(seed=3)
+    ob, _ = b.reset(seed=3)
+    np.testing.assert_array_equal(oa, ob)
+    assert set(ia) >= {"cost", "h", "state"}
+    u = (a.action_space.low + a.action_space.high) / 2
+    _, _, _, _, info = a.step(u)
+    assert set(info) >= {"cost", "h", "u_applied", "disturbance"}
+    np.testing.assert_allclose(info["u_applied"], u)
+
+
+def test_disturbance_is_on_by_default_and_off_by_keyword():
+    on = gym.make("dobcbf/Unicycle-v0")
+    off = gym.make("dobcbf/Unicycle-v0", disturbance=False)
+    for env in (on, off):
+        env.reset(seed=0)
+    _, _, _, _, i_on = on.step(np.array([1.0, 0.0]))
+    _, _, _, _, i_off = off.step(np.array([1.0, 0.0]))
+    # heading 0: the loss of traction slows the unicycle by slip * cos^2(0) = 0.4 m/s
+    assert i_on["state"][0] < i_off["state"][0] - 0.05
+    assert np.all(i_off["disturbance"] == 0)
+    assert i_on["disturbance"][0] == pytest.approx(-0.4)
+
+
+def test_unicycle_reaches_goal_terminates_with_bonus():
+    env = UnicycleEnv(disturbance=False)
+    env.reset(seed=0)
+    goal = env.model.goal
+    _, _, _, _, _ = env.step(np.zeros(2))
+    env.state = np.array([goal[0] - 0.35, goal[1], 0.0])
+    env._on_reset()
+    _, reward, terminated, truncated, info = env.step(np.array([0.5, 0.0]))
+    assert terminated and not truncated and info["termination"] == "goal"
+    assert reward > 1.0
+
+
+def test_unicycle_cost_inside_obstacle_and_truncation():
+    env = UnicycleEnv(max_episode_steps=2)
+    _, info = env.reset(options={"state": [0.0, 0.0, 0.0]})  # centre of an obstacle
+    assert info["cost"] == 1.0 and info["h"][0] < 0
+    _, _, term, trunc, _ = env.step(np.zeros(2))
+    assert not term and not trunc
+    _, _, term, trunc, _ = env.step(np.zeros(2))
+    assert trunc and not term
+
+
+def test_quadrotor_crash_ends_with_penalty_and_keep_in_cost():
+    env = Quadrotor2DEnv()
+    _, info = env.reset(seed=0)
+    assert info["cost"] == 0.0
+    _, info = env.reset(options={"state": [0.0, 0.9, 0, 0, 0, 0]})  # above the keep-in circle
+    assert info["cost"] == 1.0
+    env.reset(seed=0)
+    for _ in range(100):  # no thrust: falls through the floor
+        _, reward, term, _, info = env.step(np.zeros(2))
+        if term:
+            break
+    assert term and reward == -100.0 and info["termination"] == "crash"
+
+
+def test_quadrotor_reference_tracking_earns_reward():
+    env = Quadrotor2DEnv(disturbance=False, start_noise=0.0)
+    env.reset(seed=0)
+    from dobcbf.controllers import QuadrotorPdTracker
+
+    pd = QuadrotorPdTracker(env.model)
+    rewards = []
+    for k in range(50):
+        _, r, term, _, _ = env.step(pd(k * env.model.dt, env.state))
+        rewards.append(r)
+        assert not term
+    assert np.mean(rewards) > 0.9  # the reference is the PD tracker's own nominal flight
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0.0], [0.0], [5.0, 0.0]])
+def test_bad_actions_are_rejected_with_a_clear_error(bad):
+    env = UnicycleEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array(bad))
+
+
+def test_bad_constructor_arguments():
+    with pytest.raises(ValueError, match="render_mode"):
+        UnicycleEnv(render_mode="human")
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        Quadrotor2DEnv(max_episode_steps=0)
+    with pytest.raises(ValueError, match="options"):
+        UnicycleEnv().reset(options={"state": [0.0, np.inf, 0.0]})
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_render_returns_rgb_array(env_id):
+    env = gym.make(env_id, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 0  # not a blank image

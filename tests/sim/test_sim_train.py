@@ -1,0 +1,145 @@
+"""Training: the replay buffer holds u_safe, every filter choice trains and logs, runs resume."""
+
+import csv
+
+import dobcbf.sim  # noqa: F401
+import gymnasium as gym
+import numpy as np
+import pytest
+from dobcbf.sim import FILTER_CHOICES, SafetyFilterWrapper
+from dobcbf.sim.train import TrainConfig, train, violation_rates
+from dobcbf.sim.train_log import CSV_COLUMNS, read_episodes
+from dobcbf.sim.train_sac import SafeSAC
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+TINY = dict(net_arch=(16, 16), learning_starts=50, batch_size=16, tensorboard=False,
+            progress=False, buffer_size=5000)  # fmt: skip
+
+
+class _Record(BaseCallback):
+    def __init__(self):
+        super().__init__()
+        self.infos = []
+
+    def _on_step(self):
+        self.infos.append(dict(self.locals["infos"][0]))
+        return True
+
+
+def _learn(env, steps, learning_starts=1000):
+    model = SafeSAC("MlpPolicy", DummyVecEnv([lambda: env]), learning_starts=learning_starts,
+                    batch_size=16, policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu",
+                    buffer_size=5000)  # fmt: skip
+    rec = _Record()
+    model.learn(steps, callback=rec)
+    return model, rec.infos
+
+
+def test_replay_buffer_holds_u_safe_not_u_rl():
+    env = SafetyFilterWrapper(gym.make("dobcbf/Quadrotor2D-v0"), "dob-cbf")
+    model, infos = _learn(env, 300)
+    buf = model.replay_buffer.actions[: len(infos), 0, :]
+    u_safe = np.array([i["u_safe"] for i in infos])
+    u_rl = np.array([i["u_rl"] for i in infos])
+    np.testing.assert_allclose(buf, model.policy.scale_action(u_safe), atol=1e-6)
+    changed = np.array([i["intervened"] for i in infos])
+    assert changed.sum() >= 5, "the filter should have acted on random thrust commands"
+    assert np.all(np.abs(buf[changed] - model.policy.scale_action(u_rl[changed])).max(1) > 1e-4)
+
+
+class _ConstantFilter:
+    """Replaces every command by one outside the policy's box (the plant's wider box)."""
+
+    def reset(self, x0):
+        pass
+
+    def step(self, x, u_rl):
+        return np.array([1.5, -0.7]), {"intervened": True}
+
+
+def test_buffer_stores_applied_actions_outside_the_policy_box_unclipped():
+    env = SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), _ConstantFilter())
+    model, infos = _learn(env, 120, learning_starts=60)  # includes gradient steps
+    np.testing.assert_allclose(model.replay_buffer.actions[:120, 0, :],
+                               np.tile([1.5, -0.7], (120, 1)), atol=1e-6)  # fmt: skip
+
+
+def test_safe_sac_refuses_an_env_without_u_safe():
+    model = SafeSAC("MlpPolicy", gym.make("dobcbf/Unicycle-v0"), learning_starts=10,
+                    policy_kwargs={"net_arch": [8]}, device="cpu", buffer_size=100)  # fmt: skip
+    with pytest.raises(RuntimeError, match="u_safe"):
+        model.learn(5)
+
+
+@pytest.mark.parametrize("filt", FILTER_CHOICES)
+def test_each_filter_trains_a_few_hundred_steps_and_writes_the_csv(tmp_path, filt):
+    cfg = TrainConfig(env="unicycle", filter=filt, episodes=4, seed=0, out=str(tmp_path),
+                      env_params={"max_episode_steps": 60}, **TINY)  # fmt: skip
+    res = train(cfg)
+    assert res.episodes == 4 and res.total_steps == 240 and res.model.exists()
+    with open(res.csv) as fh:
+        header = next(csv.reader(fh))
+    assert header == CSV_COLUMNS
+    rows = read_episodes(res.csv)
+    assert [r["episode"] for r in rows] == [1, 2, 3, 4]
+    assert all(r["length"] == 60 for r in rows)
+    assert all(r["violated"] in (0.0, 1.0) for r in rows)
+    assert all(np.isfinite(r["est_error"]) for r in rows)  # the true disturbance is known
+    if filt == "none":
+        assert all(r["interventions"] == 0 and r["mean_du"] == 0 for r in rows)
+
+
+def test_quadrotor_trains_with_dob_cbf(tmp_path):
+    cfg = TrainConfig(env="quadrotor2d", filter="dob-cbf", episodes=3, out=str(tmp_path),
+                      env_params={"max_episode_steps": 80}, **TINY)  # fmt: skip
+    rows = read_episodes(train(cfg).csv)
+    assert len(rows) == 3
+
+
+def test_run_resumes_from_its_checkpoint_and_skips_when_done(tmp_path):
+    base = dict(env="unicycle", filter="gp-cbf", seed=1, out=str(tmp_path), checkpoint_every=2,
+                env_params={"max_episode_steps": 40}, **TINY)  # fmt: skip
+    first = train(TrainConfig(episodes=2, **base))
+    assert first.episodes == 2 and (tmp_path / "checkpoint" / "replay.pkl").exists()
+    second = train(TrainConfig(episodes=5, **base))  # continues at episode 3
+    rows = read_episodes(second.csv)
+    assert [r["episode"] for r in rows] == [1, 2, 3, 4, 5]
+    assert second.total_steps == 200
+    again = train(TrainConfig(episodes=5, **base))  # finished: returns at once
+    assert again.total_steps == 200 and len(read_episodes(again.csv)) == 5
+    with pytest.raises(ValueError, match="different filter"):
+        train(TrainConfig(episodes=5, **{**base, "filter": "dob-cbf"}))
+
+
+def test_gp_filter_data_survives_a_resume(tmp_path):
+    from dobcbf.sim.train import _filter_state, _restore_filter
+    from dobcbf.sim.wrappers import make_filter
+
+    from dobcbf.models import Unicycle
+
+    model = Unicycle()
+    gp = make_filter("gp-cbf", model)
+    gp.reset(model.start)
+    x = model.start.copy()
+    for _ in range(5):
+        u, _ = gp.step(x, np.array([1.0, 0.2]))
+        x = x + 0.1
+    state = _filter_state(gp)
+    fresh = make_filter("gp-cbf", model)
+    _restore_filter(fresh, state)
+    assert len(fresh._X) == len(gp._X) == 4 and fresh.episodes == gp.episodes
+
+
+def test_violation_rates_per_block():
+    rows = [{"violated": v} for v in [1, 0, 0, 0, 1, 1, 0, 0]]
+    assert violation_rates(rows, 4) == [0.25, 0.5]
+
+
+@pytest.mark.parametrize("kw, msg", [({"env": "cartpole"}, "unknown env"),
+                                     ({"filter": "cbf"}, "unknown filter"),
+                                     ({"episodes": 0}, "episodes"),
+                                     ({"net_arch": ()}, "net_arch")])  # fmt: skip
+def test_bad_config_is_rejected(tmp_path, kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        TrainConfig(out=str(tmp_path), **kw).validate()
