@@ -1,0 +1,116 @@
+"""Speed of one filter step: the C filter FMU (through its FMI 2.0 interface: set inputs, read
+u_safe, doStep) against the Python reference ``DobCbfFilter.step``, on the same inputs, in the
+same run.
+
+    python benchmarks/fmu_step.py            # builds the FMUs first (dobcbf fmu build)
+
+The inputs are a closed loop of the Python reference (quadrotor: PD tracking of the paper's
+reference under an updraft, the filter intervenes on about a third of the steps; unicycle: full
+speed at the obstacles, it intervenes on every step); the C harness (fmu_step.c) replays the
+same (x, u_rl) sequence. Target: C median <= 2 us for the quadrotor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from fmpy import read_model_description
+
+from dobcbf.controllers import QuadrotorPdTracker, UnicycleAdversarial
+from dobcbf.filter import DobCbfFilter
+from dobcbf.fmu_build import build
+from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
+
+
+def python_trace(system: str, passes: int):
+    """Closed loop with the reference filter; returns the (x, u_rl) inputs of every step, the
+    per-step time of ``DobCbfFilter.step`` (us) and the share of steps it intervened."""
+    if system == "quadrotor":
+        model, x0, steps = Quadrotor2D(wind=(0.0, 2.5)), [0.05, 0.1, 0, 0, 0, 0], 400
+        make_controller = QuadrotorPdTracker
+    else:
+        model, x0, steps = Unicycle(), [-2.5, -2.5, 0.3], 120
+        make_controller = UnicycleAdversarial
+    inputs, times, intervened = [], [], 0
+    for _ in range(passes):
+        filt = DobCbfFilter.for_model(model)
+        controller = make_controller(model)
+        x = np.array(x0, dtype=float)
+        filt.reset(x)
+        rows = []
+        for k in range(steps):
+            u_rl = np.asarray(controller(k * model.dt, x), dtype=float)
+            t0 = time.perf_counter()
+            u, info = filt.step(x, u_rl)
+            times.append((time.perf_counter() - t0) * 1e6)
+            intervened += bool(info["intervened"])
+            rows.append([*x, *u_rl])
+            x = simulate_step(model, x, u)
+        inputs = rows
+    share = intervened / (passes * steps)
+    return model, np.array(inputs), np.array(times), share
+
+
+def c_step_times(fmu_build, system: str, model, inputs: np.ndarray, passes: int) -> dict:
+    name = "DobCbfQuadrotor2D" if system == "quadrotor" else "DobCbfUnicycle"
+    md = read_model_description(str(fmu_build.fmu(name, 2)))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    in_names = [f"x.{s}" for s in model.state_names] + ["u_rl[1]", "u_rl[2]"]
+    out_names = ["u_safe[1]", "u_safe[2]"]
+    binary = fmu_build.build_dir / "stage" / "fmi2" / name / "binaries" / "linux64" / f"{name}.so"
+    with tempfile.NamedTemporaryFile("w", suffix=".csv", delete=False) as f:
+        for row in inputs:
+            f.write(",".join(repr(float(v)) for v in row) + "\n")
+        csv_path = f.name
+    try:
+        cmd = [
+            str(fmu_build.benchmark),
+            str(binary),
+            md.guid,
+            csv_path,
+            repr(model.dt),
+            str(passes),
+            ",".join(str(vr[n]) for n in in_names),
+            ",".join(str(vr[n]) for n in out_names),
+        ]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split()
+    finally:
+        os.unlink(csv_path)
+    fields = dict(zip(out[::2], out[1::2]))
+    return {k: float(v) for k, v in fields.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--c-passes", type=int, default=200, help="replays of the trace in C")
+    parser.add_argument("--py-passes", type=int, default=3, help="closed-loop runs in Python")
+    parser.add_argument("--build-dir", type=Path, default=None)
+    args = parser.parse_args(argv)
+    if args.c_passes < 1 or args.py_passes < 1:
+        parser.error("--c-passes and --py-passes must be >= 1")
+    fmu_build = build(args.build_dir)
+    print(
+        f"{'system':<10} {'C median':>9} {'C p99':>8} {'Py median':>10} {'Py p99':>8} "
+        f"{'ratio':>7}  (us per step; intervened on share of steps)"
+    )
+    for system in ("quadrotor", "unicycle"):
+        model, inputs, py_us, share = python_trace(system, args.py_passes)
+        c = c_step_times(fmu_build, system, model, inputs, args.c_passes)
+        c_med, c_p99 = c["median_ns"] / 1e3, c["p99_ns"] / 1e3
+        py_med, py_p99 = float(np.median(py_us)), float(np.percentile(py_us, 99))
+        print(
+            f"{system:<10} {c_med:>9.2f} {c_p99:>8.2f} {py_med:>10.1f} {py_p99:>8.1f} "
+            f"{py_med / c_med:>6.0f}x  ({share:.0%}; {int(c['steps'])} C steps)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
