@@ -277,3 +277,69 @@ def test_fmpy_compile_rebuilds_the_binary_from_sources(fmu_build, fmi_version, t
     expected = rows[:100][:, [header.index(c) for c in OUTPUTS]]
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
     rebuilt.close()
+
+
+def start_values(fmu_build, model: str, fmi_version: int = 3) -> dict:
+    md = read_model_description(str(fmu_build.fmu(model, fmi_version)))
+    return {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}, md
+
+
+@pytest.mark.parametrize("model", FILTERS)
+def test_filter_defaults_are_those_of_for_model(fmu_build, model):
+    """Every start value equals what DobCbfFilter.for_model(<model>()) builds by default."""
+    from dobcbf.filter import DobCbfFilter
+
+    starts, md = start_values(fmu_build, model)
+    starts = {k: float(v) if v not in ("true", "false") else v == "true" for k, v in starts.items()}
+    plant = Unicycle() if model == "DobCbfUnicycle" else Quadrotor2D()
+    ref = DobCbfFilter.for_model(plant)
+    obs = ref.observer
+    states = plant.state_names
+    # configurations by name, default "paper"
+    enum = {t.name: t for t in md.typeDefinitions}["FilterConfiguration"]
+    items = {item.name: int(item.value) for item in enum.items}
+    assert set(items) == {"paper", "nominal"}
+    assert starts["config"] == items["paper"]
+    for name in items:
+        DobCbfFilter.for_model(plant, config=name)  # every FMU configuration exists in Python
+    assert starts["dob.a"] == obs.a and starts["dob.T"] == obs.T
+    assert starts["dob.substeps"] == obs.substeps
+    np.testing.assert_array_equal([starts[f"dob.theta.{s}"] for s in states], obs.theta_vector)
+    np.testing.assert_array_equal([starts[f"dob.gamma.{s}"] for s in states], obs.gamma_vector)
+    np.testing.assert_array_equal([starts["u_min[1]"], starts["u_min[2]"]], plant.u_min)
+    np.testing.assert_array_equal([starts["u_max[1]"], starts["u_max[2]"]], plant.u_max)
+    np.testing.assert_array_equal(
+        [[starts["P[1,1]"], starts["P[1,2]"]], [starts["P[1,2]"], starts["P[2,2]"]]], ref.P
+    )
+    if model == "DobCbfUnicycle":
+        count = int(starts["obstacles.count"])
+        assert count == len(ref.barriers) == len(plant.obstacles)
+        for k, (bar, row) in enumerate(zip(ref.barriers, plant.obstacles)):
+            o = f"obstacle[{k + 1}]"
+            assert [starts[f"{o}.x"], starts[f"{o}.y"]] == list(bar.center)
+            assert starts["cbf.margin"] * starts[f"{o}.radius"] == pytest.approx(bar.radius)
+            assert starts[f"{o}.radius"] == row[2]
+            assert starts["cbf.look_ahead"] == bar.look_ahead
+            assert starts["cbf.gamma"] == bar.class_k[0].gain
+    else:
+        (bar,) = ref.barriers
+        assert starts["cbf.radius"] == bar.radius
+        assert [starts["cbf.center_x"], starts["cbf.center_z"]] == list(bar.center)
+        assert starts["cbf.gamma"] == bar.class_k[0].gain == bar.class_k[1].gain
+        assert starts["model.mass"] == plant.mass and starts["model.inertia"] == plant.inertia
+        assert starts["model.arm_length"] == plant.arm_length
+        assert starts["model.gravity"] == plant.gravity
+
+
+@pytest.mark.parametrize("model", ["Unicycle", "Quadrotor2D"])
+def test_plant_defaults_are_those_of_the_python_model(fmu_build, model):
+    starts, _ = start_values(fmu_build, model)
+    plant = Unicycle() if model == "Unicycle" else Quadrotor2D()
+    assert starts["disturbance"] in (True, "true")
+    if model == "Unicycle":
+        assert float(starts["slip"]) == plant.slip
+        assert [float(starts[f"x0.{s}"]) for s in plant.state_names] == list(plant.start)
+    else:
+        for name in ("thrust_loss", "drag", "mass", "inertia", "arm_length", "gravity"):
+            assert float(starts[name]) == getattr(plant, name), name
+        assert [float(starts["wind_x"]), float(starts["wind_z"])] == list(plant.wind)
