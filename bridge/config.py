@@ -143,13 +143,16 @@ def _apply(cfg: BridgeConfig, data: dict, origin: str) -> None:
             raise ValueError(f"{origin}: unknown section [{top}]; known: {', '.join(names)}")
         if not isinstance(value, dict):
             raise ValueError(f"{origin}: [{top}] must be a table of keys")
-        known = {f.name for f in dataclasses.fields(section)}
+        types = {f.name: f.type for f in dataclasses.fields(section)}
         for key, v in value.items():
-            if key not in known:
+            if key not in types:
                 raise ValueError(
-                    f"{origin}: unknown key {top}.{key}; known: {', '.join(sorted(known))}"
+                    f"{origin}: unknown key {top}.{key}; known: {', '.join(sorted(types))}"
                 )
-            setattr(section, key, _coerce(f"{top}.{key}", v, getattr(section, key)))
+            if types[key] in ("object", "list"):  # free-form: checked by validate()
+                setattr(section, key, v)
+            else:
+                setattr(section, key, _coerce(f"{top}.{key}", v, getattr(section, key)))
 
 
 def load_config(path: str | None = None, overrides: dict | None = None) -> BridgeConfig:

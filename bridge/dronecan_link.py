@@ -77,6 +77,15 @@ class DroneCanLink:
     def connected(self) -> bool:
         return self._bus is not None
 
+    def fileno(self) -> int:
+        """Descriptor to wait on, or -1 (bus down, or a backend without one, e.g. virtual)."""
+        if self._bus is None:
+            return -1
+        try:
+            return int(self._bus.fileno())
+        except (NotImplementedError, AttributeError, OSError, ValueError):
+            return -1
+
     def reopen(self) -> bool:
         if self._bus is not None:
             return True

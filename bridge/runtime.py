@@ -9,6 +9,7 @@ or the command invalid; the engine only ever sees commands that were really sent
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import math
@@ -61,6 +62,7 @@ class Counters:
     failsafe_upstream_silent: int = 0
     failsafe_commands: int = 0  # safe commands written
     commands_written: int = 0
+    late_commands: int = 0  # written more than one control period after they arrived
     write_failures: int = 0
     state_rx: int = 0
     state_rejected: int = 0
@@ -150,6 +152,7 @@ class Bridge:
         print(f"dobcbf-bridge: ready: upstream {c.upstream.address}, plant {c.downstream.mavlink}, "
               f"{c.downstream.kind} downstream", file=sys.stderr, flush=True)  # fmt: skip
         end = math.inf if duration is None else time.monotonic() + duration
+        gc.freeze()  # everything built so far lives for the whole run: keep it out of GC scans
         while not self._stop and time.monotonic() < end:
             self.spin_once(timeout=0.005)
 
@@ -161,6 +164,9 @@ class Bridge:
             fd = ln.transport.fileno()
             if fd >= 0:
                 fds[fd] = name
+        can_fd = self.can.fileno() if self.can is not None else -1
+        if can_fd >= 0:
+            fds[can_fd] = "can"
         now = time.monotonic()
         wait = max(0.0, min(timeout, self._next_deadline() - now))
         try:
@@ -169,20 +175,24 @@ class Bridge:
             ready = []
         for fd in ready:
             name = fds[fd]
+            if name == "can":
+                continue
             for frame in self.links[name].read():
                 try:
                     self.handle_frame(frame)
                 except Exception:  # a bug must not take the vehicle's actuators down with it
                     self.counters.internal_errors += 1
                     log.exception("internal error on a %s frame from %s", frame.msgid, name)
-        if self.can is not None:
-            self._poll_can()
+        if self.can is not None and (can_fd < 0 or can_fd in ready):
+            self._poll_can()  # buses without a descriptor (virtual) are polled every pass
         self._timers(time.monotonic())
 
     def _next_deadline(self) -> float:
         t = min(self._next_heartbeat, self._next_telemetry, self._next_log)
-        if self.had_command:
-            t = min(t, self.last_cmd_rx + self.cfg.upstream.timeout, self._next_failsafe)
+        if self.mode == MODE_UPSTREAM_SILENT:
+            t = min(t, self._next_failsafe)
+        elif self.had_command:
+            t = min(t, self.last_cmd_rx + self.cfg.upstream.timeout)
             if self.mode == MODE_ACTIVE:
                 t = min(t, self.x_rx + self.cfg.state.timeout)
         return t
@@ -336,9 +346,13 @@ class Bridge:
             ok = self.links["plant"].send(msg, src=src)
         if ok:
             self.counters.commands_written += 1
-            if rx is not None and self.n_latency < _LATENCY_CAP:
-                self.latencies[self.n_latency] = time.perf_counter() - rx
-                self.n_latency += 1
+            if rx is not None:
+                latency = time.perf_counter() - rx
+                if latency > self.dt:
+                    self.counters.late_commands += 1
+                if self.n_latency < _LATENCY_CAP:
+                    self.latencies[self.n_latency] = latency
+                    self.n_latency += 1
         else:
             self.counters.write_failures += 1
 

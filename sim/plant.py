@@ -88,6 +88,8 @@ class Plant:
         self.model = model
         self.kind = wire.model_kind(model)
         self.dt = float(model.dt)
+        # RK4 sub-steps of about 1 ms, at most the core's default 10: fewer at high rates
+        self.substeps = min(10, max(1, math.ceil(self.dt / 1e-3 - 1e-9)))
         self.safe = SafeSet(model)
         if x0 is None:
             x0 = model.start if self.kind == "unicycle" else np.zeros(model.n)
@@ -222,7 +224,7 @@ class Plant:
 
     def _step(self, u) -> None:
         self.u = np.asarray(u, float)
-        self.x = simulate_step(self.model, self.x, self.u)
+        self.x = simulate_step(self.model, self.x, self.u, substeps=self.substeps)
         self.t += self.dt
         self.counters.steps += 1
         self._record(self.u)
@@ -280,7 +282,12 @@ class Plant:
                         next_step = now + self.dt
             if now >= next_state:
                 self.publish_state()
-                next_state = now + (_LOCKSTEP_RESEND if self.lockstep else self.state_period)
+                if self.lockstep:
+                    next_state = now + _LOCKSTEP_RESEND
+                else:  # drift-free schedule, resynchronised after a long stall
+                    next_state += self.state_period
+                    if next_state < now:
+                        next_state = now + self.state_period
             if now >= next_hb:
                 next_hb = now + 1.0
                 self.heartbeat()

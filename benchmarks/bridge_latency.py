@@ -1,0 +1,214 @@
+"""Bridge latency benchmark: policy -> bridge -> DroneCAN -> plant, real time, over loopback.
+
+Starts ``dobcbf-plant`` (real time, CAN served by python-can-remote, state published at the rate),
+``dobcbf-bridge`` (Python engine) and ``dobcbf-policy`` (PD tracker answering every state sample,
+as an offboard controller on the state callback does) as separate processes with the model's
+control period set to ``1 / rate``, lets them run, and reports from the bridge's own counters:
+
+- latency from a command's arrival (bytes read from the socket) to its safe command written on
+  the bus: median and p99, and the ratio to the bare ``engine.step`` time measured in this
+  process (the baseline: how much the bridge adds around the filter);
+- dropped commands (sent by the policy, never read by the bridge), commands held (arrived before
+  a new state sample, so not written), late ones (written more than one period after arrival);
+- the bridge's CPU share of one core over the run (from /proc).
+
+``--sweep`` repeats short runs at rising rates and reports the highest rate without drops or
+late commands. Run: ``python benchmarks/bridge_latency.py --rate 400 --duration 60``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ENV = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+
+
+def _port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start(args: list[str], log: Path) -> subprocess.Popen:
+    fh = open(log, "w")  # noqa: SIM115 - closed when the process is reaped
+    return subprocess.Popen([sys.executable, "-m", *args], env=ENV, stdout=fh, stderr=fh)
+
+
+def _wait_ready(log: Path, proc: subprocess.Popen, text: str, timeout: float = 90.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if text in log.read_text():
+            return
+        if proc.poll() is not None:
+            raise RuntimeError(f"{log.name} exited early:\n{log.read_text()}")
+        time.sleep(0.05)
+    raise RuntimeError(f"{log.name}: not ready in {timeout} s")
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+def baseline_step_us(model_name: str, dt: float, n: int = 2000) -> tuple[float, float]:
+    """Median and p99 of the bare Python engine step on a closed loop, in this process."""
+    from dobcbf.bridge.engine import PythonEngine
+    from dobcbf.bridge.wire import build_model
+
+    from dobcbf.controllers import scripted_controller
+    from dobcbf.models import simulate_step
+
+    model = build_model(model_name, dt)
+    engine = PythonEngine(model)
+    ctl = scripted_controller("pd-track", model)
+    x = np.zeros(model.n)
+    engine.reset(x)
+    times = []
+    for k in range(n):
+        u = ctl(k * model.dt, x)
+        t0 = time.perf_counter()
+        u, _ = engine.step(x, u)
+        times.append(time.perf_counter() - t0)
+        x = simulate_step(model, x, u)
+    us = np.array(times) * 1e6
+    return float(np.median(us)), float(np.percentile(us, 99))
+
+
+def run_once(rate: float, duration: float, model: str, workdir: Path, warmup: float = 2.0) -> dict:
+    dt = 1.0 / rate
+    sim, canp = _port(), _port()
+    up, gcs = _port(socket.SOCK_DGRAM), _port(socket.SOCK_DGRAM)
+    stats = workdir / f"bridge-{rate:g}.json"
+    pol_summary = workdir / f"policy-{rate:g}.json"
+    plant_log, bridge_log, policy_log = (
+        workdir / f"{n}-{rate:g}.log" for n in ("plant", "bridge", "policy")
+    )
+    common = ["--model", model, "--model-dt", repr(dt), "--log-level", "WARNING"]
+    plant = _start(
+        ["dobcbf.sim.plant_cli", *common, "--mavlink", f"tcpin:127.0.0.1:{sim}",
+         "--can-server", f"127.0.0.1:{canp}", "--can-channel", f"bench-{sim}"],
+        plant_log,
+    )  # fmt: skip
+    procs = [plant]
+    try:
+        _wait_ready(plant_log, plant, "dobcbf-plant: ready")
+        bridge = _start(
+            ["dobcbf.bridge.cli", *common, "--upstream", f"udpin:127.0.0.1:{up}",
+             "--plant", f"tcp:127.0.0.1:{sim}", "--can-channel", f"ws://127.0.0.1:{canp}/",
+             "--gcs", f"udpout:127.0.0.1:{gcs}", "--stats-file", str(stats),
+             "--set", "telemetry.log_interval=0"],
+            bridge_log,
+        )  # fmt: skip
+        procs.append(bridge)
+        _wait_ready(bridge_log, bridge, "dobcbf-bridge: ready")
+        policy = _start(
+            ["dobcbf.sim.policy_cli", *common, "--controller", "pd-track", "--lockstep",
+             "--connect", f"udpout:127.0.0.1:{up}", "--duration", repr(warmup + duration),
+             "--summary-file", str(pol_summary)],
+            policy_log,
+        )  # fmt: skip
+        procs.append(policy)
+        _wait_ready(policy_log, policy, "dobcbf-policy: ready")
+        time.sleep(warmup)
+        cpu0, t0 = _cpu_seconds(bridge.pid), time.monotonic()
+        policy.wait(duration + 60)
+        cpu1, t1 = _cpu_seconds(bridge.pid), time.monotonic()
+        time.sleep(0.3)  # the last commands drain
+        _stop(bridge)
+        s = json.loads(stats.read_text())
+        p = json.loads(pol_summary.read_text())
+    finally:
+        for proc in reversed(procs):
+            _stop(proc)
+    c = s["counters"]
+    sent = p["counters"]["commands_sent"]
+    return {
+        "rate_hz": rate,
+        "duration_s": duration,
+        "commands_sent": sent,
+        "commands_received": c["commands_rx"],
+        "dropped": sent - c["commands_rx"],
+        "held": c["commands_held"],
+        "late": c["late_commands"],
+        "written": c["commands_written"],
+        "failsafes": c["failsafe_stale_state"] + c["failsafe_upstream_silent"],
+        "interventions": c["interventions"],
+        "latency": s["latency"],
+        "cpu_share": (cpu1 - cpu0) / (t1 - t0),
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rate", type=float, default=400.0, help="command rate, Hz (default 400)")
+    ap.add_argument("--duration", type=float, default=60.0, help="measured seconds (default 60)")
+    ap.add_argument("--model", default="quadrotor2d", choices=["quadrotor2d", "unicycle"])
+    ap.add_argument(
+        "--sweep",
+        type=float,
+        nargs="*",
+        metavar="HZ",
+        help="also find the highest sustained rate among these (default 400..1600)",
+    )
+    ap.add_argument("--sweep-duration", type=float, default=10.0)
+    ap.add_argument("--json", help="write the results here")
+    args = ap.parse_args(argv)
+    workdir = Path(tempfile.mkdtemp(prefix="bridge-bench-"))
+    base50, base99 = baseline_step_us(args.model, 1.0 / args.rate)
+    print(f"baseline engine.step (this process): median {base50:.0f} us, p99 {base99:.0f} us")
+    res = run_once(args.rate, args.duration, args.model, workdir)
+    lat = res["latency"]
+    res["baseline_step_us"] = {"p50": base50, "p99": base99}
+    res["ratio_p50_to_baseline"] = lat["p50_us"] / base50
+    res["ratio_p99_to_baseline"] = lat["p99_us"] / base99
+    print(
+        f"{args.rate:g} Hz for {args.duration:g} s: latency median {lat['p50_us']:.0f} us, "
+        f"p99 {lat['p99_us']:.0f} us (x{res['ratio_p50_to_baseline']:.2f} / "
+        f"x{res['ratio_p99_to_baseline']:.2f} the bare engine step), max {lat['max_us']:.0f} us; "
+        f"sent {res['commands_sent']}, dropped {res['dropped']}, held {res['held']}, "
+        f"late {res['late']}; bridge CPU {100 * res['cpu_share']:.1f}% of one core"
+    )
+    if args.sweep is not None:
+        rates = args.sweep or [400.0, 600.0, 800.0, 1200.0, 1600.0]
+        best = None
+        res["sweep"] = []
+        for r in rates:
+            out = run_once(r, args.sweep_duration, args.model, workdir)
+            ok = out["dropped"] == 0 and out["late"] == 0
+            res["sweep"].append(out)
+            print(
+                f"  sweep {r:g} Hz: dropped {out['dropped']}, held {out['held']}, late "
+                f"{out['late']}, p99 {out['latency'].get('p99_us', float('nan')):.0f} us, "
+                f"CPU {100 * out['cpu_share']:.1f}% -> {'ok' if ok else 'not sustained'}"
+            )
+            if ok:
+                best = r
+        res["max_sustained_rate_hz"] = best
+        print(f"highest sustained rate: {best} Hz")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

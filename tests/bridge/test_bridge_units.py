@@ -1,0 +1,271 @@
+"""Config validation, wire mappings, routing rules and transports, each on its own."""
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from dobcbf.bridge import wire
+from dobcbf.bridge.config import load_config, parse_override, to_toml
+from dobcbf.bridge.failsafe import SafeCommand
+from dobcbf.bridge.mavlink_link import Frame, mavlink2
+from dobcbf.bridge.routing import Router
+from dobcbf.bridge.transport import open_transport, parse_address
+
+from dobcbf.models import Quadrotor2D, Unicycle
+
+# ------------------------------------------------------------------------------------ config
+
+
+def test_defaults_follow_px4_ports():
+    cfg = load_config()
+    assert cfg.upstream.address == "udpin:127.0.0.1:14540"
+    assert cfg.downstream.mavlink == "tcp:127.0.0.1:4560"
+    assert cfg.downstream.can_channel == "ws://127.0.0.1:54701/"
+    assert cfg.telemetry.address == "udpout:127.0.0.1:14550"
+
+
+def test_file_then_overrides(tmp_path):
+    p = tmp_path / "b.toml"
+    p.write_text('model = "unicycle"\n[upstream]\ntimeout = 0.5\nallowlist = [[1, 2], [3, 4]]\n')
+    cfg = load_config(str(p), {"upstream.timeout": 0.7})
+    assert cfg.model == "unicycle"
+    assert cfg.upstream.timeout == 0.7
+    assert cfg.upstream.allowlist == [[1, 2], [3, 4]]
+    again = tmp_path / "again.toml"
+    again.write_text(to_toml(cfg))  # the logged effective config is itself a valid config
+    assert load_config(str(again)).to_dict() == cfg.to_dict()
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"model": "tricycle"}, "model: 'tricycle'"),
+        ({"upstream.address": "udpin:127.0.0.1"}, "upstream.address"),
+        ({"upstream.address": "carrier-pigeon:1.2.3.4:5"}, "unknown scheme"),
+        ({"downstream.mavlink": "tcp:127.0.0.1:99999"}, "outside 1..65535"),
+        ({"upstream.timeout": -1.0}, "upstream.timeout"),
+        ({"state.timeout": "soon"}, "state.timeout: expected a number"),
+        ({"bridge.system_id": 0}, "bridge.system_id"),
+        ({"upstream.allowlist": [[1]]}, "upstream.allowlist"),
+        ({"downstream.kind": "carrier"}, "downstream.kind"),
+        ({"downstream.node_id": 200}, "downstream.node_id"),
+        ({"engine.kind": "fmu"}, "engine.fmu_path"),
+        ({"failsafe.safe_command": "panic"}, "failsafe.safe_command"),
+        ({"failsafe.safe_command": [0.1, math.nan]}, "finite"),
+        ({"signing.key_file": "/nonexistent/key"}, "signing.key_file"),
+        ({"upstream.bogus": 1}, "unknown key upstream.bogus"),
+        ({"nosuch.key": 1}, "unknown section [nosuch]"),
+    ],
+)
+def test_bad_config_names_the_key(overrides, message):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("(", r"\(")):
+        load_config(None, overrides)
+
+
+def test_bad_toml_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("model = \n")
+    with pytest.raises(ValueError, match="not valid TOML"):
+        load_config(str(p))
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_config(str(tmp_path / "missing.toml"))
+
+
+def test_parse_override_values():
+    assert parse_override("upstream.timeout=0.5") == ("upstream.timeout", 0.5)
+    assert parse_override("failsafe.safe_command=[0.1, 0.2]") == (
+        "failsafe.safe_command",
+        [0.1, 0.2],
+    )
+    assert parse_override("model=unicycle") == ("model", "unicycle")
+    with pytest.raises(ValueError, match="SECTION.KEY=VALUE"):
+        parse_override("nonsense")
+
+
+def _run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", *args], capture_output=True, text=True, timeout=120,
+        env=dict(os.environ, OMP_NUM_THREADS="1"),
+    )  # fmt: skip
+
+
+def test_cli_help_lists_every_address_and_bad_flag_is_an_error():
+    out = _run_cli("dobcbf.bridge.cli", "--help").stdout
+    for flag in ("--upstream", "--plant", "--can-channel", "--gcs", "--signing-key", "--allow"):
+        assert flag in out
+    bad = _run_cli("dobcbf.bridge.cli", "--upstream", "udp:nowhere", "--print-config")
+    assert bad.returncode == 2
+    assert "upstream.address" in bad.stderr and "Traceback" not in bad.stderr
+    for module in ("dobcbf.sim.plant_cli", "dobcbf.sim.policy_cli"):
+        helped = _run_cli(module, "--help")
+        assert helped.returncode == 0 and "127.0.0.1" in helped.stdout
+
+
+# -------------------------------------------------------------------------------------- wire
+
+
+def _roundtrip(kind, x, message="odometry"):
+    mav = mavlink2.MAVLink(None, 1, 1)
+    if message == "odometry":
+        msg = wire.encode_odometry(kind, x, 1234)
+    else:
+        msg = wire.encode_hil_state_quaternion(kind, x, 1234)
+    decoded = mavlink2.MAVLink(None).decode(bytearray(msg.pack(mav)))
+    return wire.StateDecoder(kind).decode(decoded)
+
+
+def test_quadrotor_state_roundtrip_through_ned():
+    x = np.array([0.3, 0.7, -0.2, 1.1, -0.4, 2.0])
+    got, t = _roundtrip("quadrotor2d", x)
+    assert t == 1234
+    assert np.allclose(got, x, atol=1e-6)  # float32 on the wire
+    got, _ = _roundtrip("quadrotor2d", x, "hil_state_quaternion")
+    assert np.allclose(got[:2], x[:2], atol=0.02) and np.allclose(got[3:5], x[3:5], atol=0.01)
+
+
+def test_unicycle_heading_stays_continuous_across_the_wrap():
+    dec = wire.StateDecoder("unicycle")
+    mav = mavlink2.MAVLink(None, 1, 1)
+    headings = np.linspace(2.5, 9.0, 30)  # more than a full turn
+    out = []
+    for th in headings:
+        raw = wire.encode_odometry("unicycle", [1.0, -2.0, th], 0).pack(mav)
+        out.append(dec.decode(mavlink2.MAVLink(None).decode(bytearray(raw)))[0][2])
+    assert np.allclose(out, headings, atol=1e-5)
+
+
+def test_odometry_in_another_frame_is_refused():
+    msg = wire.encode_odometry("quadrotor2d", np.zeros(6), 0)
+    msg.child_frame_id = mavlink2.MAV_FRAME_BODY_FRD
+    with pytest.raises(ValueError, match="child_frame_id"):
+        wire.StateDecoder("quadrotor2d").decode(msg)
+
+
+def test_actuator_maps_follow_px4_ranges():
+    quad = wire.ActuatorMap(Quadrotor2D())
+    assert np.allclose(quad.controls_to_input([0.0, 1.0]), [0.0, 2.0])
+    uni = wire.ActuatorMap(Unicycle())
+    assert np.allclose(uni.controls_to_input([-1.0, 1.0]), [-1.5, 1.5])
+    assert np.allclose(uni.controls_to_input([0.0, 0.0]), [0.0, 0.0])
+    for amap, u in ((quad, [0.3, 1.7]), (uni, [0.8, -1.2])):
+        assert np.allclose(amap.controls_to_input(amap.input_to_controls(u)[:2]), u)
+        raw = amap.input_to_raw(u)
+        assert all(-8192 <= r <= 8191 for r in raw)
+        assert np.allclose(amap.raw_to_input(raw), u, atol=2e-3)
+    with pytest.raises(ValueError, match=r"controls\[0\] is nan"):
+        quad.controls_to_input([math.nan, 0.1])
+    with pytest.raises(ValueError, match=r"controls\[1\] = 1.5 outside \[0, 1\]"):
+        quad.controls_to_input([0.1, 1.5])
+
+
+def test_unicycle_wheels_are_differential_drive():
+    uni = wire.ActuatorMap(Unicycle(), wheel_track=0.4)
+    left, right = uni.input_to_raw([0.0, 1.0])  # turning on the spot: opposite wheels
+    assert left == -right and right > 0
+    left, right = uni.input_to_raw([1.0, 0.0])  # straight: equal wheels
+    assert left == right > 0
+
+
+def test_safe_command_modes():
+    quad = Quadrotor2D()
+    hold = SafeCommand(quad, "default")
+    x = np.array([0.2, 0.4, 0.1, 0.0, 0.0, 0.5])
+    hold.engage(x)
+    u = hold(0.0, x)
+    assert u[0] != u[1]  # counters the rotation, unlike a constant thrust
+    assert np.allclose(hold(0.0, None), quad.hover_thrust)  # no state: constant hover
+    assert np.allclose(SafeCommand(Unicycle(), "default")(0.0, np.zeros(3)), 0.0)
+    assert np.allclose(SafeCommand(quad, [0.1, 0.1])(0.0, x), 0.1)
+    with pytest.raises(ValueError, match="outside the input box"):
+        SafeCommand(quad, [3.0, 0.1])
+
+
+# ----------------------------------------------------------------------------------- routing
+
+
+def _frame(link, src, msg):
+    return Frame(b"", msg, msg.get_msgId(), src[0], src[1], False, link, 0.0)
+
+
+def test_routing_rules():
+    r = Router(1, 191, ["upstream", "plant", "gcs"])
+    hb = mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3)
+    r.learn(_frame("plant", (1, 1), hb))
+    r.learn(_frame("gcs", (255, 190), hb))
+    broadcast = _frame("upstream", (245, 190), hb)
+    assert r.destinations(broadcast) == ["plant", "gcs"]  # all but the way it came in
+    to_plant = mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert r.destinations(_frame("upstream", (245, 190), to_plant)) == ["plant"]
+    to_me = mavlink2.MAVLink_command_long_message(1, 191, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert r.destinations(_frame("upstream", (245, 190), to_me)) == []
+    to_system = mavlink2.MAVLink_command_long_message(1, 0, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert r.destinations(_frame("upstream", (245, 190), to_system)) == ["plant"]
+    unknown = mavlink2.MAVLink_command_long_message(9, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert r.destinations(_frame("upstream", (245, 190), unknown)) == []
+    back = mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert r.destinations(_frame("plant", (1, 1), back)) == []  # never back out of its link
+
+
+# -------------------------------------------------------------------------------- transports
+
+
+def test_address_parsing():
+    a = parse_address("udpin:127.0.0.1:14540")
+    assert (a.scheme, a.host, a.port) == ("udpin", "127.0.0.1", 14540)
+    for bad in ("udpin:127.0.0.1", "udpin::1", "udpin:h:x", "ftp:h:1"):
+        with pytest.raises(ValueError):
+            parse_address(bad)
+
+
+def _port(kind=socket.SOCK_STREAM):
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pump(tr, until, timeout=2.0):
+    out = []
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not until(out):
+        tr.poll()
+        out += tr.recv()
+        time.sleep(0.002)
+    return out
+
+
+def test_udp_server_answers_every_peer():
+    port = _port(socket.SOCK_DGRAM)
+    server = open_transport(f"udpin:127.0.0.1:{port}")
+    a = open_transport(f"udpout:127.0.0.1:{port}")
+    b = open_transport(f"udpout:127.0.0.1:{port}")
+    assert not server.connected
+    a.send(b"from a")
+    b.send(b"from b")
+    assert sorted(_pump(server, lambda o: len(o) == 2)) == [b"from a", b"from b"]
+    assert server.send(b"to all")
+    assert _pump(a, bool) == [b"to all"] and _pump(b, bool) == [b"to all"]
+    for t in (server, a, b):
+        t.close()
+
+
+def test_tcp_client_reconnects_after_the_server_restarts():
+    port = _port()
+    client = open_transport(f"tcp:127.0.0.1:{port}")  # nobody listening yet: no exception
+    assert not client.connected and not client.send(b"x")
+    server = open_transport(f"tcpin:127.0.0.1:{port}")
+    _pump(client, lambda _o: client.connected)
+    _pump(server, lambda _o: server.connected)
+    assert client.send(b"hello")
+    assert b"".join(_pump(server, lambda o: b"".join(o) == b"hello")) == b"hello"
+    server.close()
+    _pump(client, lambda _o: not client.connected)
+    server = open_transport(f"tcpin:127.0.0.1:{port}")
+    _pump(client, lambda _o: client.connected, timeout=3.0)
+    assert client.connected and client.connects == 2
+    client.close()
+    server.close()
