@@ -21,7 +21,7 @@ from .transport import parse_address
 
 MODELS = ("quadrotor2d", "unicycle")
 DOWNSTREAM_KINDS = ("can", "mavlink")
-ENGINE_KINDS = ("python", "fmu")  # "fmu" needs an FMU engine in engine.ENGINES
+ENGINE_KINDS = ("python", "fmu")
 
 
 @dataclass

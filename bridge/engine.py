@@ -2,7 +2,8 @@
 
 An engine has ``reset(x0)`` and ``step(x, u_rl) -> (u_safe, info)`` with the info keys of
 :class:`dobcbf.filter.DobCbfFilter` (``h``, ``d_hat``, ``slack``, ``status``, ``intervened``,
-``solve_us``). The bridge never does filter math itself; engines wrap the one implementation.
+``solve_us``). The bridge never does filter math itself: ``python`` wraps the reference
+implementation, ``fmu`` the C filter FMU (cross-checked against it by the FMU tests).
 """
 
 from __future__ import annotations
@@ -33,8 +34,14 @@ def _python(model, cfg) -> PythonEngine:
     return PythonEngine(model, config=cfg.engine.config)
 
 
+def _fmu(model, cfg):
+    from .fmu_engine import FmuEngine
+
+    return FmuEngine(model, cfg.engine.fmu_path)
+
+
 # engine.kind -> factory(model, BridgeConfig)
-ENGINES: dict[str, Callable] = {"python": _python}
+ENGINES: dict[str, Callable] = {"python": _python, "fmu": _fmu}
 
 
 def make_engine(model, cfg):

@@ -460,6 +460,8 @@ class Bridge:
         }
 
     def close(self) -> None:
+        if hasattr(self.engine, "close"):
+            self.engine.close()
         for ln in self.links.values():
             ln.close()
         if self.can is not None:
