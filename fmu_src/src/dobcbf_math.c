@@ -277,6 +277,25 @@ int filter_step(const FilterConfig *cfg, const Dyn *dyn, ObsState *obs, const do
     if (status == DOBCBF_STATUS_ERROR) {
         return status;
     }
+    /* Never hand out a non-finite number: with states near overflow, report an error. */
+    for (k = 0; k < cfg->n_barriers; k++) {
+        if (!isfinite(barrier_h(&cfg->barriers[k], x))) {
+            return DOBCBF_STATUS_ERROR;
+        }
+    }
+    for (i = 0; i < n; i++) {
+        if (!isfinite(d_hat[i])) {
+            return DOBCBF_STATUS_ERROR;
+        }
+    }
+    for (j = 0; j < m; j++) {
+        if (!isfinite(u[j])) {
+            return DOBCBF_STATUS_ERROR;
+        }
+    }
+    if (!isfinite(slack) || !isfinite(bound)) {
+        return DOBCBF_STATUS_ERROR;
+    }
     memcpy(out->u_safe, u, (size_t)m * sizeof(double));
     memcpy(out->d_hat, d_hat, (size_t)n * sizeof(double));
     for (k = 0; k < DOBCBF_MAX_BARRIERS; k++) {

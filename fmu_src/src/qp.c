@@ -555,6 +555,9 @@ int dobcbf_safety_qp(int n, const double *P, const double *u_ref, int m, const d
     }
     build_rows(&rows, n, m, A, b, 0.0, lo, hi);
     rc = gi_solve(n, P, q, &rows, u, NULL);
+    if (rc == DOBCBF_QP_OK && !all_finite(u, n)) {
+        rc = DOBCBF_QP_MAX_ITER; /* overflow inside the solve (rows near DBL_MAX): give up */
+    }
     if (rc == DOBCBF_QP_OK) {
         clip_to_box(n, lo, hi, u);
         return DOBCBF_STATUS_SOLVED;
@@ -568,10 +571,15 @@ int dobcbf_safety_qp(int n, const double *P, const double *u_ref, int m, const d
     /* Relax every row by s* plus the reference's tolerance (the relaxed set is often a single
      * point at exactly s*); the LP minimizer is the answer if even that fails numerically. */
     build_rows(&rows, n, m, A, b, s_star + RELAX_TOL * (1.0 + s_star), lo, hi);
-    if (gi_solve(n, P, q, &rows, u, NULL) != DOBCBF_QP_OK) {
+    if (gi_solve(n, P, q, &rows, u, NULL) != DOBCBF_QP_OK || !all_finite(u, n)) {
         memcpy(u, u_lp, (size_t)n * sizeof(double));
     }
     clip_to_box(n, lo, hi, u);
     *slack = worst_violation(n, m, A, b, u);
+    if (!all_finite(u, n) || !isfinite(*slack)) {
+        best_effort_box(n, m, A, b, lo, hi, u_ref, u);
+        *slack = worst_violation(n, m, A, b, u);
+        return DOBCBF_STATUS_SOLVER_FAILED;
+    }
     return DOBCBF_STATUS_INFEASIBLE_RELAXED;
 }

@@ -343,3 +343,61 @@ def test_plant_defaults_are_those_of_the_python_model(fmu_build, model):
         for name in ("thrust_loss", "drag", "mass", "inertia", "arm_length", "gravity"):
             assert float(starts[name]) == getattr(plant, name), name
         assert [float(starts["wind_x"]), float(starts["wind_z"])] == list(plant.wind)
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+@pytest.mark.parametrize("model", FILTERS)
+def test_random_and_extreme_inputs_never_give_nan_or_out_of_box_output(
+    fmu_build, model, fmi_version
+):
+    """States from ordinary to near overflow, commands in and far outside the box: every call
+    returns either finite outputs with u_safe inside [u_min, u_max], or an error status."""
+    rng = np.random.default_rng(fmi_version)
+    inst = filter_instance(fmu_build, model, fmi_version, logging_on=False)
+    inst.initialize()
+    states = [f"x.{s}" for s in STATES[model]]
+    lo = np.array([inst.get("u_min[1]"), inst.get("u_min[2]")])
+    hi = np.array([inst.get("u_max[1]"), inst.get("u_max[2]")])
+    h = inst.get("dob.T")
+    outputs = ["u_safe[1]", "u_safe[2]", "slack", "bound", "h[1]"]
+    outputs += [f"d_hat.{s}" for s in STATES[model]]
+    errors = 0
+    for k in range(400):
+        scale = 10.0 ** rng.integers(-3, 200) if k % 4 == 3 else 1.0
+        for name in states:
+            inst.set(name, scale * rng.normal())
+        u_rl = rng.normal(size=2) * (10.0 ** rng.integers(0, 12))
+        inst.set("u_rl[1]", u_rl[0])
+        inst.set("u_rl[2]", u_rl[1])
+        try:
+            got = np.array(inst.get_many(outputs))
+            inst.step(k * h, h)
+        except FMICallException:
+            errors += 1
+            continue
+        assert np.all(np.isfinite(got)), dict(zip(outputs, got))
+        assert np.all(got[:2] >= lo) and np.all(got[:2] <= hi)
+    assert errors < 100  # huge states may be refused, ordinary ones never
+    inst.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+@pytest.mark.parametrize("model", MODELS)
+def test_binary_exports_only_fmi_functions_and_needs_no_libgcc(fmu_build, model, fmi_version):
+    import subprocess
+
+    platform = "x86_64-linux" if fmi_version == 3 else "linux64"
+    binary = fmu_build.build_dir / "stage" / f"fmi{fmi_version}" / model / "binaries"
+    binary = binary / platform / f"{model}.so"
+    nm = shutil.which("nm")
+    readelf = shutil.which("readelf")
+    assert nm and readelf, "binutils (nm, readelf) are needed, as by the C build itself"
+    symbols = subprocess.run(
+        [nm, "-D", "--defined-only", str(binary)], capture_output=True, text=True, check=True
+    ).stdout.split("\n")
+    names = [line.split()[-1] for line in symbols if line.strip()]
+    assert names and all(n.startswith(f"fmi{fmi_version}") for n in names), names
+    dynamic = subprocess.run(
+        [readelf, "-d", str(binary)], capture_output=True, text=True, check=True
+    ).stdout
+    assert "libgcc_s" not in dynamic
