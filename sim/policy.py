@@ -25,7 +25,9 @@ STATE_IDS = {mavlink2.MAVLINK_MSG_ID_ODOMETRY, mavlink2.MAVLINK_MSG_ID_HIL_STATE
 
 
 class SacController:
-    """A stable-baselines3 SAC zip saved by the training code, fed the env's own observation.
+    """A SAC policy saved by ``dobcbf train`` (a ``model.zip`` or its run folder), fed the env's
+    own observation; its action is the command ``u_rl`` in model units (as in training, where
+    the safety-filter wrapper passes it on unchanged).
 
     The observation layout belongs to the envs in :mod:`dobcbf.sim`; we rebuild it by placing
     the measured state into a fresh env of the same model (its step counter from the time).

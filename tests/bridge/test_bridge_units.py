@@ -6,6 +6,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -269,3 +270,21 @@ def test_tcp_client_reconnects_after_the_server_restarts():
     assert client.connected and client.connects == 2
     client.close()
     server.close()
+
+
+# ---------------------------------------------------------------------------------- examples
+
+
+EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "examples").glob("bridge_*.toml"))
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
+def test_example_configs_load(path, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "signing.key").write_text("00" * 32)  # the signed example names a key file
+    cfg = load_config(str(path))
+    assert cfg.model in ("quadrotor2d", "unicycle")
+
+
+def test_there_are_example_configs():
+    assert len(EXAMPLES) >= 3

@@ -50,3 +50,49 @@ def test_with_bridge_no_violation_without_bridge_violations(chain_factory, model
     assert c["rejected_invalid"] == 0 and c["engine_errors"] == 0
     assert c["esc_status_rx"] > 0  # esc.Status read back from the plant
     print(f"{model}: {steps} lockstep steps in {elapsed:.1f} s, latency {stats['latency']}")
+
+
+def test_default_ports_find_each_other(tmp_path):
+    """The three commands with no address flags at all (PX4's ports on 127.0.0.1)."""
+    from hil_harness import Proc
+
+    procs = []
+    try:
+        plant = Proc(
+            "plant",
+            ["dobcbf.sim.plant_cli", "--lockstep", "--steps", "100", "--summary-file",
+             str(tmp_path / "plant.json"), "--log-level", "WARNING"],
+            tmp_path,
+        )  # fmt: skip
+        procs.append(plant)
+        plant.wait_for("dobcbf-plant: ready")
+        bridge = Proc("bridge", ["dobcbf.bridge.cli", "--log-level", "WARNING"], tmp_path)
+        procs.append(bridge)
+        bridge.wait_for("dobcbf-bridge: ready")
+        procs.append(Proc("policy", ["dobcbf.sim.policy_cli", "--lockstep"], tmp_path))
+        assert plant.wait(120) == 0, plant.output
+    finally:
+        for p in reversed(procs):
+            p.stop()
+    import json
+
+    summary = json.loads((tmp_path / "plant.json").read_text())
+    assert summary["steps"] == 100 and summary["violations"] == 0
+    assert summary["counters"]["can_commands"] == 100
+
+
+def test_sac_policy_drives_the_plant(tmp_path, chain_factory):
+    """A saved SAC policy (untrained, but a real network) in the loop, loaded by dobcbf-policy."""
+    from dobcbf.sim.train import TrainConfig, make_env
+    from stable_baselines3 import SAC
+
+    env = make_env(TrainConfig(env="quadrotor2d", filter="none").validate())
+    sac = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [16, 16]}, device="cpu", seed=0)
+    sac.save(tmp_path / "sac.zip")
+    chain = chain_factory("quadrotor2d")
+    plant = chain.plant("--can", "off", steps=20)
+    policy = chain.policy("pd-track", "--sac", str(tmp_path / "sac.zip"), direct=True)
+    assert plant.wait(120) == 0, plant.output + policy.output
+    summary = chain.json("plant")
+    assert summary["steps"] == 20
+    assert summary["counters"]["mavlink_commands"] == 20
