@@ -69,11 +69,20 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
             "interventions_per_episode": float(np.mean([r["interventions"] for rows in
                                                         runs.values() for r in rows])),
         }  # fmt: skip
+        short = {s: n for s, n in entry["episodes_found"].items() if n < protocol.episodes}
+        if short or len(runs) < protocol.seeds:
+            entry["partial"] = (
+                f"PARTIAL: {len(runs)} of {protocol.seeds} seeds, episodes done per seed "
+                f"{entry['episodes_found']} of {protocol.episodes}"
+            )
         res["methods"][method.label] = entry
         curves[method.label] = entry["returns"]
         errors[method.label] = entry["estimation_error_rel"]
         times[method.label] = entry["time"]["curve"]
-        model = method_dir(root, protocol, method) / "seed0" / "model.zip"
+        run0 = method_dir(root, protocol, method) / "seed0"
+        model = run0 / "model.zip"
+        if not model.exists():  # an unfinished run: its last checkpoint
+            model = run0 / "checkpoint" / "model.zip"
         if eval_trajectories and model.exists():
             rec = evaluate(model, protocol.system, method.filter, episodes=1, seed=1000,
                            env_params=protocol.env_params)[0]  # fmt: skip
@@ -123,6 +132,9 @@ def table_markdown(system: str, res: dict) -> str:
             " [" + ", ".join(f"{k}={x}" for k, x in params.items()) + "]" if params else ""
         )
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {count} |")
+    for label, m in res["methods"].items():
+        if m.get("partial"):
+            lines.append(f"\n{label}: {m['partial']} (blocks not reached are left empty).")
     paper = res.get("paper") or {}
     if paper:
         pb = 50 if system == "unicycle" else 500
