@@ -41,6 +41,18 @@ class Scenario:
     x0: tuple
     steps: int
     fmu_parameters: dict = field(default_factory=dict)  # beyond config, to match the model
+    filter_parameters: dict = field(default_factory=dict)  # for_model keywords
+
+
+CUSTOM_OBSTACLES = ((-1.0, -0.5, 0.6), (0.5, 1.0, 0.8), (1.5, -1.0, 0.5))
+
+
+def custom_obstacle_parameters() -> dict:
+    out = {}
+    for k, (x, y, r) in enumerate(CUSTOM_OBSTACLES):
+        o = f"obstacle[{k + 1}]"
+        out.update({f"{o}.x": x, f"{o}.y": y, f"{o}.radius": r})
+    return out
 
 
 def scenarios() -> list[Scenario]:
@@ -94,6 +106,57 @@ def scenarios() -> list[Scenario]:
             (-2.5, -2.5, 0.3),
             120,
         ),
+        # Every tunable geometry / gain / weight away from its default.
+        Scenario(
+            "unicycle_paper_custom",
+            "DobCbfUnicycle",
+            "paper",
+            lambda: Unicycle(obstacles=CUSTOM_OBSTACLES, u_min=(-1.0, -2.0), u_max=(1.2, 2.0)),
+            UnicycleAdversarial,
+            (-2.0, -2.2, 0.5),
+            100,
+            {
+                "obstacles.count": 3,
+                **custom_obstacle_parameters(),
+                "cbf.margin": 1.1,
+                "cbf.gamma": 2.0,
+                "cbf.look_ahead": 0.05,
+                "dob.a": 2.0,
+                "P[1,1]": 2.0,
+                "P[1,2]": 0.3,
+                "P[2,2]": 0.5,
+                "u_min[1]": -1.0,
+                "u_min[2]": -2.0,
+                "u_max[1]": 1.2,
+                "u_max[2]": 2.0,
+            },
+            {
+                "margin": 1.1,
+                "gamma": 2.0,
+                "look_ahead": 0.05,
+                "a": 2.0,
+                "P": [[2.0, 0.3], [0.3, 0.5]],
+            },
+        ),
+        Scenario(
+            "quadrotor_paper_custom",
+            "DobCbfQuadrotor2D",
+            "paper",
+            lambda: Quadrotor2D(wind=(0.3, 2.0), safe_radius=0.95, mass=0.03),
+            QuadrotorPdTracker,
+            (0.0, 0.2, 0.0, 0.0, 0.0, 0.0),
+            300,
+            {
+                "cbf.radius": 0.95,
+                "cbf.gamma": 12.0,
+                "dob.a": 3.0,
+                "model.mass": 0.03,
+                "P[1,1]": 1.0,
+                "P[1,2]": -0.2,
+                "P[2,2]": 2.0,
+            },
+            {"gamma": 12.0, "a": 3.0, "P": [[1.0, -0.2], [-0.2, 2.0]]},
+        ),
         Scenario(
             "unicycle_paper_random",
             "DobCbfUnicycle",
@@ -121,7 +184,7 @@ def columns(model, n_h: int) -> tuple[list[str], list[str]]:
 def run(sc: Scenario) -> tuple[list[str], np.ndarray]:
     """The closed loop of ``sc`` with the reference filter: header and rows."""
     model = sc.make_model()
-    filt = DobCbfFilter.for_model(model, config=sc.config)
+    filt = DobCbfFilter.for_model(model, config=sc.config, **sc.filter_parameters)
     controller = sc.make_controller(model)
     n_h = len(filt.barriers)
     inputs, outputs = columns(model, n_h)
