@@ -1,0 +1,56 @@
+"""The numbers behind the reproduce tables: violation blocks, convergence rule, step marks."""
+
+import numpy as np
+import pytest
+from dobcbf.sim import reproduce_analysis as an
+from dobcbf.sim.reproduce_protocol import PAPER, job_configs, quick, resized
+
+
+def _rows(returns, violated=None, length=100):
+    violated = violated or [0] * len(returns)
+    return [{"return": r, "violated": v, "length": length, "total_steps": (i + 1) * length,
+             "episode_wall_s": 1.0, "filter_ms": 10.0, "wall_time_s": float(i + 1),
+             "est_error_rel": 0.1 * (i % 2), "interventions": 0}
+            for i, (r, v) in enumerate(zip(returns, violated))]  # fmt: skip
+
+
+def test_violation_table_pools_seeds_per_block():
+    runs = {0: _rows([0] * 8, [1, 1, 0, 0, 0, 0, 0, 0]), 1: _rows([0] * 8, [1, 0, 0, 0] + [0] * 4)}
+    t = an.violation_table(runs, block=4)
+    assert t["mean_pct"] == [37.5, 0.0]
+    assert t["per_seed_pct"] == {0: [50.0, 0.0], 1: [25.0, 0.0]}
+    assert t["violating_episodes"] == 3 and t["episodes"] == 16
+
+
+def test_convergence_episode_rule():
+    rising = list(np.linspace(-10, 0, 30)) + [0.0] * 40
+    ep = an.convergence_episode(rising)
+    assert 25 <= ep <= 35  # the moving average lags the raw curve by up to a window
+    assert an.convergence_episode([1.0] * 40) is None  # never rises
+    assert an.convergence_episode([0.0] * 5) is None  # too short
+    dip = [-10.0] * 20 + [0.0] * 20 + [-10.0] * 10 + [0.0] * 30
+    assert an.convergence_episode(dip) > 50  # must *stay* converged
+
+
+def test_step_marks_take_the_episode_containing_each_step():
+    runs = {0: _rows([0] * 12), 1: _rows([0] * 12)}
+    m = an.at_step_marks(runs, "est_error_rel", marks=3)
+    assert m["steps"] == [400, 800, 1200]
+    assert m["mean"] == pytest.approx([0.1, 0.1, 0.1])
+    t = an.time_per_1000(runs)
+    assert t["overall_mean"] == pytest.approx(1000 * 12 / 1200)
+
+
+def test_protocols_match_the_paper_and_shrink():
+    uni, quad = PAPER["unicycle"], PAPER["quadrotor2d"]
+    assert (uni.seeds, uni.episodes, uni.block) == (5, 200, 50)
+    assert (quad.seeds, quad.episodes, quad.block) == (5, 2000, 500)
+    assert [m.label for m in quad.methods] == ["DOB-CBF", "GP-CBF", "GP-CBF (w/ pre-training)"]
+    small = resized(quad, seeds=1, episodes=400, methods=["dob-cbf"])
+    assert (small.seeds, small.block, [m.filter for m in small.methods]) == (1, 100, ["dob-cbf"])
+    with pytest.raises(ValueError, match="no method"):
+        resized(uni, methods=["shield"])
+    first, second = job_configs("root", quick(quad), {})
+    assert [c.filter for c in first[:4]] == ["dob-cbf", "gp-cbf", "none", "dob-cbf"]
+    assert all(c.init_policy.endswith("model.zip") for c in second)
+    assert all(not c.disturbance for c in first if c.filter == "none")
