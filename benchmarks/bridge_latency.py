@@ -12,8 +12,11 @@ control period set to ``1 / rate``, lets them run, and reports from the bridge's
   a new state sample, so not written), late ones (written more than one period after arrival);
 - the bridge's CPU share of one core over the run (from /proc).
 
-``--sweep`` repeats short runs at rising rates and reports the highest rate without drops or
-late commands. Run: ``python benchmarks/bridge_latency.py --rate 400 --duration 60``.
+``--sweep`` repeats short runs at rising rates and reports the highest sustained one: no drops,
+at least 95 % of the rate reached, at most 1 % of the commands held or late. The 1-minute load
+average is printed beside each figure: on a shared machine the p99 follows it.
+
+Run: ``python benchmarks/bridge_latency.py --rate 400 --duration 60``.
 """
 
 from __future__ import annotations
@@ -131,8 +134,10 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, warmup: fl
         _wait_ready(policy_log, policy, "dobcbf-policy: ready")
         time.sleep(warmup)
         cpu0, t0 = _cpu_seconds(bridge.pid), time.monotonic()
+        load0 = os.getloadavg()[0]
         policy.wait(duration + 60)
         cpu1, t1 = _cpu_seconds(bridge.pid), time.monotonic()
+        load1 = os.getloadavg()[0]
         time.sleep(0.3)  # the last commands drain
         _stop(bridge)
         s = json.loads(stats.read_text())
@@ -142,8 +147,11 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, warmup: fl
             _stop(proc)
     c = s["counters"]
     sent = p["counters"]["commands_sent"]
+    achieved = sent / (warmup + duration)
     return {
         "rate_hz": rate,
+        "achieved_rate_hz": achieved,
+        "load_average": [load0, load1],
         "duration_s": duration,
         "commands_sent": sent,
         "commands_received": c["commands_rx"],
@@ -156,6 +164,16 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, warmup: fl
         "latency": s["latency"],
         "cpu_share": (cpu1 - cpu0) / (t1 - t0),
     }
+
+
+def sustained(out: dict) -> bool:
+    """No drops, the rate reached (95 %), at most 1 % of commands held or late."""
+    sent = max(out["commands_sent"], 1)
+    return (
+        out["dropped"] == 0
+        and out["achieved_rate_hz"] >= 0.95 * out["rate_hz"]
+        and (out["held"] + out["late"]) <= 0.01 * sent
+    )
 
 
 def main(argv=None) -> int:
@@ -186,7 +204,8 @@ def main(argv=None) -> int:
         f"p99 {lat['p99_us']:.0f} us (x{res['ratio_p50_to_baseline']:.2f} / "
         f"x{res['ratio_p99_to_baseline']:.2f} the bare engine step), max {lat['max_us']:.0f} us; "
         f"sent {res['commands_sent']}, dropped {res['dropped']}, held {res['held']}, "
-        f"late {res['late']}; bridge CPU {100 * res['cpu_share']:.1f}% of one core"
+        f"late {res['late']}; achieved {res['achieved_rate_hz']:.0f} Hz; bridge CPU "
+        f"{100 * res['cpu_share']:.1f}% of one core; load average {res['load_average'][1]:.1f}"
     )
     if args.sweep is not None:
         rates = args.sweep or [400.0, 600.0, 800.0, 1200.0, 1600.0]
@@ -194,12 +213,15 @@ def main(argv=None) -> int:
         res["sweep"] = []
         for r in rates:
             out = run_once(r, args.sweep_duration, args.model, workdir)
-            ok = out["dropped"] == 0 and out["late"] == 0
+            ok = sustained(out)
             res["sweep"].append(out)
             print(
-                f"  sweep {r:g} Hz: dropped {out['dropped']}, held {out['held']}, late "
-                f"{out['late']}, p99 {out['latency'].get('p99_us', float('nan')):.0f} us, "
-                f"CPU {100 * out['cpu_share']:.1f}% -> {'ok' if ok else 'not sustained'}"
+                f"  sweep {r:g} Hz: achieved {out['achieved_rate_hz']:.0f} Hz, dropped "
+                f"{out['dropped']}, held {out['held']}, late {out['late']}, p50 "
+                f"{out['latency'].get('p50_us', float('nan')):.0f} us, p99 "
+                f"{out['latency'].get('p99_us', float('nan')):.0f} us, CPU "
+                f"{100 * out['cpu_share']:.1f}%, load {out['load_average'][1]:.1f} -> "
+                f"{'sustained' if ok else 'not sustained'}"
             )
             if ok:
                 best = r

@@ -261,3 +261,35 @@ def test_mavlink_downstream_keeps_policy_ids():
         assert np.allclose(r.actuators.controls_to_input(f.msg.controls), 0.4, atol=1e-6)
     finally:
         r.close()
+
+
+def test_hil_state_quaternion_is_a_state_source_too(rig):
+    x = np.array([0.1, 0.6, 0.05, 0.2, -0.1, 0.3])
+    rig.t_usec += 10_000
+    rig.plant.send(wire.encode_hil_state_quaternion("quadrotor2d", x, rig.t_usec))
+    rig.wait_until(lambda: rig.bridge.x_time_usec == rig.t_usec)
+    assert np.allclose(rig.bridge.x[:2], x[:2], atol=0.02)  # 1e-7 deg and mm on the wire
+    assert abs(rig.bridge.x[2] - x[2]) < 1e-6
+    rig.send_command(np.array([0.3, 0.3]))
+    (u,) = rig.read_raw_commands(1)
+    assert np.all(np.isfinite(u))
+    assert rig.counters.commands_filtered == 1
+
+
+def test_unicycle_commands_go_out_as_differential_wheel_speeds():
+    r = Rig(model="unicycle")
+    try:
+        x = np.array([2.7, 0.0, 0.0])  # clear of every obstacle, heading away from them
+        r.send_state(x)
+        r.wait_until(lambda: r.bridge.x_time_usec == r.t_usec)
+        r.can.receive(10_000)
+        r.send_command(np.array([0.5, 0.8]))  # far from the obstacles: passes unchanged
+        raw = []
+        r.wait_until(lambda: raw.extend(
+            t.payload.cmd for t in r.can.receive()
+            if t.payload._type.full_name == "uavcan.equipment.esc.RawCommand") or raw)  # fmt: skip
+        left, right = list(raw[0])
+        assert right > left  # turning left: the right wheel runs faster
+        assert np.allclose(r.actuators.raw_to_input([left, right]), [0.5, 0.8], atol=2e-3)
+    finally:
+        r.close()
