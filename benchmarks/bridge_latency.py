@@ -207,6 +207,12 @@ def main(argv=None) -> int:
         f"late {res['late']}; achieved {res['achieved_rate_hz']:.0f} Hz; bridge CPU "
         f"{100 * res['cpu_share']:.1f}% of one core; load average {res['load_average'][1]:.1f}"
     )
+    print(
+        f"  parts: engine step median {lat.get('engine_p50_us', float('nan')):.0f} us, "
+        f"p99 {lat.get('engine_p99_us', float('nan')):.0f} us; bus write median "
+        f"{lat.get('write_p50_us', float('nan')):.0f} us, p99 "
+        f"{lat.get('write_p99_us', float('nan')):.0f} us"
+    )
     if args.sweep is not None:
         rates = args.sweep or [400.0, 600.0, 800.0, 1200.0, 1600.0]
         best = None

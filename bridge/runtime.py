@@ -109,8 +109,12 @@ class Bridge:
                 lambda: open_bus(d.can_interface, d.can_channel), node_id=d.node_id
             )
         self.counters = Counters()
+        # per written command: arrival -> written, the engine step, the bus write (seconds)
         self.latencies = np.empty(_LATENCY_CAP)
+        self.engine_times = np.empty(_LATENCY_CAP)
+        self.write_times = np.empty(_LATENCY_CAP)
         self.n_latency = 0
+        self._engine_time = math.nan
         self.mode = MODE_WAITING
         self.infeasible_flag = False
         # state
@@ -291,7 +295,9 @@ class Bridge:
             self.last_step_time_usec = None
             self.counters.engine_resets += 1
         try:
+            t0 = time.perf_counter()
             u, info = self.engine.step(self.x, u_rl)
+            self._engine_time = time.perf_counter() - t0
         except (ValueError, RuntimeError) as exc:
             self.counters.engine_errors += 1
             log.warning("engine step failed: %s", exc)
@@ -338,6 +344,7 @@ class Bridge:
         self._write(u, src, None, rx)
 
     def _write(self, u: np.ndarray, src, time_usec, rx: float | None) -> None:
+        t_write = time.perf_counter()
         if self.can is not None:
             ok = self.can.send_raw_command(self.actuators.input_to_raw(u))
         else:
@@ -347,14 +354,19 @@ class Bridge:
         if ok:
             self.counters.commands_written += 1
             if rx is not None:
-                latency = time.perf_counter() - rx
+                done = time.perf_counter()
+                latency = done - rx
                 if latency > self.dt:
                     self.counters.late_commands += 1
                 if self.n_latency < _LATENCY_CAP:
-                    self.latencies[self.n_latency] = latency
+                    i = self.n_latency
+                    self.latencies[i] = latency
+                    self.engine_times[i] = self._engine_time
+                    self.write_times[i] = done - t_write
                     self.n_latency += 1
         else:
             self.counters.write_failures += 1
+        self._engine_time = math.nan
 
     # --------------------------------------------------------------------------- modes
     def set_mode(self, mode: str, now: float) -> None:
@@ -440,15 +452,20 @@ class Bridge:
 
     # --------------------------------------------------------------------------- stats
     def latency_stats(self) -> dict:
-        lat = self.latencies[: self.n_latency] * 1e6
-        if lat.size == 0:
+        """Percentiles (us) of arrival -> written, and of its engine step and bus write parts."""
+        n = self.n_latency
+        if n == 0:
             return {"n": 0}
-        return {
-            "n": int(lat.size),
-            "p50_us": float(np.percentile(lat, 50)),
-            "p99_us": float(np.percentile(lat, 99)),
-            "max_us": float(lat.max()),
-        }
+        out = {"n": n}
+        for key, arr in (
+            ("", self.latencies), ("engine_", self.engine_times), ("write_", self.write_times)
+        ):  # fmt: skip
+            v = arr[:n][np.isfinite(arr[:n])] * 1e6
+            if v.size:
+                out[f"{key}p50_us"] = float(np.percentile(v, 50))
+                out[f"{key}p99_us"] = float(np.percentile(v, 99))
+        out["max_us"] = float(self.latencies[:n].max() * 1e6)
+        return out
 
     def summary(self) -> dict:
         return {
