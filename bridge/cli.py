@@ -82,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
+    for noisy in ("dronecan", "can_remote", "can"):  # their INFO lines say nothing actionable
+        logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
     try:
         overrides = {}
         for flag, key, _typ, _text in _FLAGS:

@@ -13,6 +13,7 @@ import math
 import select
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from dobcbf.bridge import wire
@@ -36,10 +37,13 @@ class SacController:
     def __init__(self, model, path: str):
         from dobcbf.sim.envs_quadrotor import Quadrotor2DEnv
         from dobcbf.sim.envs_unicycle import UnicycleEnv
-        from stable_baselines3 import SAC
+        from dobcbf.sim.evaluate import load_policy  # the training code's loader (zip or run dir)
 
+        p = Path(path)
+        if not (p.is_file() or (p / "model.zip").is_file()):
+            raise FileNotFoundError(f"--sac {path!r}: no such policy zip or run folder")
         self.model = model
-        self.sac = SAC.load(path, device="cpu")
+        self.sac = load_policy(p)
         env_cls = Quadrotor2DEnv if wire.model_kind(model) == "quadrotor2d" else UnicycleEnv
         self.env = env_cls()
         self.env.reset(seed=0)

@@ -45,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(message)s")
+    for noisy in ("dronecan", "can_remote", "can"):  # their INFO lines say nothing actionable
+        logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
     try:
         from dobcbf.bridge.mavlink_link import load_signing_key
         from dobcbf.bridge.wire import build_model
