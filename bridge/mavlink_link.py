@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -77,7 +77,6 @@ class LinkCounters:
     unsigned_rejected: int = 0
     malformed: int = 0
     unknown_msgid: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 def _classify(reason: str) -> str:

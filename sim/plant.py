@@ -97,7 +97,7 @@ class Plant:
         if self.x.shape != (model.n,) or not np.all(np.isfinite(self.x)):
             raise ValueError(f"x0 must be {model.n} finite numbers, got {x0!r}")
         self.actuators = wire.ActuatorMap(model, wheel_track)
-        self.u = wire.default_safe_command(model) * 0.0  # motors off until commanded
+        self.u = np.zeros(model.m)  # motors off until commanded
         self.lockstep = lockstep
         self.state_period = 1.0 / state_rate if state_rate > 0 else self.dt
         if state_message not in ("odometry", "hil_state_quaternion"):

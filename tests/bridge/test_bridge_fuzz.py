@@ -52,7 +52,8 @@ def test_fuzz_inputs_never_break_the_bridge(seed):
     rig = Rig()
     try:
         rig.step(HOVER, np.array([0.2, 0.2]))
-        links = [rig.policy, rig.plant, rig.policy]  # the upstream port sees most traffic
+        rig.wait_until(lambda: rig.gcs.transport.connected, poll=rig.gcs.read)  # heard the bridge
+        links = [rig.policy, rig.plant, rig.policy, rig.gcs]  # upstream sees the most traffic
         sent = 0
         for i in range(600):
             link = links[i % len(links)]
