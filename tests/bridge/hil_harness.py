@@ -129,6 +129,9 @@ class Chain:
             "--can-channel", f"ws://127.0.0.1:{self.can_port}/",
             "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
             "--stats-file", str(self.tmp / "bridge.json"), "--log-level", "WARNING",
+            # generous timeouts: a loaded CI machine must not trip a failsafe mid-run (the
+            # failsafes themselves are tested with their defaults in test_bridge_faults.py)
+            "--state-timeout", "1.0", "--upstream-timeout", "1.0",
         ]  # fmt: skip
         p = self.start("bridge", args + list(extra))
         p.wait_for("dobcbf-bridge: ready")
