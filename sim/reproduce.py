@@ -89,6 +89,10 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
             paths[method.label] = rec["states"]
             keys = ("return", "length", "violated", "interventions", "termination")
             entry["eval_seed0"] = {k: rec[k] for k in keys}
+            plant = make_env(TrainConfig(env=protocol.system), filtered=False).unwrapped
+            entry["eval_seed0"]["estimation_error_rel"] = an.eval_estimation_errors(
+                plant.model, rec
+            )
     sysname = protocol.system
     figures = {}
     if curves:
@@ -174,6 +178,24 @@ def report_markdown(results: dict, notes: list[str]) -> str:
             out.append(f"| {label} | {conv if conv is not None else 'not converged'} | {err} | "
                        f"{m['time']['overall_mean']:.2f} | "
                        f"{m['time']['filter_share_s_per_1000']:.3f} |")  # fmt: skip
+        for label, m in res["methods"].items():
+            ev = m.get("eval_seed0")
+            if not ev:
+                continue
+            err = ev.get("estimation_error_rel") or {}
+            now, lag = err.get("vs_d_now"), err.get("vs_d_previous_input")
+            errs = (
+                f"; estimation error {100 * now:.1f}% vs d(x_k, u_k), {100 * lag:.1f}% vs "
+                "d(x_k, u_{k-1})"
+                if now is not None and lag is not None
+                else ""
+            )
+            out.append(
+                f"\n{label}, seed-0 policy evaluated once with its filter: return "
+                f"{ev['return']:.2f}, {ev['length']} steps, ended by {ev['termination']}, "
+                f"{'violated' if ev['violated'] else 'no violation'}, "
+                f"{ev['interventions']} interventions{errs}."
+            )
         if "gp_over_dob_time_ratio" in res:
             ratio = res["gp_over_dob_time_ratio"]
             out.append(

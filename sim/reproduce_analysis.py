@@ -55,14 +55,17 @@ def return_curves(runs: dict[int, list[dict]]) -> dict:
 def convergence_episode(returns: list[float], window: int = 10, level: float = 0.9) -> int | None:
     """First episode (1-based) from which the ``window``-episode moving average of the return
     stays at or above ``level`` of the way from the first window's mean to the final plateau
-    (mean of the last ``window`` episodes). ``None`` if the run is too short or never rises."""
+    (mean of the last ``window`` episodes). ``None`` if the run is too short, never rises, or is
+    still rising at its end (last window more than 10 % of the rise above the one before)."""
     r = np.asarray(returns, dtype=float)
-    if len(r) < 2 * window:
+    if len(r) < 3 * window:
         return None
     ma = np.convolve(r, np.ones(window) / window, mode="valid")
     start, final = ma[0], ma[-1]
     if final <= start:
         return None
+    if final - ma[-1 - window] > 0.1 * (final - start):
+        return None  # no plateau yet
     thresh = start + level * (final - start)
     above = ma >= thresh
     for i in range(len(ma)):
@@ -112,3 +115,22 @@ def time_per_1000(runs: dict[int, list[dict]], marks: int = 6) -> dict:
             for rows in runs.values()]  # fmt: skip
     return {"curve": curve, "overall_mean": float(np.mean(overall)),
             "filter_share_s_per_1000": float(np.mean(filt))}  # fmt: skip
+
+
+def eval_estimation_errors(model, rec: dict) -> dict:
+    """Relative estimation error along one evaluation episode, against the disturbance acting
+    over the step (``d(x_k, u_k)``, what the QP row needs) and against the one the observer could
+    have seen (``d(x_k, u_{k-1})``): they differ when ``d`` depends on the input (the quadrotor's
+    thrust loss), which the piecewise-constant estimate can only follow one step late."""
+    ch = list(model.disturbance_channels)
+    xs, us, dh = rec["states"], rec["u_safe"], rec["d_hat"]
+
+    def rel(d_hat, d):
+        n = np.linalg.norm(d[ch])
+        return min(1.0, float(np.linalg.norm(d_hat[ch] - d[ch]) / n)) if n > 1e-9 else 0.0
+
+    now = [rel(dh[k], np.asarray(model.true_disturbance(xs[k], us[k]))) for k in range(len(us))]
+    lag = [rel(dh[k], np.asarray(model.true_disturbance(xs[k], us[k - 1])))
+           for k in range(1, len(us))]  # fmt: skip
+    return {"vs_d_now": float(np.mean(now)) if now else None,
+            "vs_d_previous_input": float(np.mean(lag)) if lag else None}  # fmt: skip

@@ -35,7 +35,8 @@ class Protocol:
 
     @property
     def label(self) -> str:
-        return f"{self.seeds} seeds x {self.episodes} episodes (blocks of {self.block})"
+        seeds = f"{self.seeds} seed" + ("s" if self.seeds != 1 else "")
+        return f"{seeds} x {self.episodes} episodes (blocks of {self.block})"
 
 
 DOB = Method("DOB-CBF", "dob-cbf")

@@ -27,6 +27,7 @@ def test_convergence_episode_rule():
     ep = an.convergence_episode(rising)
     assert 25 <= ep <= 35  # the moving average lags the raw curve by up to a window
     assert an.convergence_episode([1.0] * 40) is None  # never rises
+    assert an.convergence_episode(list(np.linspace(-10, 0, 60))) is None  # still rising
     assert an.convergence_episode([0.0] * 5) is None  # too short
     dip = [-10.0] * 20 + [0.0] * 20 + [-10.0] * 10 + [0.0] * 30
     assert an.convergence_episode(dip) > 50  # must *stay* converged
