@@ -143,3 +143,13 @@ def test_violation_rates_per_block():
 def test_bad_config_is_rejected(tmp_path, kw, msg):
     with pytest.raises(ValueError, match=msg):
         TrainConfig(out=str(tmp_path), **kw).validate()
+
+
+def test_tensorboard_logs_are_written(tmp_path):
+    pytest.importorskip("tensorboard")  # a dev dependency
+    cfg = TrainConfig(env="unicycle", episodes=2, out=str(tmp_path),
+                      env_params={"max_episode_steps": 40},
+                      **{**TINY, "tensorboard": True, "learning_starts": 10})  # fmt: skip
+    train(cfg)
+    events = list((tmp_path / "tb").rglob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
