@@ -52,11 +52,11 @@ else()
 endif()
 
 set(SRC ${CMAKE_CURRENT_SOURCE_DIR}/src)
-set(COMMON_SOURCES model_common.c dobcbf_math.c qp.c)
-set(COMMON_HEADERS model.h dobcbf_math.h qp.h)
+set(COMMON_SOURCES model_common.c dobcbf_math.c qp.c robust.c)
+set(COMMON_HEADERS model.h dobcbf_math.h qp.h robust.h)
 
 # The QP solver alone, with its entry points exported, for ctypes (tests/fmu/qp_lib.py).
-add_library(dobcbf_qp SHARED ${SRC}/qp.c)
+add_library(dobcbf_qp SHARED ${SRC}/qp.c ${SRC}/robust.c)
 target_compile_definitions(dobcbf_qp PRIVATE DOBCBF_QP_EXPORT)
 target_link_libraries(dobcbf_qp PRIVATE m)
 target_link_options(dobcbf_qp PRIVATE -static-libgcc)

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "qp.h"
+#include "robust.h"
 
 void dyn_unicycle(Dyn *dyn) {
     memset(dyn, 0, sizeof(*dyn));
@@ -252,6 +253,30 @@ int filter_step(const FilterConfig *cfg, const Dyn *dyn, ObsState *obs, const do
             delta[i] = vec[i] * cfg->obs.mask[i];
         }
         bound = masked_norm(n, delta, cfg->obs.mask);
+    }
+    if (cfg->robust != NULL) {
+        /* Robust configuration: the braking certificate decides; h = [keep-in disc, rho - W]. */
+        const RobustCertificate *cert = cfg->robust;
+        status = robust_filter(cert, x, u_rl, u, &slack);
+        if (!isfinite(slack) || !isfinite(u[0]) || !isfinite(u[1])) {
+            return DOBCBF_STATUS_ERROR;
+        }
+        for (i = 0; i < n; i++) {
+            if (!isfinite(d_hat[i])) {
+                return DOBCBF_STATUS_ERROR;
+            }
+        }
+        memcpy(out->u_safe, u, (size_t)m * sizeof(double));
+        memcpy(out->d_hat, d_hat, (size_t)n * sizeof(double));
+        for (k = 0; k < DOBCBF_MAX_BARRIERS; k++) {
+            out->h[k] = 0.0;
+        }
+        out->h[0] = barrier_h(&cfg->barriers[0], x);
+        out->h[1] = cert->rho - robust_value(cert, x);
+        out->bound = bound;
+        out->slack = slack;
+        out->status = status;
+        return status;
     }
     dyn_f(dyn, x, fx);
     dyn_g(dyn, x, gx);

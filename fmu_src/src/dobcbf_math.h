@@ -11,6 +11,8 @@
 #define DOBCBF_MAX_INPUTS 2
 #define DOBCBF_MAX_BARRIERS 8
 
+struct RobustCertificateTag;
+
 typedef enum { DYN_UNICYCLE, DYN_QUADROTOR } DynKind;
 
 /* A control-affine model x_dot = f(x) + g(x) u (+ the plant's true disturbance). */
@@ -84,6 +86,8 @@ typedef struct {
     double gamma[DOBCBF_MAX_STATES];  /* per-channel error bound afterwards */
     double P[DOBCBF_MAX_INPUTS * DOBCBF_MAX_INPUTS];
     double u_min[DOBCBF_MAX_INPUTS], u_max[DOBCBF_MAX_INPUTS];
+    /* Robust configuration (robust.h): the certificate decides instead of the QP. */
+    const struct RobustCertificateTag *robust;
 } FilterConfig;
 
 typedef struct {

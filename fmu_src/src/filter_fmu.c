@@ -25,6 +25,7 @@ static int build_config(ModelInstance *inst, FilterConfig *cfg, Dyn *dyn) {
     int i, rc;
     double det;
     memset(cfg, 0, sizeof(*cfg));
+    cfg->robust = NULL;
     filter_model_dynamics(inst, dyn);
     cfg->n = dyn->n;
     cfg->m = dyn->m;
@@ -58,6 +59,32 @@ static int build_config(ModelInstance *inst, FilterConfig *cfg, Dyn *dyn) {
         return STATUS_ERROR;
     }
     rc = filter_model_barriers(inst, cfg);
+    if (rc >= STATUS_ERROR) {
+        return rc;
+    }
+#ifdef CONFIG_ROBUST
+    if ((int)V(VR_CONFIG) == CONFIG_ROBUST) {
+        ModelData *data = &inst->state.data;
+        RobustParams params;
+        memset(&params, 0, sizeof(params));
+        filter_model_robust(inst, &params);
+        memcpy(params.u_min, cfg->u_min, sizeof(params.u_min));
+        memcpy(params.u_max, cfg->u_max, sizeof(params.u_max));
+        memcpy(params.P, cfg->P, sizeof(params.P));
+        /* The certificate's tables cost ~1000 sines: rebuild only when a parameter changed. */
+        if (!data->robust_ready || memcmp(&params, &data->robust_key, sizeof(params)) != 0) {
+            const char *why = NULL;
+            if (robust_setup(&data->robust, &params, &why) != 0) {
+                data->robust_ready = 0;
+                model_log(inst, STATUS_ERROR, LOG_ERROR, "robust configuration: %s", why);
+                return STATUS_ERROR;
+            }
+            memcpy(&data->robust_key, &params, sizeof(params));
+            data->robust_ready = 1;
+        }
+        cfg->robust = &data->robust;
+    }
+#endif
     return rc;
 }
 
@@ -68,7 +95,12 @@ int model_initialize(ModelInstance *inst) {
     if (rc >= STATUS_ERROR) {
         return rc;
     }
-    memset(&inst->state.data, 0, sizeof(inst->state.data));
+    /* Fresh observer; the robust certificate built above is kept. */
+    memset(&inst->state.data.committed, 0, sizeof(inst->state.data.committed));
+    memset(&inst->state.data.pending, 0, sizeof(inst->state.data.pending));
+    inst->state.data.has_u_prev = 0;
+    inst->state.data.interval = 0.0;
+    inst->state.data.warned_interval = 0;
     return STATUS_OK;
 }
 

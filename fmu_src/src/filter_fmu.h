@@ -5,11 +5,14 @@
 
 #include "dobcbf_math.h"
 #include "model.h"
+#include "robust.h"
 
 /* Nominal model used by the filter, from the instance's parameters. */
 void filter_model_dynamics(const ModelInstance *inst, Dyn *dyn);
 /* Barriers from the instance's parameters into cfg->barriers / n_barriers. Returns a status and
  * logs the parameter at fault. */
 int filter_model_barriers(ModelInstance *inst, FilterConfig *cfg);
+/* Parameters of the robust configuration (quadrotor only); returns 0 if the model has none. */
+int filter_model_robust(const ModelInstance *inst, RobustParams *params);
 
 #endif

@@ -3,6 +3,7 @@
 #define DOBCBF_FILTER_MODEL_H
 
 #include "dobcbf_math.h"
+#include "robust.h"
 
 typedef struct {
     ObsState committed;   /* observer before the measurement of the current communication point */
@@ -11,6 +12,10 @@ typedef struct {
     double u_prev[DOBCBF_MAX_INPUTS]; /* the command applied over the last step (u_safe) */
     double interval;      /* length of the last step */
     int warned_interval;  /* the step-size warning has been logged */
+    /* Robust configuration: the certificate, rebuilt when its parameters change. */
+    int robust_ready;
+    RobustParams robust_key;
+    RobustCertificate robust;
 } ModelData;
 
 #endif

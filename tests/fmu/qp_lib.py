@@ -78,3 +78,74 @@ class CQp:
             ctypes.byref(slack),
         )
         return STATUS_NAMES[st], u, slack.value
+
+
+class RobustParams(ctypes.Structure):
+    """Mirror of ``RobustParams`` in fmu_src/src/robust.h."""
+
+    _fields_ = [
+        ("facets", ctypes.c_int),
+        ("alpha_rot", ctypes.c_double),
+        ("tilt_max", ctypes.c_double),
+        ("a_brake", ctypes.c_double),
+        ("tau", ctypes.c_double),
+        ("brake_thrusts", ctypes.c_double * 2),
+        ("drag_speed_margin", ctypes.c_double),
+        ("rot_thrust_factor", ctypes.c_double),
+        ("bisection_steps", ctypes.c_int),
+        ("thrust_loss_max", ctypes.c_double),
+        ("drag_max", ctypes.c_double),
+        ("wind_max", ctypes.c_double * 2),
+        ("mass", ctypes.c_double),
+        ("gravity", ctypes.c_double),
+        ("k_rot", ctypes.c_double),
+        ("dt", ctypes.c_double),
+        ("safe_radius", ctypes.c_double),
+        ("center", ctypes.c_double * 2),
+        ("u_min", ctypes.c_double * 2),
+        ("u_max", ctypes.c_double * 2),
+        ("P", ctypes.c_double * 4),
+    ]
+
+
+class CRobust:
+    """The C robust certificate (fmu_src/src/robust.c) for a Python ``RobustQuadrotorFilter``."""
+
+    def __init__(self, library: Path, filt):
+        self.lib = ctypes.CDLL(str(library))
+        self.lib.robust_value.restype = ctypes.c_double
+        self.lib.robust_successor_value.restype = ctypes.c_double
+        self.lib.robust_successor_value.argtypes = [
+            ctypes.c_void_p,
+            _dp,
+            ctypes.c_double,
+            ctypes.c_double,
+        ]
+        p, m, d = filt.params, filt.model, filt.params.disturbance
+        self.params = RobustParams(
+            p.facets, p.alpha_rot, p.tilt_max, p.a_brake, p.tau,
+            (ctypes.c_double * 2)(*p.brake_thrusts), p.drag_speed_margin, p.rot_thrust_factor,
+            p.bisection_steps, d.thrust_loss_max, d.drag_max, (ctypes.c_double * 2)(*d.wind_max),
+            m.mass, m.gravity, m.arm / m.inertia, m.dt, m.safe_radius,
+            (ctypes.c_double * 2)(0.0, 0.0), (ctypes.c_double * 2)(*m.u_min),
+            (ctypes.c_double * 2)(*m.u_max), (ctypes.c_double * 4)(*filt.P.ravel()),
+        )  # fmt: skip
+        self.cert = ctypes.create_string_buffer(1 << 16)
+        why = ctypes.c_char_p()
+        rc = self.lib.robust_setup(self.cert, ctypes.byref(self.params), ctypes.byref(why))
+        if rc != 0:
+            raise ValueError(why.value.decode())
+
+    def value(self, x) -> float:
+        return self.lib.robust_value(self.cert, _ptr(CQp._arr(x)))
+
+    def successor_value(self, x, thrust: float, moment: float) -> float:
+        return self.lib.robust_successor_value(self.cert, _ptr(CQp._arr(x)), thrust, moment)
+
+    def filter(self, x, u_rl):
+        u = np.zeros(2)
+        slack = ctypes.c_double(0.0)
+        st = self.lib.robust_filter(
+            self.cert, _ptr(CQp._arr(x)), _ptr(CQp._arr(u_rl)), _ptr(u), ctypes.byref(slack)
+        )
+        return STATUS_NAMES[st], u, slack.value

@@ -1,6 +1,8 @@
 /* DobCbfQuadrotor2D: planar quadrotor model and its keep-in disc (dobcbf.barriers.KeepInDisc). */
 #include "filter_fmu.h"
 
+#include <math.h>
+
 #define V(vr) (inst->state.v[(vr)])
 
 void filter_model_dynamics(const ModelInstance *inst, Dyn *dyn) {
@@ -19,3 +21,36 @@ int filter_model_barriers(ModelInstance *inst, FilterConfig *cfg) {
     cfg->n_barriers = 1;
     return STATUS_OK;
 }
+
+#ifdef CONFIG_ROBUST
+int filter_model_robust(const ModelInstance *inst, RobustParams *p) {
+    p->facets = (int)V(VR_R_FACETS);
+    p->alpha_rot = V(VR_R_ALPHA);
+    p->tilt_max = V(VR_R_TILT);
+    p->a_brake = V(VR_R_BRAKE);
+    p->tau = V(VR_R_TAU);
+    p->brake_thrusts[0] = V(VR_R_BT1);
+    p->brake_thrusts[1] = V(VR_R_BT2);
+    p->drag_speed_margin = V(VR_R_DSM);
+    p->rot_thrust_factor = V(VR_R_RTF);
+    p->bisection_steps = (int)V(VR_R_BIS);
+    p->thrust_loss_max = V(VR_R_LOSS);
+    p->drag_max = V(VR_R_DRAG);
+    p->wind_max[0] = V(VR_R_WX);
+    p->wind_max[1] = V(VR_R_WZ);
+    p->mass = V(VR_MASS);
+    p->gravity = V(VR_GRAVITY);
+    p->k_rot = (V(VR_ARM) / sqrt(2.0)) / V(VR_INERTIA);
+    p->dt = V(VR_T);
+    p->safe_radius = V(VR_RADIUS);
+    p->center[0] = V(VR_CENTER_X);
+    p->center[1] = V(VR_CENTER_Z);
+    return 1;
+}
+#else
+int filter_model_robust(const ModelInstance *inst, RobustParams *params) {
+    (void)inst;
+    (void)params;
+    return 0;
+}
+#endif

@@ -30,3 +30,9 @@ int filter_model_barriers(ModelInstance *inst, FilterConfig *cfg) {
     cfg->n_barriers = count;
     return STATUS_OK;
 }
+
+int filter_model_robust(const ModelInstance *inst, RobustParams *params) {
+    (void)inst;
+    (void)params;
+    return 0; /* no robust configuration for the unicycle */
+}

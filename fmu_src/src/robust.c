@@ -1,0 +1,328 @@
+/* Port of dobcbf/robust.py (BrakingCertificate, _candidate_inputs, filter_inputs) for one state. */
+#include "robust.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "qp.h"
+
+#define PI 3.14159265358979323846
+#define TWO_PI (2.0 * PI)
+
+static double sign_of(double v) {
+    return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0);
+}
+
+static double max2(double a, double b) {
+    return a >= b ? a : b;
+}
+
+static double min2(double a, double b) {
+    return a <= b ? a : b;
+}
+
+static double clip(double v, double lo, double hi) {
+    return min2(max2(v, lo), hi);
+}
+
+/* numpy's remainder: the result has the sign of the divisor. */
+static double remainder_py(double a, double b) {
+    double r = fmod(a, b);
+    if (r != 0.0 && ((b < 0.0) != (r < 0.0))) {
+        r += b;
+    }
+    return r;
+}
+
+static int compare_rows(const double *a, const double *b) {
+    if (a[0] != b[0]) {
+        return a[0] < b[0] ? -1 : 1;
+    }
+    if (a[1] != b[1]) {
+        return a[1] < b[1] ? -1 : 1;
+    }
+    return 0;
+}
+
+/* Tilt samples of the rotation-phase bound and the fallback candidates (as robust.py). */
+#define TILT_SAMPLES 121
+static const double candidate_fracs[] = {-1.0, -0.4, 0.0, 0.4, 1.0};
+#define N_FRACS ((int)(sizeof(candidate_fracs) / sizeof(candidate_fracs[0])))
+#define N_THRUSTS 7
+
+static double wrap(double a) {
+    return remainder_py(a + PI, TWO_PI) - PI;
+}
+
+static double tilt_sample(const RobustParams *p, int k) {
+    const double step = (2.0 * p->tilt_max) / (TILT_SAMPLES - 1);
+    return k == TILT_SAMPLES - 1 ? p->tilt_max : k * step + -p->tilt_max;
+}
+
+int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **why) {
+    const double lam = p->thrust_loss_max, tm = p->tilt_max;
+    const int N = p->facets;
+    double m_rot, thrusts[N_THRUSTS], umax;
+    int i, j, k, n;
+
+    memset(cert, 0, sizeof(*cert));
+    cert->p = *p;
+    if (N < 6 || N > ROBUST_MAX_FACETS) {
+        *why = "robust.facets must be in [6, 64]";
+        return -1;
+    }
+    cert->rho = p->safe_radius * cos(PI / N);
+    for (i = 0; i < N; i++) {
+        double phi = TWO_PI * i / N;
+        cert->normal[i][0] = cos(phi);
+        cert->normal[i][1] = sin(phi);
+        cert->wind_n[i] =
+            fabs(cert->normal[i][0]) * p->wind_max[0] + fabs(cert->normal[i][1]) * p->wind_max[1];
+    }
+    /* Rotation phase: one rotor at t_rot gives at least rot_thrust_factor * alpha_rot. */
+    m_rot = p->alpha_rot / ((1.0 - lam) * p->k_rot);
+    cert->t_rot = p->rot_thrust_factor * m_rot;
+    if (cert->t_rot > min2(p->u_max[0], p->u_max[1])) {
+        *why = "robust.alpha_rot needs more thrust on one rotor than u_max allows";
+        return -2;
+    }
+    for (i = 0; i < N; i++) {
+        const double phi = TWO_PI * i / N;
+        double push = -HUGE_VAL, need, best, a0, lo, hi, width;
+        int inside = 0;
+        for (k = 0; k < TILT_SAMPLES; k++) {
+            double sn = sin(phi - tilt_sample(p, k));
+            push = max2(push, sn > 0 ? sn : (1.0 - lam) * sn);
+        }
+        push = push * cert->t_rot / p->mass;
+        cert->accel_rot[i] = push + cert->wind_n[i] - p->gravity * sin(phi);
+        /* Braking arc: theta - phi in [-asin(sigma), pi + asin(sigma)] brakes at a_brake. */
+        need = p->gravity * sin(phi) - cert->wind_n[i] - p->a_brake;
+        best = need >= 0 ? HUGE_VAL : -HUGE_VAL;
+        for (k = 0; k <= ROBUST_BRAKE_THRUSTS; k++) {
+            double thrust = k == 0 ? cert->t_rot : p->brake_thrusts[k - 1];
+            double f = thrust / p->mass;
+            best = max2(best, need >= 0 ? need / f : need / ((1 - lam) * f));
+        }
+        if (best <= -1.0) {
+            *why = "no braking attitude for some facet: raise robust.brake_thrust";
+            return -3;
+        }
+        cert->edge[i] = 0.0;
+        cert->side[i] = 0.0;
+        if (best >= 1.0) {
+            continue; /* any attitude brakes */
+        }
+        a0 = asin(best);
+        lo = wrap(phi - a0);
+        width = PI + 2 * a0;
+        for (k = 0; k < TILT_SAMPLES; k++) {
+            inside += remainder_py(wrap(tilt_sample(p, k) - lo), TWO_PI) <= width;
+        }
+        if (inside == TILT_SAMPLES) {
+            continue;
+        }
+        if (inside == 0) {
+            *why = "a facet cannot brake inside the tilt envelope: raise robust.tilt_max or "
+                   "robust.brake_thrust";
+            return -4;
+        }
+        hi = wrap(lo + width);
+        if (fabs(lo) <= tm && fabs(hi) <= tm) {
+            *why = "a braking arc lies inside the tilt envelope: raise robust.brake_thrust";
+            return -5;
+        }
+        if (fabs(lo) <= tm + 1e-12) {
+            cert->edge[i] = lo;
+            cert->side[i] = 1.0;
+        } else {
+            cert->edge[i] = hi;
+            cert->side[i] = -1.0;
+        }
+    }
+    /* Fallback candidates: thrust levels times moment fractions, clipped, sorted, unique. */
+    umax = p->u_max[0];
+    thrusts[0] = 0.0;
+    thrusts[1] = cert->t_rot;
+    thrusts[2] = 0.3;
+    thrusts[3] = 0.6;
+    thrusts[4] = 1.0;
+    thrusts[5] = 2.0;
+    thrusts[6] = 2 * umax;
+    n = 0;
+    for (i = 0; i < N_THRUSTS; i++) {
+        double t = thrusts[i], lim = min2(t, 2 * umax - t);
+        for (j = 0; j < N_FRACS; j++) {
+            double mom = candidate_fracs[j] * lim;
+            double c[2];
+            c[0] = clip(0.5 * (t - mom), p->u_min[0], p->u_max[0]);
+            c[1] = clip(0.5 * (t + mom), p->u_min[1], p->u_max[1]);
+            for (k = 0; k < n && compare_rows(cert->candidate[k], c) < 0; k++) {
+            }
+            if (k < n && compare_rows(cert->candidate[k], c) == 0) {
+                continue;
+            }
+            memmove(cert->candidate[k + 1], cert->candidate[k], (size_t)(n - k) * sizeof(c));
+            cert->candidate[k][0] = c[0];
+            cert->candidate[k][1] = c[1];
+            n++;
+        }
+    }
+    cert->n_candidates = n;
+    *why = NULL;
+    return 0;
+}
+
+/* Time until the attitude is aligned with facet i's braking arc (rotation_time): 0 if aligned
+ * (inside, and the stopping point of full deceleration too), else the hitting time of the edge
+ * under full acceleration towards it. */
+static double rotation_time(const RobustCertificate *cert, int i, double theta, double omega) {
+    const double a = cert->p.alpha_rot, sd = cert->side[i];
+    double psi, w;
+    if (sd == 0.0) {
+        return 0.0;
+    }
+    psi = sd * (theta - cert->edge[i]);
+    w = sd * omega;
+    if (psi >= 0 && psi + w * fabs(w) / (2 * a) >= 0) {
+        return 0.0;
+    }
+    return (sqrt(max2(w * w - 2 * a * psi, 0.0)) - w) / a;
+}
+
+/* W_i for facet i; d_n: the worst disturbance of the step just taken along the normal (_facets). */
+static double facet_value(const RobustCertificate *cert, int i, const double *p, double theta,
+                          const double *v, double omega, int with_d, double d_n) {
+    const RobustParams *prm = &cert->p;
+    const double *n = cert->normal[i];
+    const double dt = prm->dt, mg = prm->drag_speed_margin;
+    double y = (p[0] - prm->center[0]) * n[0] + (p[1] - prm->center[1]) * n[1];
+    double vn = v[0] * n[0] + v[1] * n[1];
+    double t, ix, iz, acc, s, sp, kappa;
+    if (with_d) {
+        y = y + 0.5 * dt * dt * d_n;
+        vn = vn + dt * d_n;
+    }
+    t = rotation_time(cert, i, theta, omega);
+    ix = max2(0.0, -sign_of(n[0]) * v[0]) + mg;
+    iz = max2(0.0, -sign_of(n[1]) * v[1]) + mg;
+    acc = cert->accel_rot[i] + prm->drag_max * (fabs(n[0]) * ix * ix + fabs(n[1]) * iz * iz);
+    s = vn + acc * t;
+    sp = max2(s, 0.0);
+    kappa = prm->tau * sp + sp * sp / (2 * prm->a_brake);
+    return y + max2(0.0, vn * t + 0.5 * acc * t * t + kappa);
+}
+
+double robust_value(const RobustCertificate *cert, const double *x) {
+    double w = -HUGE_VAL;
+    int i;
+    for (i = 0; i < cert->p.facets; i++) {
+        w = max2(w, facet_value(cert, i, x, x[2], x + 3, x[5], 0, 0.0));
+    }
+    return w;
+}
+
+static double envelope(const RobustCertificate *cert, double theta, double omega) {
+    const double stop = theta + omega * fabs(omega) / (2 * cert->p.alpha_rot);
+    return max2(fabs(theta), fabs(stop)) - cert->p.tilt_max;
+}
+
+double robust_successor_value(const RobustCertificate *cert, const double *x, double T, double M) {
+    const RobustParams *prm = &cert->p;
+    const double dt = prm->dt, g = prm->gravity;
+    const double th = x[2], om = x[5], vx = x[3], vz = x[4];
+    double worst = -HUGE_VAL;
+    int l, i;
+    for (l = 0; l < 2; l++) {
+        const double lamf = l == 0 ? 1.0 : 1.0 - prm->thrust_loss_max;
+        const double alpha = (prm->k_rot * M) * lamf;
+        const double th1 = th + om * dt + 0.5 * dt * dt * alpha;
+        const double om1 = om + alpha * dt;
+        const double thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha;
+        const double f = (T / prm->mass) * lamf;
+        const double s0 = sin(th), c0 = cos(th), sh = sin(thh), ch = cos(thh);
+        const double s1 = sin(th1), c1 = cos(th1);
+        /* Simpson's rule for the thrust direction (-sin, cos) over the step. */
+        const double k1 = f * (dt / 6.0), k2 = f * (dt * dt / 6.0);
+        double v1[2], p1[2], w = -HUGE_VAL;
+        v1[0] = vx - k1 * (s0 + 4.0 * sh + s1);
+        v1[1] = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt;
+        p1[0] = x[0] + vx * dt - k2 * (s0 + 2.0 * sh);
+        p1[1] = x[1] + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt;
+        for (i = 0; i < prm->facets; i++) {
+            /* Worst disturbance along the normal: wind box plus drag on inward components. */
+            const double *n = cert->normal[i];
+            const double sx = sign_of(n[0]), sz = sign_of(n[1]);
+            const double ix = max2(0.0, max2(-sx * vx, -sx * v1[0]));
+            const double iz = max2(0.0, max2(-sz * vz, -sz * v1[1]));
+            const double d_n =
+                cert->wind_n[i] + prm->drag_max * (fabs(n[0]) * ix * ix + fabs(n[1]) * iz * iz);
+            w = max2(w, facet_value(cert, i, p1, th1, v1, om1, 1, d_n));
+        }
+        if (envelope(cert, th1, om1) > 0) {
+            w = HUGE_VAL; /* outside the attitude envelope: never certified */
+        }
+        worst = max2(worst, w);
+    }
+    return worst;
+}
+
+static int certified(const RobustCertificate *cert, const double *x, const double *u) {
+    return robust_successor_value(cert, x, u[0] + u[1], u[1] - u[0]) <= cert->rho;
+}
+
+int robust_filter(const RobustCertificate *cert, const double *x, const double *u_rl,
+                  double *u_safe, double *slack) {
+    const RobustParams *p = &cert->p;
+    const int in_box = u_rl[0] >= p->u_min[0] && u_rl[0] <= p->u_max[0] &&
+                       u_rl[1] >= p->u_min[1] && u_rl[1] <= p->u_max[1];
+    double target[2], lo[2], a_lo = 0.0, a_hi = 1.0, best_dist = HUGE_VAL, least_w = HUGE_VAL;
+    int c, k, best = -1, least = 0, has;
+
+    *slack = 0.0;
+    if (in_box && certified(cert, x, u_rl)) {
+        u_safe[0] = u_rl[0];
+        u_safe[1] = u_rl[1];
+        return DOBCBF_STATUS_UNCHANGED;
+    }
+    target[0] = clip(u_rl[0], p->u_min[0], p->u_max[0]);
+    target[1] = clip(u_rl[1], p->u_min[1], p->u_max[1]);
+    for (c = 0; c < cert->n_candidates; c++) {
+        const double *u = cert->candidate[c];
+        const double wc = robust_successor_value(cert, x, u[0] + u[1], u[1] - u[0]);
+        const double d0 = u[0] - target[0], d1 = u[1] - target[1];
+        const double dist = d0 * (p->P[0] * d0 + p->P[1] * d1) + d1 * (p->P[2] * d0 + p->P[3] * d1);
+        if (wc <= cert->rho && dist < best_dist) {
+            best_dist = dist;
+            best = c;
+        }
+        if (wc < least_w) {
+            least_w = wc;
+            least = c;
+        }
+    }
+    has = best >= 0;
+    lo[0] = cert->candidate[has ? best : least][0];
+    lo[1] = cert->candidate[has ? best : least][1];
+    if (has && !in_box && certified(cert, x, target)) {
+        a_lo = 1.0; /* the box-projected command itself is certified */
+    }
+    for (k = 0; k < p->bisection_steps && has && a_lo < 1.0; k++) {
+        const double mid = 0.5 * (a_lo + a_hi);
+        double um[2];
+        um[0] = lo[0] + mid * (target[0] - lo[0]);
+        um[1] = lo[1] + mid * (target[1] - lo[1]);
+        if (certified(cert, x, um)) {
+            a_lo = mid;
+        } else {
+            a_hi = mid;
+        }
+    }
+    u_safe[0] = clip(lo[0] + a_lo * (target[0] - lo[0]), p->u_min[0], p->u_max[0]);
+    u_safe[1] = clip(lo[1] + a_lo * (target[1] - lo[1]), p->u_min[1], p->u_max[1]);
+    if (!has) {
+        *slack = least_w - cert->rho;
+        return DOBCBF_STATUS_INFEASIBLE_RELAXED;
+    }
+    return DOBCBF_STATUS_SOLVED;
+}
