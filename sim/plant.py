@@ -241,6 +241,9 @@ class Plant:
         next_state = start
         next_step = math.inf
         wait_cap = 0.001 if self.can is not None else 0.02
+        # at the step rate, each new state goes out right after its step (never a stale copy);
+        # the timer still publishes before the first command and at other state rates
+        state_on_step = not self.lockstep and abs(self.state_period - self.dt) < 1e-12
         while not self._stop and time.monotonic() < end:
             if max_steps is not None and self.counters.steps >= max_steps:
                 break
@@ -277,10 +280,12 @@ class Plant:
                             self.counters.command_timeouts += 1
                         self.u = np.zeros(self.model.m)  # ESC command timeout: motors stop
                     self._step(self.u)
+                    if state_on_step:
+                        self.publish_state()
                     next_step += self.dt
                     if next_step < now - 10 * self.dt:  # far behind (suspended): resync
                         next_step = now + self.dt
-            if now >= next_state:
+            if now >= next_state and not (state_on_step and self.armed):
                 self.publish_state()
                 if self.lockstep:
                     next_state = now + _LOCKSTEP_RESEND

@@ -96,3 +96,28 @@ def test_sac_policy_drives_the_plant(tmp_path, chain_factory):
     summary = chain.json("plant")
     assert summary["steps"] == 20
     assert summary["counters"]["mavlink_commands"] == 20
+
+
+@pytest.mark.slow
+def test_real_time_chain_stays_safe(chain_factory):
+    """Real time (no lockstep anywhere): the plant steps every dt with the last command held."""
+    chain = chain_factory("quadrotor2d")
+    plant = chain.start(
+        "plant",
+        ["dobcbf.sim.plant_cli", "--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}",
+         "--can-server", f"127.0.0.1:{chain.can_port}", "--can-channel", chain.channel,
+         "--duration", "25", "--steps", "300", "--summary-file", str(chain.tmp / "plant.json"),
+         "--log-level", "WARNING"],
+    )  # fmt: skip
+    plant.wait_for("dobcbf-plant: ready")
+    chain.bridge()
+    policy = chain.start(
+        "policy",
+        ["dobcbf.sim.policy_cli", "--connect", f"udpout:127.0.0.1:{chain.up_port}",
+         "--log-level", "WARNING"],
+    )  # fmt: skip
+    assert plant.wait(120) == 0, plant.output + policy.output
+    summary = chain.json("plant")
+    assert summary["steps"] == 300
+    assert summary["violations"] == 0, summary
+    assert summary["counters"]["can_commands"] > 100  # the policy's stream, filtered, over CAN
