@@ -13,7 +13,7 @@ import numpy as np
 
 from dobcbf._validate import check_finite_array
 from dobcbf.barriers import Barrier, dob_cbf_row, paper_barriers
-from dobcbf.models import ControlAffineModel
+from dobcbf.models import ControlAffineModel, Quadrotor2D
 from dobcbf.observer import DisturbanceObserver
 from dobcbf.qp import CbfQp
 
@@ -84,8 +84,12 @@ class DobCbfFilter:
         self._x0: np.ndarray | None = None
 
     @classmethod
-    def for_model(cls, model: ControlAffineModel, config: str = "paper", **params):
+    def for_model(cls, model: ControlAffineModel, config: str | None = None, **params):
         """The shipped configuration for ``model``.
+
+        ``config=None`` (default): ``"robust"`` for the quadrotor, ``"paper"`` otherwise.
+        ``config="robust"``: :func:`dobcbf.robust.robust_filter` (quadrotor: the braking
+        certificate valid for any command; unicycle: the paper configuration).
 
         ``config="paper"``: the paper's barriers (:func:`dobcbf.barriers.paper_barriers`,
         parameters ``margin``, ``look_ahead``, ``gamma``), the DOB with ``a`` (1.0), ``T``
@@ -94,8 +98,14 @@ class DobCbfFilter:
         ``config="nominal"``: the same barriers without any disturbance estimate (the nominal-model
         CBF the paper improves on).
         """
+        if config is None:
+            config = "robust" if isinstance(model, Quadrotor2D) else "paper"
+        if config == "robust":
+            from dobcbf.robust import robust_filter
+
+            return robust_filter(model, **params)
         if config not in ("paper", "nominal"):
-            raise ValueError(f"unknown config {config!r}; choose 'paper' or 'nominal'")
+            raise ValueError(f"unknown config {config!r}; choose 'robust', 'paper' or 'nominal'")
         obs_keys = ("a", "T", "l_d", "b_d", "theta", "bound", "substeps")
         obs_params = {k: params.pop(k) for k in obs_keys if k in params}
         P = params.pop("P", None)
@@ -111,6 +121,11 @@ class DobCbfFilter:
             gamma = defaults["gamma"] if bound is None else bound
             observer = DisturbanceObserver(model, gamma=gamma, **obs_params)
         return cls(model, barriers, observer, P)
+
+    def certified_set(self, x) -> bool:
+        """The set this configuration's guarantee assumes: every barrier ``h(x) >= 0``."""
+        x = check_finite_array("x", x, (self.model.n,))
+        return bool(all(bar.h(x) >= 0 for bar in self.barriers))
 
     def reset(self, x0) -> None:
         """Start a run at ``x0`` (resets the observer)."""

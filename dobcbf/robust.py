@@ -1,0 +1,522 @@
+"""Robust quadrotor safety filter: a discrete-time braking certificate checked one step ahead.
+
+The paper's keep-in barrier ignores attitude, so under the rotor limits it is not a valid CBF.
+This module replaces it, for :class:`~dobcbf.models.Quadrotor2D`, by a certificate ``W(x)`` whose
+sublevel set ``S = {W <= rho}`` is robustly control invariant for every disturbance of the class
+:class:`DisturbanceClass` (see ``docs/robust-quadrotor.md`` for the argument):
+
+* the keep-in disc is replaced by the inscribed regular polygon with ``facets`` sides (inradius
+  ``rho = r cos(pi / facets)``); for each facet normal ``n_i`` (angle ``phi_i``)
+  ``W_i = n_i.p + max(0, D_i)`` where ``D_i`` bounds the further travel along ``n_i`` of a
+  two-phase manoeuvre: rotate (time ``t_i``, time-optimal at ``alpha_r``) into the attitude arc
+  from which thrust and gravity brake along ``n_i`` at ``a_brake``, then brake:
+  ``D_i = v_n t_i + A_i t_i^2 / 2 + kappa(v_n + A_i t_i)``, ``kappa(s) = tau s + s^2 / (2 a_brake)``
+  for ``s > 0`` (``A_i``: worst outward acceleration while rotating).
+* ``W = max_i W_i``; ``x in S`` iff ``W(x) <= rho`` (this is ``certified_set``).
+* one filter step: the command is accepted iff the *worst-case* one-step successor (both
+  thrust-loss extremes, worst wind and drag along each normal) stays in ``S``; otherwise the
+  filter picks, from a fixed candidate set over the input box, the admissible input closest to
+  the command and moves it towards the command by bisection along the segment.
+
+All pieces are closed-form, vectorised over leading axes (one call evaluates many candidates or
+many rollouts), with fixed-size loops: portable to C without allocation.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dobcbf._validate import check_finite_array, check_nonnegative, check_positive
+from dobcbf.models import Quadrotor2D
+
+
+@dataclass(frozen=True)
+class DisturbanceClass:
+    """The disturbances the robust filter is certified for (per rollout constants):
+    rotor thrust loss ``lambda in [0, thrust_loss_max]`` (both rotors, thrust and moment),
+    quadratic drag ``-c v_j |v_j|`` with ``c in [0, drag_max]``, constant wind acceleration
+    ``|w_j| <= wind_max[j]`` (m/s^2). The model's default (0.15, 0.2, (0.5, 0)) lies inside."""
+
+    thrust_loss_max: float = 0.25
+    drag_max: float = 0.3
+    wind_max: tuple = (1.0, 1.0)
+
+    def __post_init__(self):
+        if not (math.isfinite(self.thrust_loss_max) and 0.0 <= self.thrust_loss_max < 1.0):
+            raise ValueError(f"thrust_loss_max must be in [0, 1), got {self.thrust_loss_max!r}")
+        check_nonnegative("drag_max", self.drag_max)
+        w = check_finite_array("wind_max", self.wind_max, (2,))
+        if np.any(w < 0):
+            raise ValueError(f"wind_max must be >= 0, got {self.wind_max!r}")
+
+    def contains(self, model: Quadrotor2D) -> bool:
+        """Whether ``model``'s true disturbance lies in the class."""
+        return bool(
+            model.thrust_loss <= self.thrust_loss_max + 1e-12
+            and model.drag <= self.drag_max + 1e-12
+            and np.all(np.abs(model.wind) <= np.asarray(self.wind_max) + 1e-12)
+        )
+
+    def sample(self, rng: np.random.Generator, size: int) -> dict:
+        """``size`` random members: arrays ``thrust_loss (B,)``, ``drag (B,)``, ``wind (B, 2)``."""
+        w = np.asarray(self.wind_max, float)
+        return {
+            "thrust_loss": rng.uniform(0.0, self.thrust_loss_max, size),
+            "drag": rng.uniform(0.0, self.drag_max, size),
+            "wind": rng.uniform(-w, w, (size, 2)),
+        }
+
+
+@dataclass(frozen=True)
+class RobustParams:
+    """Design parameters of the certificate (defaults checked by ``dobcbf verify
+    --check-barrier``). ``alpha_rot``: angular acceleration the rotation phase assumes at the
+    worst thrust loss (rad/s^2); ``a_brake``: braking deceleration once aligned (m/s^2);
+    ``tau``: linear braking-distance term (s); ``brake_thrusts``: thrust levels (N) a facet may
+    brake with (the widest braking arc is used); ``drag_speed_margin``: velocity change allowed
+    for in the drag bound of the rotation phase (m/s); ``rot_thrust_factor``: the rotation
+    phase's thrust over the minimum that gives ``alpha_rot`` (> 1 leaves a strict margin: the
+    fallback set then rotates faster than the certificate assumes)."""
+
+    facets: int = 16
+    alpha_rot: float = 150.0
+    tilt_max: float = 0.55
+    a_brake: float = 3.0
+    tau: float = 0.05
+    brake_thrusts: tuple = (0.4, 0.6)
+    drag_speed_margin: float = 0.5
+    rot_thrust_factor: float = 1.3
+    bisection_steps: int = 5
+    refine_rounds: int = 3
+    disturbance: DisturbanceClass = field(default_factory=DisturbanceClass)
+
+    def __post_init__(self):
+        if not isinstance(self.facets, int) or self.facets < 6:
+            raise ValueError(f"facets must be an integer >= 6, got {self.facets!r}")
+        check_positive("alpha_rot", self.alpha_rot)
+        check_positive("a_brake", self.a_brake)
+        if not math.isfinite(self.tilt_max) or not 0.0 < self.tilt_max < math.pi / 2:
+            raise ValueError(f"tilt_max must be in (0, pi/2), got {self.tilt_max!r}")
+        check_nonnegative("tau", self.tau)
+        check_nonnegative("drag_speed_margin", self.drag_speed_margin)
+        if not math.isfinite(self.rot_thrust_factor) or self.rot_thrust_factor < 1.0:
+            raise ValueError(f"rot_thrust_factor must be >= 1, got {self.rot_thrust_factor!r}")
+        for t in self.brake_thrusts:
+            check_positive("brake_thrusts", t)
+        if not isinstance(self.refine_rounds, int) or self.refine_rounds < 0:
+            raise ValueError(f"refine_rounds must be an integer >= 0, got {self.refine_rounds!r}")
+        if not isinstance(self.bisection_steps, int) or self.bisection_steps < 0:
+            raise ValueError(f"bisection_steps must be an integer >= 0, got {self.bisection_steps}")
+
+
+class BrakingCertificate:
+    """The certificate ``W`` of a :class:`Quadrotor2D` and its worst-case one-step successor.
+
+    Array conventions: a state batch ``x (..., 6)``; inputs as total thrust ``T = u_1 + u_2`` and
+    moment difference ``M = u_2 - u_1`` (N), broadcast against ``x[..., 0]``.
+    """
+
+    def __init__(self, model: Quadrotor2D, params: RobustParams | None = None):
+        if not isinstance(model, Quadrotor2D):
+            raise ValueError(
+                f"the robust certificate needs a Quadrotor2D, got {type(model).__name__}"
+            )
+        self.model = model
+        self.params = p = RobustParams() if params is None else params
+        dc = p.disturbance
+        self.lam_max = float(dc.thrust_loss_max)
+        self.drag_max = float(dc.drag_max)
+        self.wind_max = np.asarray(dc.wind_max, float)
+        self.mass, self.g, self.dt = model.mass, model.gravity, model.dt
+        self.k_rot = model.arm / model.inertia  # omega_dot per newton of u_2 - u_1
+        self.rho = model.safe_radius * math.cos(math.pi / p.facets)
+        phi = 2.0 * math.pi * np.arange(p.facets) / p.facets
+        self.phi = phi
+        self.nx, self.nz = np.cos(phi), np.sin(phi)
+        self.sx, self.sz = np.sign(self.nx), np.sign(self.nz)
+        self.ax, self.az = np.abs(self.nx), np.abs(self.nz)
+        self.wind_n = self.ax * self.wind_max[0] + self.az * self.wind_max[1]
+        # Rotation phase: one rotor at t_rot gives at least rot_thrust_factor * alpha_rot.
+        self.m_rot = p.alpha_rot / ((1.0 - self.lam_max) * self.k_rot)
+        self.t_rot = p.rot_thrust_factor * self.m_rot
+        if self.t_rot > min(model.u_max):
+            raise ValueError(f"alpha_rot={p.alpha_rot} needs {self.t_rot:.3f} N on one rotor")
+        # Worst outward acceleration while rotating at t_rot anywhere in the tilt envelope.
+        ths = np.linspace(-p.tilt_max, p.tilt_max, 121)
+        sn = np.sin(phi[:, None] - ths[None, :])
+        push = np.max(np.where(sn > 0, sn, (1.0 - self.lam_max) * sn), -1) * self.t_rot / self.mass
+        self.accel_rot = push + self.wind_n - self.g * np.sin(phi)  # (N,), drag added per state
+        # Braking arc of each facet: attitudes with sin(phi - theta) <= sigma brake at a_brake
+        # with one of the thrust levels (zero thrust: gravity alone), at the worst thrust loss
+        # and wind. Arc: theta - phi in [-asin(sigma), pi + asin(sigma)] (all if sigma >= 1).
+        need = self.g * np.sin(phi) - self.wind_n - p.a_brake
+        best = np.where(need >= 0, np.inf, -np.inf)
+        for thrust in (self.t_rot, *p.brake_thrusts):
+            f = thrust / self.mass
+            best = np.maximum(best, np.where(need >= 0, need / f, need / ((1 - self.lam_max) * f)))
+        self.sigma = best
+        if np.any(best <= -1.0):
+            bad = np.degrees(phi[best <= -1.0]).round(1).tolist()
+            raise ValueError(f"no braking attitude for facets at {bad} deg: raise brake_thrusts")
+        # Within the envelope |theta| <= tilt_max only one edge of an arc can matter.
+        tm = p.tilt_max
+        edge = np.zeros(p.facets)
+        side = np.zeros(p.facets)  # +1: aligned iff theta >= edge, -1: iff theta <= edge, 0: always
+        for i in range(p.facets):
+            if best[i] >= 1.0:
+                continue
+            a0 = math.asin(best[i])
+            lo = _wrap(phi[i] - a0)  # arc is [lo, lo + pi + 2 a0] (counter-clockwise)
+            width = math.pi + 2 * a0
+            ths_in = _wrap(ths - lo) % (2 * math.pi) <= width
+            if np.all(ths_in):
+                continue
+            if not np.any(ths_in):
+                raise ValueError(f"facet at {math.degrees(phi[i]):.1f} deg cannot brake inside "
+                                 f"the tilt envelope: raise tilt_max or brake_thrusts")  # fmt: skip
+            hi = _wrap(lo + width)
+            if abs(lo) <= tm and abs(hi) <= tm:
+                raise ValueError("a braking arc lies inside the tilt envelope: raise brake_thrusts")
+            if abs(lo) <= tm + 1e-12:
+                edge[i], side[i] = lo, 1.0
+            else:
+                edge[i], side[i] = hi, -1.0
+        self.edge, self.side = edge, side
+        self.partial = np.nonzero(side != 0)[0]
+        self._edge_p, self._side_p = edge[self.partial], side[self.partial]
+
+    # ---- the certificate -------------------------------------------------------------------
+    def rotation_time(self, theta, omega):
+        """``(..., N)``: time until the attitude is *aligned* with each facet's braking arc: in
+        the arc with the stopping point of full deceleration (``alpha_rot``) in it as well.
+        Not aligned: the hitting time of the arc's edge under full acceleration towards it,
+        which decreases by exactly ``dt`` per step along that input."""
+        a = self.params.alpha_rot
+        t = np.zeros(np.shape(theta) + (self.params.facets,))
+        sd = self._side_p
+        psi = sd * (theta[..., None] - self._edge_p)  # >= 0: inside
+        w = sd * omega[..., None]
+        aligned = (psi >= 0) & (psi + w * np.abs(w) / (2 * a) >= 0)
+        hit = (np.sqrt(np.maximum(w * w - 2 * a * psi, 0.0)) - w) / a
+        t[..., self.partial] = np.where(aligned, 0.0, hit)
+        return t
+
+    def facet_values(self, x):
+        """``W_i(x)``, shape ``(..., N)``."""
+        x = np.asarray(x, float)
+        return self._facets(x[..., 0], x[..., 1], x[..., 2], x[..., 3], x[..., 4], x[..., 5])
+
+    def _facets(self, px, pz, theta, vx, vz, omega, d_n=None):
+        prm, dt = self.params, self.dt
+        y = px[..., None] * self.nx + pz[..., None] * self.nz  # (..., N)
+        vn = vx[..., None] * self.nx + vz[..., None] * self.nz
+        if d_n is not None:  # worst disturbance of the step just taken, along each normal
+            y = y + 0.5 * dt * dt * d_n
+            vn = vn + dt * d_n
+        t = self.rotation_time(theta, omega)
+        mg = prm.drag_speed_margin
+        ix = np.maximum(0.0, -self.sx * vx[..., None]) + mg
+        iz = np.maximum(0.0, -self.sz * vz[..., None]) + mg
+        acc = self.accel_rot + self.drag_max * (self.ax * ix * ix + self.az * iz * iz)
+        s = vn + acc * t
+        sp = np.maximum(s, 0.0)
+        kappa = prm.tau * sp + sp * sp / (2 * prm.a_brake)
+        return y + np.maximum(0.0, vn * t + 0.5 * acc * t * t + kappa)
+
+    def value(self, x):
+        """``W(x) = max_i W_i(x)``; ``x`` is certified iff ``W(x) <= rho`` and ``E(x) <= 0``."""
+        return np.max(self.facet_values(x), -1)
+
+    def envelope(self, theta, omega):
+        """Attitude envelope ``E <= 0``: ``|theta|`` and the attitude where full deceleration
+        ``alpha_rot`` would stop the rotation both within ``tilt_max``."""
+        stop = theta + omega * np.abs(omega) / (2 * self.params.alpha_rot)
+        return np.maximum(np.abs(theta), np.abs(stop)) - self.params.tilt_max
+
+    def contains(self, x):
+        """Membership of the certified set ``S = {W <= rho, E <= 0}`` (vectorised)."""
+        x = np.asarray(x, float)
+        return (self.value(x) <= self.rho) & (self.envelope(x[..., 2], x[..., 5]) <= 0)
+
+    def margin(self, x):
+        """``min(rho - W(x), -E(x))``: >= 0 exactly on the certified set."""
+        x = np.asarray(x, float)
+        return np.minimum(self.rho - self.value(x), -self.envelope(x[..., 2], x[..., 5]))
+
+    # ---- worst-case successor --------------------------------------------------------------
+    def successor_value(self, x, thrust, moment):
+        """Worst ``W`` one step of ``dt`` after ``x`` with ``(T, M)`` held, over the class: both
+        thrust-loss extremes (axis -1 of the intermediate arrays), wind and drag at their worst
+        along each normal; ``+inf`` where a successor leaves the attitude envelope."""
+        dt, g = self.dt, self.g
+        x = np.asarray(x, float)
+        lamf = np.array([1.0, 1.0 - self.lam_max])
+        th, om = x[..., 2, None], x[..., 5, None]
+        vx, vz = x[..., 3, None], x[..., 4, None]
+        alpha = (self.k_rot * np.asarray(moment, float))[..., None] * lamf
+        th1 = th + om * dt + 0.5 * dt * dt * alpha
+        om1 = om + alpha * dt
+        thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha
+        f = (np.asarray(thrust, float) / self.mass)[..., None] * lamf
+        s0, c0 = np.sin(th), np.cos(th)
+        sh, ch = np.sin(thh), np.cos(thh)
+        s1, c1 = np.sin(th1), np.cos(th1)
+        # Simpson's rule for the thrust direction (-sin, cos) over the step.
+        k1, k2 = f * (dt / 6.0), f * (dt * dt / 6.0)
+        vx1 = vx - k1 * (s0 + 4.0 * sh + s1)
+        vz1 = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt
+        px1 = x[..., 0, None] + vx * dt - k2 * (s0 + 2.0 * sh)
+        pz1 = x[..., 1, None] + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt
+        # Worst disturbance along each normal: the wind box, plus drag pushing outward only on
+        # components moving inward (speed over the step bounded by its two ends).
+        vx, vz, vx1e, vz1e = vx[..., None], vz[..., None], vx1[..., None], vz1[..., None]
+        ix = np.maximum(0.0, np.maximum(-self.sx * vx, -self.sx * vx1e))
+        iz = np.maximum(0.0, np.maximum(-self.sz * vz, -self.sz * vz1e))
+        d_n = self.wind_n + self.drag_max * (self.ax * ix * ix + self.az * iz * iz)
+        w = np.max(self._facets(px1, pz1, th1, vx1, vz1, om1, d_n), -1)
+        w = np.where(self.envelope(th1, om1) <= 0, w, np.inf)
+        return np.max(w, -1)
+
+    @staticmethod
+    def inputs_to_tm(u):
+        u = np.asarray(u, float)
+        return u[..., 0] + u[..., 1], u[..., 1] - u[..., 0]
+
+
+def _wrap(a):
+    """Angle(s) wrapped to ``[-pi, pi)``."""
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+def _candidate_inputs(model: Quadrotor2D, t_rot: float) -> np.ndarray:
+    """The fixed fallback set over the input box: thrust levels times moment fractions."""
+    umax = float(model.u_max[0])
+    thrusts = [0.0, 0.5 * t_rot, t_rot, 1.5 * t_rot, 0.3, 0.6, 1.0, 2.0, 2 * umax]
+    fracs = [-1.0, -0.5, 0.0, 0.5, 1.0]
+    cands = []
+    for t in thrusts:
+        lim = min(t, 2 * umax - t)
+        for fr in fracs:
+            mom = fr * lim
+            cands.append((0.5 * (t - mom), 0.5 * (t + mom)))
+    return np.unique(np.clip(np.array(cands), model.u_min, model.u_max), axis=0)
+
+
+class RobustQuadrotorFilter:
+    """The robust configuration (``DobCbfFilter.for_model(Quadrotor2D(), config="robust")``).
+
+    Same interface as :class:`~dobcbf.filter.DobCbfFilter`: ``reset(x0)``,
+    ``step(x, u_rl) -> (u_safe, info)`` (info: ``h`` = ``[0.5 (r^2 - |p|^2), rho - W(x)]``,
+    ``d_hat``, ``bound``, ``intervened``, ``slack``, ``status``, ``solve_us``, ``step_us``,
+    ``margin``), plus ``certified_set(x)`` and ``sample_certified(rng, size)``.
+
+    Policy: ``u_rl`` (inside the input box) whose worst-case successor is certified is returned
+    unchanged. Otherwise the fallback candidate closest to ``u_rl`` (weight ``P``) whose successor
+    is certified is moved towards ``u_rl`` by bisection; status ``"solved"``. If no candidate is
+    certified (only possible outside the certified set), the candidate with the smallest worst
+    ``W`` is returned with status ``"infeasible_relaxed"`` and ``slack = W - rho``. Never raises
+    on infeasibility, never returns NaN; ``ValueError`` on bad input.
+
+    The observer runs alongside (``info["d_hat"]``) but the guarantee does not use it: under
+    input-proportional thrust loss the lumped estimate made under the previous input does not
+    bound the next step's disturbance, so the certificate uses the class bounds directly.
+    """
+
+    config = "robust"
+
+    def __init__(self, model: Quadrotor2D, params: RobustParams | None = None, observer=None,
+                 P=None):  # fmt: skip
+        self.model = model
+        self.cert = BrakingCertificate(model, params)
+        self.params = self.cert.params
+        self.observer = observer
+        P = np.eye(model.m) if P is None else check_finite_array("P", P, (model.m, model.m))
+        if not np.allclose(P, P.T) or np.min(np.linalg.eigvalsh(P)) <= 0:
+            raise ValueError(f"P must be symmetric positive definite, got {P.tolist()}")
+        self.P = P
+        self.candidates = _candidate_inputs(model, self.cert.t_rot)
+        self._cand_t, self._cand_m = self.cert.inputs_to_tm(self.candidates)
+        self._u_prev = None
+        self._x0 = None
+
+    # ---- sets ----------------------------------------------------------------------------
+    def certified_set(self, x) -> bool:
+        """Whether ``x`` lies in the certified invariant set ``S = {W(x) <= rho}``."""
+        x = check_finite_array("x", x, (self.model.n,))
+        return bool(self.cert.contains(x))
+
+    def sample_certified(self, rng: np.random.Generator, size: int = 1, **ranges) -> np.ndarray:
+        """``size`` states drawn uniformly from a box (``ranges``) and kept if certified."""
+        return sample_certified_states(self.cert, rng, size, **ranges)
+
+    # ---- filter --------------------------------------------------------------------------
+    def reset(self, x0) -> None:
+        self._x0 = check_finite_array("x0", x0, (self.model.n,))
+        if self.observer is not None:
+            self.observer.reset(self._x0)
+        self._u_prev = None
+
+    def step(self, x, u_rl):
+        if self._x0 is None:
+            raise RuntimeError("RobustQuadrotorFilter.step called before reset(x0)")
+        x = check_finite_array("x", x, (self.model.n,))
+        u_rl = check_finite_array("u_rl", u_rl, (self.model.m,))
+        t0 = time.perf_counter()
+        if self.observer is not None:
+            d_hat = self.observer.update(x, self._u_prev)
+            bound = self.observer.bound(self.observer.t)
+        else:
+            d_hat, bound = np.zeros(self.model.n), 0.0
+        t1 = time.perf_counter()
+        u, status, slack = filter_inputs(self, x[None, :], u_rl[None, :])
+        u, status, slack = u[0], str(status[0]), float(slack[0])
+        t2 = time.perf_counter()
+        self._u_prev = u
+        w = float(self.cert.value(x))
+        r = self.model.safe_radius
+        info = {
+            "h": np.array([0.5 * (r * r - x[0] ** 2 - x[1] ** 2), self.cert.rho - w]),
+            "d_hat": d_hat,
+            "bound": bound,
+            "intervened": status != "unchanged",
+            "slack": slack,
+            "status": status,
+            "solve_us": (t2 - t1) * 1e6,
+            "step_us": (time.perf_counter() - t0) * 1e6,
+            "margin": self.cert.rho - w,
+        }
+        return u.copy(), info
+
+
+def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray):
+    """The filter decision for a batch: ``x (B, 6)``, ``u_rl (B, 2)`` ->
+    ``(u_safe (B, 2), status (B,) str array, slack (B,))``. Stateless (the observer plays no
+    part in the decision), so a sweep may call it on many rollouts at once."""
+    cert, model = filt.cert, filt.model
+    B = x.shape[0]
+    u_out = u_rl.copy()
+    status = np.full(B, "unchanged", dtype=object)
+    slack = np.zeros(B)
+    in_box = np.all((u_rl >= model.u_min) & (u_rl <= model.u_max), -1)
+    T, M = cert.inputs_to_tm(u_rl)
+    ok = in_box.copy()
+    if np.any(in_box):
+        idx = np.nonzero(in_box)[0]
+        ok[idx] = cert.successor_value(x[idx], T[idx], M[idx]) <= cert.rho
+    bad = np.nonzero(~ok)[0]
+    if bad.size == 0:
+        return u_out, status, slack
+    xb = x[bad]
+    wc = cert.successor_value(xb[:, None, :], filt._cand_t[None, :], filt._cand_m[None, :])
+    feasible = wc <= cert.rho
+    target = np.clip(u_rl[bad], model.u_min, model.u_max)
+    diff = filt.candidates[None, :, :] - target[:, None, :]
+    dist = np.einsum("bci,ij,bcj->bc", diff, filt.P, diff)
+    dist = np.where(feasible, dist, np.inf)
+    best = np.argmin(dist, -1)
+    has = np.isfinite(dist[np.arange(bad.size), best])
+    lo = filt.candidates[best]
+    least = np.argmin(wc, -1)
+    w_least = wc[np.arange(bad.size), least]
+    lo = np.where(has[:, None], lo, filt.candidates[least])
+    # Nothing in the fixed set certified: refine locally around the best candidate (a 7 x 7
+    # grid, halving its spacing each round); still nothing: the smallest worst-case W.
+    span = 0.25 * float(model.u_max[0])
+    offs = np.linspace(-1.0, 1.0, 7)
+    grid = np.stack(np.meshgrid(offs, offs), -1).reshape(-1, 2)
+    for _ in range(filt.params.refine_rounds):
+        j = np.nonzero(~has)[0]
+        if j.size == 0:
+            break
+        cand = np.clip(lo[j, None, :] + span * grid[None], model.u_min, model.u_max)
+        ct, cm = cert.inputs_to_tm(cand)
+        wr = cert.successor_value(xb[j, None, :], ct, cm)
+        k = np.argmin(wr, -1)
+        wk = wr[np.arange(j.size), k]
+        better = wk < w_least[j]
+        lo[j[better]] = cand[better, k[better]]
+        w_least[j[better]] = wk[better]
+        has[j] = w_least[j] <= cert.rho
+        span *= 0.5
+    # Bisection from the certified candidate towards the (box-projected) command.
+    a_lo, a_hi = np.zeros(bad.size), np.ones(bad.size)
+    tgt_ok = in_box[bad] == False  # noqa: E712 - projected targets are tried once
+    if np.any(has & tgt_ok):
+        j = np.nonzero(has & tgt_ok)[0]
+        tt, mm = cert.inputs_to_tm(target[j])
+        pass_t = cert.successor_value(xb[j], tt, mm) <= cert.rho
+        a_lo[j[pass_t]] = 1.0
+    for _ in range(filt.params.bisection_steps):
+        mid = 0.5 * (a_lo + a_hi)
+        todo = has & (a_lo < 1.0)
+        if not np.any(todo):
+            break
+        j = np.nonzero(todo)[0]
+        um = lo[j] + mid[j, None] * (target[j] - lo[j])
+        tt, mm = cert.inputs_to_tm(um)
+        passed = cert.successor_value(xb[j], tt, mm) <= cert.rho
+        a_lo[j] = np.where(passed, mid[j], a_lo[j])
+        a_hi[j] = np.where(passed, a_hi[j], mid[j])
+    u_new = lo + a_lo[:, None] * (target - lo)
+    u_new = np.minimum(np.maximum(u_new, model.u_min), model.u_max)
+    u_out[bad] = u_new
+    status[bad] = np.where(has, "solved", "infeasible_relaxed")
+    slack[bad] = np.where(has, 0.0, w_least - cert.rho)
+    return u_out, status, slack
+
+
+def sample_certified_states(cert: BrakingCertificate, rng: np.random.Generator, size: int = 1,
+                            speed: float = 1.0, tilt: float = 0.4, rate: float = 3.0,
+                            max_tries: int = 200) -> np.ndarray:  # fmt: skip
+    """``size`` certified states: position uniform in the disc, velocity uniform in
+    ``[-speed, speed]^2``, attitude in ``[-tilt, tilt]``, rate in ``[-rate, rate]``, rejected
+    until ``W(x) <= rho``. ``ValueError`` if ``max_tries`` rounds do not fill the batch."""
+    size = int(size)
+    if size < 1:
+        raise ValueError(f"size must be >= 1, got {size!r}")
+    r = cert.model.safe_radius
+    out = np.empty((0, 6))
+    for _ in range(max_tries):
+        n = max(4 * (size - len(out)), 16)
+        rad = r * np.sqrt(rng.uniform(0, 1, n))
+        ang = rng.uniform(0, 2 * math.pi, n)
+        xs = np.column_stack([
+            rad * np.cos(ang), rad * np.sin(ang), rng.uniform(-tilt, tilt, n),
+            rng.uniform(-speed, speed, n), rng.uniform(-speed, speed, n),
+            rng.uniform(-rate, rate, n),
+        ])  # fmt: skip
+        keep = cert.contains(xs)
+        out = np.vstack([out, xs[keep]])
+        if len(out) >= size:
+            return out[:size]
+    raise ValueError(f"could not sample {size} certified states; narrow speed/tilt/rate")
+
+
+def robust_filter(model, **params):
+    """Build the robust configuration. Quadrotor: a :class:`RobustQuadrotorFilter`; keyword
+    arguments: the :class:`RobustParams` fields, ``P`` (weight of the minimal modification),
+    ``observer`` (``False``: run none). Unicycle: the paper configuration (its look-ahead barrier
+    has relative degree 1 in both inputs and is valid under its input box; ``dobcbf verify``
+    checks it), with the same keyword arguments as ``config="paper"``."""
+    from dobcbf.filter import DEFAULT_BOUNDS, DobCbfFilter
+    from dobcbf.observer import DisturbanceObserver
+
+    if not isinstance(model, Quadrotor2D):
+        return DobCbfFilter.for_model(model, config="paper", **params)
+
+    P = params.pop("P", None)
+    use_obs = params.pop("observer", True)
+    fields = set(RobustParams.__dataclass_fields__)
+    unknown = set(params) - fields
+    if unknown:
+        raise ValueError(f"unknown robust parameter(s): {', '.join(sorted(unknown))}")
+    rp = RobustParams(**params)
+    obs = None
+    if use_obs:
+        b = DEFAULT_BOUNDS["Quadrotor2D"]
+        obs = DisturbanceObserver(model, gamma=b["gamma"], theta=b["theta"])
+    return RobustQuadrotorFilter(model, rp, obs, P)
