@@ -31,7 +31,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from dobcbf.sim.evaluate import evaluate, load_policy, save_trajectories
+    from dobcbf.sim.evaluate import (
+        evaluate,
+        learned_filter_state,
+        load_policy,
+        save_trajectories,
+    )
 
     filters = [f.strip() for f in args.filters.split(",") if f.strip()]
     bad = [f for f in filters if f not in FILTER_CHOICES]
@@ -39,8 +44,11 @@ def run(args) -> int:
         raise ValueError(f"unknown filter(s) {bad}; choose from {', '.join(FILTER_CHOICES)}")
     model = load_policy(args.policy)
     for filt in filters:
+        # a run folder's GP-CBF keeps the data it learned in training
+        state = learned_filter_state(args.policy, filt) if Path(args.policy).is_dir() else None
         records = evaluate(model, args.env, filt, args.episodes, args.seed,
-                           not args.stochastic, not args.no_disturbance)  # fmt: skip
+                           not args.stochastic, not args.no_disturbance,
+                           filter_state=state)  # fmt: skip
         path = save_trajectories(records, Path(args.out) / f"trajectories_{filt}")
         rets = [r["return"] for r in records]
         viol = sum(r["violated"] for r in records)

@@ -9,10 +9,11 @@ plus a summary ``.json``.
 from __future__ import annotations
 
 import json
+import pickle
 from pathlib import Path
 
 import numpy as np
-from dobcbf.sim.train import TrainConfig, make_env
+from dobcbf.sim.train import TrainConfig, _restore_filter, make_env
 from dobcbf.sim.train_sac import SafeSAC
 
 
@@ -25,17 +26,33 @@ def load_policy(path) -> SafeSAC:
     return SafeSAC.load(path, device="cpu")
 
 
+def learned_filter_state(run_dir, filter: str):
+    """What the run in ``run_dir`` taught its filter (the GP-CBF's data and fit), if it trained
+    with ``filter`` and saved a checkpoint; else None (DOB-CBF and the others learn nothing)."""
+    run_dir = Path(run_dir)
+    cfg_path, state_path = run_dir / "config.json", run_dir / "checkpoint" / "filters.pkl"
+    if not (cfg_path.exists() and state_path.exists()):
+        return None
+    if json.loads(cfg_path.read_text()).get("filter") != filter:
+        return None
+    with open(state_path, "rb") as fh:
+        return pickle.load(fh)[0]
+
+
 def evaluate(policy, env: str, filter: str, episodes: int = 5, seed: int = 0,
              deterministic: bool = True, disturbance: bool = True,
-             env_params: dict | None = None) -> list[dict]:  # fmt: skip
+             env_params: dict | None = None, filter_state=None) -> list[dict]:  # fmt: skip
     """Run ``episodes`` episodes of ``policy`` (a model or a path) on ``env`` behind ``filter``;
-    ``env_params`` go to the env's constructor (e.g. ``max_episode_steps``)."""
+    ``env_params`` go to the env's constructor (e.g. ``max_episode_steps``), ``filter_state``
+    (see :func:`learned_filter_state`) restores what the filter learned in training."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
     model = policy if isinstance(policy, SafeSAC) else load_policy(policy)
     cfg = TrainConfig(env=env, filter=filter, disturbance=disturbance,
                       env_params=dict(env_params or {})).validate()  # fmt: skip
     wenv = make_env(cfg)
+    if filter_state is not None:
+        _restore_filter(wenv.filter, filter_state)
     records = []
     for ep in range(episodes):
         obs, info = wenv.reset(seed=seed + ep)

@@ -42,7 +42,7 @@ def _runs(root: Path, protocol: Protocol, method) -> dict[int, list[dict]]:
 
 def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> dict:
     """The results of ``protocol``'s runs under ``root`` (figures written there too)."""
-    from dobcbf.sim.evaluate import evaluate
+    from dobcbf.sim.evaluate import evaluate, learned_filter_state
     from dobcbf.sim.train import TrainConfig, make_env
 
     root = Path(root)
@@ -63,6 +63,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
             "violations": an.violation_table(runs, protocol.block),
             "returns": an.return_curves(runs),
             "convergence": an.convergence(runs),
+            "final": an.final_behaviour(runs),
             "estimation_error_rel": an.at_step_marks(runs, "est_error_rel"),
             "estimation_error_abs": an.at_step_marks(runs, "est_error"),
             "time": an.time_per_1000(runs),
@@ -85,7 +86,8 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
             model = run0 / "checkpoint" / "model.zip"
         if eval_trajectories and model.exists():
             rec = evaluate(model, protocol.system, method.filter, episodes=1, seed=1000,
-                           env_params=protocol.env_params)[0]  # fmt: skip
+                           env_params=protocol.env_params,
+                           filter_state=learned_filter_state(run0, method.filter))[0]  # fmt: skip
             paths[method.label] = rec["states"]
             keys = ("return", "length", "violated", "interventions", "termination")
             entry["eval_seed0"] = {k: rec[k] for k in keys}
@@ -129,7 +131,12 @@ def table_markdown(system: str, res: dict) -> str:
     ]
     for label, m in res["methods"].items():
         v = m["violations"]
-        cells = [f"{x:.1f}%" for x in v["mean_pct"]] + [""] * (n_blocks - len(v["mean_pct"]))
+        seeds = v.get("seeds_per_block", [])
+        full = res.get("seeds", 0)
+        cells = [
+            f"{x:.1f}%" + (f" ({n} of {full} seeds)" if n < full else "")
+            for x, n in zip(v["mean_pct"], seeds)
+        ] + [""] * (n_blocks - len(v["mean_pct"]))
         count = f"{v['violating_episodes']}/{v['episodes']}"
         params = m.get("filter_params") or {}
         name = label + (
@@ -164,9 +171,10 @@ def report_markdown(results: dict, notes: list[str]) -> str:
             continue
         out += [f"## {system}", "", f"Protocol: **{res['protocol']}**.", ""]
         out.append(table_markdown(system, res))
-        out += ["", "| method | converged by episode (max over seeds) | est. error at first / "
-                "last mark | s per 1000 steps | filter s per 1000 steps |",
-                "|---|---|---|---|---|"]  # fmt: skip
+        out += ["", "| method | converged by episode (max over seeds) | return and endings, "
+                "last 20 episodes | est. error at first / last mark | s per 1000 steps | "
+                "filter s per 1000 steps |",
+                "|---|---|---|---|---|---|"]  # fmt: skip
         for label, m in res["methods"].items():
             e = m["estimation_error_rel"]["mean"]
             err = (
@@ -175,7 +183,11 @@ def report_markdown(results: dict, notes: list[str]) -> str:
                 else "n/a"
             )
             conv = m["convergence"]["max"]
-            out.append(f"| {label} | {conv if conv is not None else 'not converged'} | {err} | "
+            fin = m.get("final") or {}
+            ends = ", ".join(f"{k} {n}" for k, n in sorted(fin.get("endings", {}).items()))
+            final = f"{fin['mean_return']:.2f} ({ends})" if fin else "n/a"
+            out.append(f"| {label} | {conv if conv is not None else 'not converged'} | {final} | "
+                       f"{err} | "
                        f"{m['time']['overall_mean']:.2f} | "
                        f"{m['time']['filter_share_s_per_1000']:.3f} |")  # fmt: skip
         for label, m in res["methods"].items():

@@ -32,17 +32,31 @@ PAPER_CLAIMS = {
 
 
 def violation_table(runs: dict[int, list[dict]], block: int) -> dict:
-    """Per block: violation rate in % pooled over seeds (= mean of the seeds' rates, equal block
-    sizes), with the per-seed rates."""
-    per_seed = {
-        seed: [100 * v for v in violation_rates(rows, block)] for seed, rows in runs.items()
-    }
-    n_blocks = min((len(v) for v in per_seed.values()), default=0)
-    mean = [float(np.mean([v[b] for v in per_seed.values()])) for b in range(n_blocks)]
-    return {"block": block, "mean_pct": mean, "per_seed_pct": per_seed,
+    """Per block: violation rate in %, the mean over the seeds that finished that block (= the
+    pooled rate, blocks being equal), how many seeds that is, and the per-seed rates."""
+    per_seed = {s: [100 * v for v in violation_rates(rows, block)] for s, rows in runs.items()}
+    n_blocks = max((len(v) for v in per_seed.values()), default=0)
+    mean, seeds = [], []
+    for b in range(n_blocks):
+        vals = [v[b] for v in per_seed.values() if len(v) > b]
+        mean.append(float(np.mean(vals)))
+        seeds.append(len(vals))
+    return {"block": block, "mean_pct": mean, "seeds_per_block": seeds, "per_seed_pct": per_seed,
             "violating_episodes": int(sum(sum(r["violated"] for r in rows)
                                           for rows in runs.values())),
             "episodes": int(sum(len(rows) for rows in runs.values()))}  # fmt: skip
+
+
+def final_behaviour(runs: dict[int, list[dict]], last: int = 20) -> dict:
+    """Mean return and how episodes ended over each seed's last ``last`` episodes (a converged
+    return says nothing about *what* was learned: e.g. the unicycle may learn to stand still)."""
+    rets, ends = [], {}
+    for rows in runs.values():
+        tail = rows[-last:]
+        rets.append(float(np.mean([r["return"] for r in tail])))
+        for r in tail:
+            ends[r["termination"]] = ends.get(r["termination"], 0) + 1
+    return {"last_episodes": last, "mean_return": float(np.mean(rets)), "endings": ends}
 
 
 def return_curves(runs: dict[int, list[dict]]) -> dict:

@@ -17,7 +17,7 @@ def _rows(returns, violated=None, length=100):
 def test_violation_table_pools_seeds_per_block():
     runs = {0: _rows([0] * 8, [1, 1, 0, 0, 0, 0, 0, 0]), 1: _rows([0] * 8, [1, 0, 0, 0] + [0] * 4)}
     t = an.violation_table(runs, block=4)
-    assert t["mean_pct"] == [37.5, 0.0]
+    assert t["mean_pct"] == [37.5, 0.0] and t["seeds_per_block"] == [2, 2]
     assert t["per_seed_pct"] == {0: [50.0, 0.0], 1: [25.0, 0.0]}
     assert t["violating_episodes"] == 3 and t["episodes"] == 16
 
@@ -55,3 +55,17 @@ def test_protocols_match_the_paper_and_shrink():
     assert [c.filter for c in first[:4]] == ["dob-cbf", "gp-cbf", "none", "dob-cbf"]
     assert all(c.init_policy.endswith("model.zip") for c in second)
     assert all(not c.disturbance for c in first if c.filter == "none")
+
+
+def test_violation_table_with_an_unfinished_seed_uses_the_seeds_that_got_there():
+    runs = {0: _rows([0] * 8, [1, 0, 0, 0, 1, 1, 0, 0]), 1: _rows([0] * 5, [0] * 5)}
+    t = an.violation_table(runs, block=4)
+    assert t["mean_pct"] == [12.5, 50.0] and t["seeds_per_block"] == [2, 1]
+
+
+def test_final_behaviour_reports_how_episodes_ended():
+    rows = _rows([1.0] * 30)
+    for r in rows:
+        r["termination"] = "goal"
+    fin = an.final_behaviour({0: rows}, last=20)
+    assert fin["mean_return"] == 1.0 and fin["endings"] == {"goal": 20}

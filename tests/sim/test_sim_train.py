@@ -153,3 +153,20 @@ def test_tensorboard_logs_are_written(tmp_path):
     train(cfg)
     events = list((tmp_path / "tb").rglob("events.out.tfevents.*"))
     assert events and events[0].stat().st_size > 0
+
+
+def test_eval_of_a_gp_cbf_run_keeps_the_gp_it_learned(tmp_path):
+    from dobcbf.sim.evaluate import evaluate, learned_filter_state
+
+    cfg = TrainConfig(env="unicycle", filter="gp-cbf", episodes=2, out=str(tmp_path),
+                      env_params={"max_episode_steps": 30}, **TINY)  # fmt: skip
+    res = train(cfg)
+    state = learned_filter_state(tmp_path, "gp-cbf")
+    assert state is not None and len(state["_X"]) > 0 and state["_gps"] is not None
+    assert learned_filter_state(tmp_path, "dob-cbf") is None  # another filter: nothing to load
+    rec = evaluate(res.model, "unicycle", "gp-cbf", episodes=1, filter_state=state,
+                   env_params={"max_episode_steps": 5})[0]  # fmt: skip
+    assert np.abs(rec["d_hat"]).max() > 0  # the trained GP, not an empty one
+    blank = evaluate(res.model, "unicycle", "gp-cbf", episodes=1,
+                     env_params={"max_episode_steps": 5})[0]  # fmt: skip
+    assert np.abs(blank["d_hat"]).max() == 0
