@@ -188,20 +188,30 @@ class BrakingCertificate:
         self.edge, self.side = edge, side
         self.partial = np.nonzero(side != 0)[0]
         self._edge_p, self._side_p = edge[self.partial], side[self.partial]
+        # Distance from each arc's edge to the envelope's edge on the arc's side (> 0).
+        self._env_p = tm - self._side_p * self._edge_p
 
     # ---- the certificate -------------------------------------------------------------------
     def rotation_time(self, theta, omega):
         """``(..., N)``: time until the attitude is *aligned* with each facet's braking arc: in
         the arc with the stopping point of full deceleration (``alpha_rot``) in it as well.
-        Not aligned: the hitting time of the arc's edge under full acceleration towards it,
-        which decreases by exactly ``dt`` per step along that input."""
+
+        Not aligned: the time at which the time-optimal rotation that stays in the attitude
+        envelope (full acceleration towards the arc, then full deceleration onto the envelope's
+        edge) crosses the arc's edge; it decreases by ``dt`` per step along that input."""
         a = self.params.alpha_rot
         t = np.zeros(np.shape(theta) + (self.params.facets,))
         sd = self._side_p
         psi = sd * (theta[..., None] - self._edge_p)  # >= 0: inside
         w = sd * omega[..., None]
         aligned = (psi >= 0) & (psi + w * np.abs(w) / (2 * a) >= 0)
-        hit = (np.sqrt(np.maximum(w * w - 2 * a * psi, 0.0)) - w) / a
+        # Switching speed of the bang-bang to rest at the envelope's edge (distance dist ahead).
+        dist = np.maximum(self._env_p - psi, 0.0)
+        w_s = np.sqrt(0.5 * w * w + a * dist)
+        psi_s = self._env_p - w_s * w_s / (2 * a)
+        hit_acc = (np.sqrt(np.maximum(w * w - 2 * a * psi, 0.0)) - w) / a
+        hit_dec = (2 * w_s - w - math.sqrt(2 * a) * np.sqrt(self._env_p)) / a
+        hit = np.where(psi_s >= 0, hit_acc, hit_dec)
         t[..., self.partial] = np.where(aligned, 0.0, hit)
         return t
 
@@ -292,8 +302,9 @@ def _wrap(a):
     return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
-def _candidate_inputs(model: Quadrotor2D, t_rot: float) -> np.ndarray:
-    """The fixed fallback set over the input box: thrust levels times moment fractions."""
+def _candidate_inputs(model: Quadrotor2D, t_rot: float, m_env: float) -> np.ndarray:
+    """The fixed fallback set over the input box: thrust levels times moment fractions, plus
+    one rotor at ``m_env`` (just enough to follow the attitude envelope's braking curve)."""
     umax = float(model.u_max[0])
     thrusts = [0.0, 0.5 * t_rot, t_rot, 1.5 * t_rot, 0.3, 0.6, 1.0, 2.0, 2 * umax]
     fracs = [-1.0, -0.5, 0.0, 0.5, 1.0]
@@ -303,6 +314,8 @@ def _candidate_inputs(model: Quadrotor2D, t_rot: float) -> np.ndarray:
         for fr in fracs:
             mom = fr * lim
             cands.append((0.5 * (t - mom), 0.5 * (t + mom)))
+    for k in (1.0, 1.15):
+        cands += [(0.0, k * m_env), (k * m_env, 0.0)]
     return np.unique(np.clip(np.array(cands), model.u_min, model.u_max), axis=0)
 
 
@@ -338,7 +351,7 @@ class RobustQuadrotorFilter:
         if not np.allclose(P, P.T) or np.min(np.linalg.eigvalsh(P)) <= 0:
             raise ValueError(f"P must be symmetric positive definite, got {P.tolist()}")
         self.P = P
-        self.candidates = _candidate_inputs(model, self.cert.t_rot)
+        self.candidates = _candidate_inputs(model, self.cert.t_rot, 1.02 * self.cert.m_rot)
         self._cand_t, self._cand_m = self.cert.inputs_to_tm(self.candidates)
         self._u_prev = None
         self._x0 = None
