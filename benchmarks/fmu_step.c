@@ -1,10 +1,12 @@
 /* Times one filter step through a built FMU's FMI 2.0 interface: set the inputs, read the
  * outputs (this runs the observer update and the QP), doStep. Driven by benchmarks/fmu_step.py.
  *
- *   fmu_step_bench BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS
+ *   fmu_step_bench BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS [INT_PARAMS]
  *
  * INPUTS.csv: one row per step, the input values in the order of IN_VRS (comma-separated value
- * references, like OUT_VRS). Each pass replays the trace from a fresh initialization.
+ * references, like OUT_VRS). INT_PARAMS: "vr=value,..." set with fmi2SetInteger before
+ * initialization (e.g. the configuration enumeration). Each pass replays the trace from a fresh
+ * initialization.
  * Prints: "steps <n> median_ns <..> p99_ns <..> mean_ns <..> min_ns <..>".
  */
 #define _POSIX_C_SOURCE 200809L
@@ -116,8 +118,9 @@ int main(int argc, char **argv) {
     long n_samples = 0;
     void *lib;
 
-    if (argc != 8) {
-        fprintf(stderr, "usage: %s BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS\n",
+    if (argc != 8 && argc != 9) {
+        fprintf(stderr,
+                "usage: %s BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS [INT_PARAMS]\n",
                 argv[0]);
         return 2;
     }
@@ -144,6 +147,7 @@ int main(int argc, char **argv) {
         LOAD(fmi2EnterInitializationMode)
         LOAD(fmi2ExitInitializationMode)
         LOAD(fmi2SetReal)
+        LOAD(fmi2SetInteger)
         LOAD(fmi2GetReal)
         LOAD(fmi2DoStep)
         LOAD(fmi2Reset)
@@ -164,6 +168,24 @@ int main(int argc, char **argv) {
                 fmi2Reset(c);
             }
             fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+            if (argc == 9) {
+                const char *p = argv[8];
+                while (*p) {
+                    char *end;
+                    fmi2ValueReference vr = (fmi2ValueReference)strtoul(p, &end, 10);
+                    fmi2Integer value;
+                    if (*end != '=') {
+                        fprintf(stderr, "INT_PARAMS: expected vr=value at '%s'\n", p);
+                        return 2;
+                    }
+                    value = (fmi2Integer)strtol(end + 1, &end, 10);
+                    if (fmi2SetInteger(c, &vr, 1, &value) > fmi2Warning) {
+                        fprintf(stderr, "fmi2SetInteger(%u) failed\n", vr);
+                        return 1;
+                    }
+                    p = (*end == ',') ? end + 1 : end;
+                }
+            }
             fmi2EnterInitializationMode(c);
             fmi2ExitInitializationMode(c);
             for (k = 0; k < rows; k++) {

@@ -5,9 +5,9 @@ same run.
     python benchmarks/fmu_step.py            # builds the FMUs first (dobcbf fmu build)
 
 The inputs are a closed loop of the Python reference (quadrotor: PD tracking of the paper's
-reference under an updraft, the filter intervenes on about a third of the steps; unicycle: full
-speed at the obstacles, it intervenes on every step); the C harness (fmu_step.c) replays the
-same (x, u_rl) sequence. Target: C median <= 2 us for the quadrotor.
+reference under an updraft, with the default "robust" configuration and with "paper"; unicycle:
+full speed at the obstacles, it intervenes on every step); the C harness (fmu_step.c) replays
+the same (x, u_rl) sequence. Target: C median <= 2 us for the quadrotor.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from dobcbf.fmu_build import build
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 
 
-def python_trace(system: str, passes: int):
+def python_trace(system: str, passes: int, config: str | None = None):
     """Closed loop with the reference filter; returns the (x, u_rl) inputs of every step, the
     per-step time of ``DobCbfFilter.step`` (us) and the share of steps it intervened."""
     if system == "quadrotor":
@@ -40,7 +40,7 @@ def python_trace(system: str, passes: int):
         make_controller = UnicycleAdversarial
     inputs, times, intervened = [], [], 0
     for _ in range(passes):
-        filt = DobCbfFilter.for_model(model)
+        filt = DobCbfFilter.for_model(model, config=config)
         controller = make_controller(model)
         x = np.array(x0, dtype=float)
         filt.reset(x)
@@ -58,10 +58,12 @@ def python_trace(system: str, passes: int):
     return model, np.array(inputs), np.array(times), share
 
 
-def c_step_times(fmu_build, system: str, model, inputs: np.ndarray, passes: int) -> dict:
+def c_step_times(fmu_build, system, model, inputs, passes: int, config: str | None) -> dict:
     name = "DobCbfQuadrotor2D" if system == "quadrotor" else "DobCbfUnicycle"
     md = read_model_description(str(fmu_build.fmu(name, 2)))
     vr = {v.name: v.valueReference for v in md.modelVariables}
+    enum = {t.name: t for t in md.typeDefinitions}["FilterConfiguration"]
+    codes = {item.name: int(item.value) for item in enum.items}
     in_names = [f"x.{s}" for s in model.state_names] + ["u_rl[1]", "u_rl[2]"]
     out_names = ["u_safe[1]", "u_safe[2]"]
     binary = fmu_build.build_dir / "stage" / "fmi2" / name / "binaries" / "linux64" / f"{name}.so"
@@ -79,6 +81,7 @@ def c_step_times(fmu_build, system: str, model, inputs: np.ndarray, passes: int)
             str(passes),
             ",".join(str(vr[n]) for n in in_names),
             ",".join(str(vr[n]) for n in out_names),
+            f"{vr['config']}={codes[config]}",
         ]
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split()
     finally:
@@ -97,16 +100,18 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--c-passes and --py-passes must be >= 1")
     fmu_build = build(args.build_dir)
     print(
-        f"{'system':<10} {'C median':>9} {'C p99':>8} {'Py median':>10} {'Py p99':>8} "
+        f"{'system config':<17} {'C median':>9} {'C p99':>8} {'Py median':>10} {'Py p99':>8} "
         f"{'ratio':>7}  (us per step; intervened on share of steps)"
     )
-    for system in ("quadrotor", "unicycle"):
-        model, inputs, py_us, share = python_trace(system, args.py_passes)
-        c = c_step_times(fmu_build, system, model, inputs, args.c_passes)
+    # (system, configuration): the quadrotor's default is "robust", the unicycle's "paper".
+    for system, config in (("quadrotor", "robust"), ("quadrotor", "paper"), ("unicycle", "paper")):
+        model, inputs, py_us, share = python_trace(system, args.py_passes, config)
+        c = c_step_times(fmu_build, system, model, inputs, args.c_passes, config)
         c_med, c_p99 = c["median_ns"] / 1e3, c["p99_ns"] / 1e3
         py_med, py_p99 = float(np.median(py_us)), float(np.percentile(py_us, 99))
+        label = f"{system} {config}"
         print(
-            f"{system:<10} {c_med:>9.2f} {c_p99:>8.2f} {py_med:>10.1f} {py_p99:>8.1f} "
+            f"{label:<17} {c_med:>9.2f} {c_p99:>8.2f} {py_med:>10.1f} {py_p99:>8.1f} "
             f"{py_med / c_med:>6.0f}x  ({share:.0%}; {int(c['steps'])} C steps)"
         )
     return 0

@@ -257,9 +257,17 @@ int filter_step(const FilterConfig *cfg, const Dyn *dyn, ObsState *obs, const do
     if (cfg->robust != NULL) {
         /* Robust configuration: the braking certificate decides; h = [keep-in disc, rho - W]. */
         const RobustCertificate *cert = cfg->robust;
+        const double h0 = barrier_h(&cfg->barriers[0], x);
+        const double h1 = cert->rho - robust_value(cert, x);
         status = robust_filter(cert, x, u_rl, u, &slack);
-        if (!isfinite(slack) || !isfinite(u[0]) || !isfinite(u[1])) {
-            return DOBCBF_STATUS_ERROR;
+        if (slack == HUGE_VAL) {
+            /* Every input's worst successor leaves the attitude envelope: the reference reports
+             * slack = inf; hand out a finite sentinel instead (documented). */
+            slack = DOBCBF_SLACK_OUTSIDE_ENVELOPE;
+        }
+        if (!isfinite(slack) || !isfinite(u[0]) || !isfinite(u[1]) || !isfinite(h0) ||
+            !isfinite(h1)) {
+            return DOBCBF_STATUS_ERROR; /* state near overflow */
         }
         for (i = 0; i < n; i++) {
             if (!isfinite(d_hat[i])) {
@@ -271,8 +279,8 @@ int filter_step(const FilterConfig *cfg, const Dyn *dyn, ObsState *obs, const do
         for (k = 0; k < DOBCBF_MAX_BARRIERS; k++) {
             out->h[k] = 0.0;
         }
-        out->h[0] = barrier_h(&cfg->barriers[0], x);
-        out->h[1] = cert->rho - robust_value(cert, x);
+        out->h[0] = h0;
+        out->h[1] = h1;
         out->bound = bound;
         out->slack = slack;
         out->status = status;

@@ -10,6 +10,8 @@
 #define DOBCBF_MAX_STATES 6
 #define DOBCBF_MAX_INPUTS 2
 #define DOBCBF_MAX_BARRIERS 8
+/* slack of the robust configuration when no input keeps the attitude inside its envelope. */
+#define DOBCBF_SLACK_OUTSIDE_ENVELOPE 1e300
 
 struct RobustCertificateTag;
 

@@ -62,12 +62,13 @@ static int build_config(ModelInstance *inst, FilterConfig *cfg, Dyn *dyn) {
     if (rc >= STATUS_ERROR) {
         return rc;
     }
-#ifdef CONFIG_ROBUST
     if ((int)V(VR_CONFIG) == CONFIG_ROBUST) {
         ModelData *data = &inst->state.data;
         RobustParams params;
         memset(&params, 0, sizeof(params));
-        filter_model_robust(inst, &params);
+        if (!filter_model_robust(inst, &params)) {
+            return rc; /* no robust certificate for this model: the paper configuration */
+        }
         memcpy(params.u_min, cfg->u_min, sizeof(params.u_min));
         memcpy(params.u_max, cfg->u_max, sizeof(params.u_max));
         memcpy(params.P, cfg->P, sizeof(params.P));
@@ -84,7 +85,6 @@ static int build_config(ModelInstance *inst, FilterConfig *cfg, Dyn *dyn) {
         }
         cfg->robust = &data->robust;
     }
-#endif
     return rc;
 }
 
@@ -146,7 +146,12 @@ int model_compute_outputs(ModelInstance *inst) {
     V(VR_SLACK) = out.slack;
     V(VR_STATUS) = status;
     V(VR_BOUND) = out.bound;
-    if (status == DOBCBF_STATUS_INFEASIBLE_RELAXED || status == DOBCBF_STATUS_SOLVER_FAILED) {
+    if (out.slack >= DOBCBF_SLACK_OUTSIDE_ENVELOPE) {
+        model_log(inst, STATUS_OK, LOG_FILTER,
+                  "t = %g: attitude outside the robust envelope for every input (slack = 1e300)",
+                  inst->state.time);
+    } else if (status == DOBCBF_STATUS_INFEASIBLE_RELAXED ||
+               status == DOBCBF_STATUS_SOLVER_FAILED) {
         model_log(inst, STATUS_OK, LOG_FILTER,
                   "t = %g: QP infeasible under the input limits, rows relaxed by %g (status %d)",
                   inst->state.time, out.slack, status);

@@ -46,9 +46,13 @@ static int compare_rows(const double *a, const double *b) {
 
 /* Tilt samples of the rotation-phase bound and the fallback candidates (as robust.py). */
 #define TILT_SAMPLES 121
-static const double candidate_fracs[] = {-1.0, -0.4, 0.0, 0.4, 1.0};
+static const double candidate_fracs[] = {-1.0, -0.5, 0.0, 0.5, 1.0};
 #define N_FRACS ((int)(sizeof(candidate_fracs) / sizeof(candidate_fracs[0])))
-#define N_THRUSTS 7
+#define N_THRUSTS 9
+/* Local refinement when no fixed candidate is certified: a 7 x 7 grid of this half-width
+ * (times u_max[1]), halved each round. */
+#define REFINE_GRID 7
+#define REFINE_SPAN 0.25
 
 static double wrap(double a) {
     return remainder_py(a + PI, TWO_PI) - PI;
@@ -81,6 +85,7 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
     }
     /* Rotation phase: one rotor at t_rot gives at least rot_thrust_factor * alpha_rot. */
     m_rot = p->alpha_rot / ((1.0 - lam) * p->k_rot);
+    cert->m_rot = m_rot;
     cert->t_rot = p->rot_thrust_factor * m_rot;
     if (cert->t_rot > min2(p->u_max[0], p->u_max[1])) {
         *why = "robust.alpha_rot needs more thrust on one rotor than u_max allows";
@@ -139,16 +144,19 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
             cert->edge[i] = hi;
             cert->side[i] = -1.0;
         }
+        cert->env[i] = tm - cert->side[i] * cert->edge[i];
     }
     /* Fallback candidates: thrust levels times moment fractions, clipped, sorted, unique. */
     umax = p->u_max[0];
     thrusts[0] = 0.0;
-    thrusts[1] = cert->t_rot;
-    thrusts[2] = 0.3;
-    thrusts[3] = 0.6;
-    thrusts[4] = 1.0;
-    thrusts[5] = 2.0;
-    thrusts[6] = 2 * umax;
+    thrusts[1] = 0.5 * cert->t_rot;
+    thrusts[2] = cert->t_rot;
+    thrusts[3] = 1.5 * cert->t_rot;
+    thrusts[4] = 0.3;
+    thrusts[5] = 0.6;
+    thrusts[6] = 1.0;
+    thrusts[7] = 2.0;
+    thrusts[8] = 2 * umax;
     n = 0;
     for (i = 0; i < N_THRUSTS; i++) {
         double t = thrusts[i], lim = min2(t, 2 * umax - t);
@@ -168,17 +176,34 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
             n++;
         }
     }
+    /* One rotor at m_env, just enough to follow the envelope's braking curve. */
+    for (i = 0; i < 4; i++) {
+        const double m_env = 1.02 * m_rot * (i < 2 ? 1.0 : 1.15);
+        double c[2];
+        c[0] = clip(i % 2 == 0 ? 0.0 : m_env, p->u_min[0], p->u_max[0]);
+        c[1] = clip(i % 2 == 0 ? m_env : 0.0, p->u_min[1], p->u_max[1]);
+        for (k = 0; k < n && compare_rows(cert->candidate[k], c) < 0; k++) {
+        }
+        if (k < n && compare_rows(cert->candidate[k], c) == 0) {
+            continue;
+        }
+        memmove(cert->candidate[k + 1], cert->candidate[k], (size_t)(n - k) * sizeof(c));
+        cert->candidate[k][0] = c[0];
+        cert->candidate[k][1] = c[1];
+        n++;
+    }
     cert->n_candidates = n;
     *why = NULL;
     return 0;
 }
 
 /* Time until the attitude is aligned with facet i's braking arc (rotation_time): 0 if aligned
- * (inside, and the stopping point of full deceleration too), else the hitting time of the edge
- * under full acceleration towards it. */
+ * (inside, and the stopping point of full deceleration too), else the time at which the
+ * time-optimal rotation that stays in the attitude envelope (full acceleration towards the arc,
+ * then full deceleration onto the envelope's edge) crosses the arc's edge. */
 static double rotation_time(const RobustCertificate *cert, int i, double theta, double omega) {
-    const double a = cert->p.alpha_rot, sd = cert->side[i];
-    double psi, w;
+    const double a = cert->p.alpha_rot, sd = cert->side[i], env = cert->env[i];
+    double psi, w, dist, w_s, psi_s;
     if (sd == 0.0) {
         return 0.0;
     }
@@ -187,7 +212,14 @@ static double rotation_time(const RobustCertificate *cert, int i, double theta, 
     if (psi >= 0 && psi + w * fabs(w) / (2 * a) >= 0) {
         return 0.0;
     }
-    return (sqrt(max2(w * w - 2 * a * psi, 0.0)) - w) / a;
+    /* Switching speed of the bang-bang to rest at the envelope's edge (distance dist ahead). */
+    dist = max2(env - psi, 0.0);
+    w_s = sqrt(0.5 * w * w + a * dist);
+    psi_s = env - w_s * w_s / (2 * a);
+    if (psi_s >= 0) {
+        return (sqrt(max2(w * w - 2 * a * psi, 0.0)) - w) / a;
+    }
+    return (2 * w_s - w - sqrt(2 * a) * sqrt(env)) / a;
 }
 
 /* W_i for facet i; d_n: the worst disturbance of the step just taken along the normal (_facets). */
@@ -304,6 +336,37 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
     has = best >= 0;
     lo[0] = cert->candidate[has ? best : least][0];
     lo[1] = cert->candidate[has ? best : least][1];
+    if (!has) {
+        /* Nothing in the fixed set certified: refine around the best candidate. */
+        const double step = 2.0 / (REFINE_GRID - 1);
+        double span = REFINE_SPAN * p->u_max[0];
+        int r, gi, gj;
+        for (r = 0; r < p->refine_rounds && !has; r++) {
+            double wk = HUGE_VAL, ck[2] = {0.0, 0.0};
+            for (gi = 0; gi < REFINE_GRID; gi++) {
+                const double oz = gi == REFINE_GRID - 1 ? 1.0 : gi * step + -1.0;
+                for (gj = 0; gj < REFINE_GRID; gj++) {
+                    const double ox = gj == REFINE_GRID - 1 ? 1.0 : gj * step + -1.0;
+                    double cand[2], w;
+                    cand[0] = clip(lo[0] + span * ox, p->u_min[0], p->u_max[0]);
+                    cand[1] = clip(lo[1] + span * oz, p->u_min[1], p->u_max[1]);
+                    w = robust_successor_value(cert, x, cand[0] + cand[1], cand[1] - cand[0]);
+                    if (w < wk) {
+                        wk = w;
+                        ck[0] = cand[0];
+                        ck[1] = cand[1];
+                    }
+                }
+            }
+            if (wk < least_w) {
+                lo[0] = ck[0];
+                lo[1] = ck[1];
+                least_w = wk;
+            }
+            has = least_w <= cert->rho;
+            span *= 0.5;
+        }
+    }
     if (has && !in_box && certified(cert, x, target)) {
         a_lo = 1.0; /* the box-projected command itself is certified */
     }

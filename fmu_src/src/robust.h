@@ -9,7 +9,7 @@
 #include "qp.h" /* DOBCBF_QP_API */
 
 #define ROBUST_MAX_FACETS 64
-#define ROBUST_MAX_CANDIDATES 81
+#define ROBUST_MAX_CANDIDATES 49
 #define ROBUST_BRAKE_THRUSTS 2
 
 /* Design parameters (RobustParams, DisturbanceClass) and the model they certify. */
@@ -19,6 +19,7 @@ typedef struct {
     double brake_thrusts[ROBUST_BRAKE_THRUSTS];
     double drag_speed_margin, rot_thrust_factor;
     int bisection_steps;
+    int refine_rounds;
     double thrust_loss_max, drag_max, wind_max[2];
     /* model */
     double mass, gravity, k_rot, dt, safe_radius, center[2];
@@ -37,6 +38,8 @@ typedef struct RobustCertificateTag {
      * aligned iff side (theta - edge) >= 0 (side 0: always aligned). */
     double edge[ROBUST_MAX_FACETS];
     double side[ROBUST_MAX_FACETS];
+    double env[ROBUST_MAX_FACETS]; /* edge to the envelope's edge on the arc's side (> 0) */
+    double m_rot;
     int n_candidates;
     double candidate[ROBUST_MAX_CANDIDATES][2];
 } RobustCertificate;

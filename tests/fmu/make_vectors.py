@@ -28,7 +28,7 @@ from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 
 VECTOR_DIR = Path(__file__).parent / "vectors"
 STATUS_CODES = {"unchanged": 0, "solved": 1, "infeasible_relaxed": 2, "solver_failed": 3}
-CONFIG_CODES = {"paper": 1, "nominal": 2}  # the FMUs' FilterConfiguration enumeration
+CONFIG_CODES = {"paper": 1, "nominal": 2, "robust": 3}  # the FMUs' FilterConfiguration enumeration
 
 
 @dataclass
@@ -105,6 +105,43 @@ def scenarios() -> list[Scenario]:
             UnicycleAdversarial,
             (-2.5, -2.5, 0.3),
             120,
+        ),
+        # The robust configuration (the quadrotor's default): braking certificate.
+        Scenario(
+            "quadrotor_robust_track",
+            "DobCbfQuadrotor2D",
+            "robust",
+            Quadrotor2D,
+            QuadrotorPdTracker,
+            (0.05, 0.1, 0.0, 0.0, 0.0, 0.0),
+            400,
+        ),
+        Scenario(
+            "quadrotor_robust_outward",
+            "DobCbfQuadrotor2D",
+            "robust",
+            Quadrotor2D,
+            QuadrotorOutward,
+            (0.0, 0.5, 0.0, 0.0, 0.0, 0.0),
+            300,
+        ),
+        Scenario(
+            "quadrotor_robust_random",
+            "DobCbfQuadrotor2D",
+            "robust",
+            lambda: Quadrotor2D(wind=(1.0, -1.0), thrust_loss=0.25, drag=0.3),
+            lambda m: RandomCommand(m, seed=2),
+            (-0.3, 0.6, 0.2, 0.5, -0.5, 1.0),
+            300,
+        ),
+        Scenario(
+            "unicycle_robust_adversarial",
+            "DobCbfUnicycle",
+            "robust",
+            Unicycle,
+            UnicycleAdversarial,
+            (-2.5, -2.5, 0.3),
+            60,
         ),
         # Every tunable geometry / gain / weight away from its default.
         Scenario(
@@ -186,8 +223,6 @@ def run(sc: Scenario) -> tuple[list[str], np.ndarray]:
     model = sc.make_model()
     filt = DobCbfFilter.for_model(model, config=sc.config, **sc.filter_parameters)
     controller = sc.make_controller(model)
-    n_h = len(filt.barriers)
-    inputs, outputs = columns(model, n_h)
     x = np.array(sc.x0, dtype=float)
     filt.reset(x)
     rows = []
@@ -210,6 +245,7 @@ def run(sc: Scenario) -> tuple[list[str], np.ndarray]:
             ]
         )
         x = simulate_step(model, x, u)
+    inputs, outputs = columns(model, len(info["h"]))
     return ["time", *inputs, *outputs], np.array(rows)
 
 

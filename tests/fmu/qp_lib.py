@@ -93,6 +93,7 @@ class RobustParams(ctypes.Structure):
         ("drag_speed_margin", ctypes.c_double),
         ("rot_thrust_factor", ctypes.c_double),
         ("bisection_steps", ctypes.c_int),
+        ("refine_rounds", ctypes.c_int),
         ("thrust_loss_max", ctypes.c_double),
         ("drag_max", ctypes.c_double),
         ("wind_max", ctypes.c_double * 2),
@@ -123,13 +124,29 @@ class CRobust:
         ]
         p, m, d = filt.params, filt.model, filt.params.disturbance
         self.params = RobustParams(
-            p.facets, p.alpha_rot, p.tilt_max, p.a_brake, p.tau,
-            (ctypes.c_double * 2)(*p.brake_thrusts), p.drag_speed_margin, p.rot_thrust_factor,
-            p.bisection_steps, d.thrust_loss_max, d.drag_max, (ctypes.c_double * 2)(*d.wind_max),
-            m.mass, m.gravity, m.arm / m.inertia, m.dt, m.safe_radius,
-            (ctypes.c_double * 2)(0.0, 0.0), (ctypes.c_double * 2)(*m.u_min),
-            (ctypes.c_double * 2)(*m.u_max), (ctypes.c_double * 4)(*filt.P.ravel()),
-        )  # fmt: skip
+            p.facets,
+            p.alpha_rot,
+            p.tilt_max,
+            p.a_brake,
+            p.tau,
+            (ctypes.c_double * 2)(*p.brake_thrusts),
+            p.drag_speed_margin,
+            p.rot_thrust_factor,
+            p.bisection_steps,
+            p.refine_rounds,
+            d.thrust_loss_max,
+            d.drag_max,
+            (ctypes.c_double * 2)(*d.wind_max),
+            m.mass,
+            m.gravity,
+            m.arm / m.inertia,
+            m.dt,
+            m.safe_radius,
+            (ctypes.c_double * 2)(0.0, 0.0),
+            (ctypes.c_double * 2)(*m.u_min),
+            (ctypes.c_double * 2)(*m.u_max),
+            (ctypes.c_double * 4)(*filt.P.ravel()),
+        )
         self.cert = ctypes.create_string_buffer(1 << 16)
         why = ctypes.c_char_p()
         rc = self.lib.robust_setup(self.cert, ctypes.byref(self.params), ctypes.byref(why))

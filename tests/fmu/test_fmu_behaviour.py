@@ -272,7 +272,7 @@ def test_fmpy_compile_rebuilds_the_binary_from_sources(fmu_build, fmi_version, t
     build_platform_binary(str(unzipped.resolve()), build_dir=str(tmp_path / "build"))
     header, rows, meta = read(VECTOR)
     rebuilt = FmuInstance(unzipped, name="rebuilt")
-    rebuilt.initialize()
+    rebuilt.initialize(meta["parameters"])
     got = replay(rebuilt, rows, header, OUTPUTS, meta["step_size"], 100)
     expected = rows[:100][:, [header.index(c) for c in OUTPUTS]]
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
@@ -292,16 +292,17 @@ def test_filter_defaults_are_those_of_for_model(fmu_build, model):
     starts, md = start_values(fmu_build, model)
     starts = {k: float(v) if v not in ("true", "false") else v == "true" for k, v in starts.items()}
     plant = Unicycle() if model == "DobCbfUnicycle" else Quadrotor2D()
-    ref = DobCbfFilter.for_model(plant)
-    obs = ref.observer
-    states = plant.state_names
-    # configurations by name, default "paper"
+    # configurations by name; the default is for_model's default
     enum = {t.name: t for t in md.typeDefinitions}["FilterConfiguration"]
     items = {item.name: int(item.value) for item in enum.items}
-    assert set(items) == {"paper", "nominal"}
-    assert starts["config"] == items["paper"]
+    assert set(items) == {"paper", "nominal", "robust"}
     for name in items:
         DobCbfFilter.for_model(plant, config=name)  # every FMU configuration exists in Python
+    default = DobCbfFilter.for_model(plant)
+    assert starts["config"] == items[getattr(default, "config", "paper")]
+    ref = DobCbfFilter.for_model(plant, config="paper")
+    obs = ref.observer
+    states = plant.state_names
     assert starts["dob.a"] == obs.a and starts["dob.T"] == obs.T
     assert starts["dob.substeps"] == obs.substeps
     np.testing.assert_array_equal([starts[f"dob.theta.{s}"] for s in states], obs.theta_vector)
@@ -321,14 +322,37 @@ def test_filter_defaults_are_those_of_for_model(fmu_build, model):
             assert starts[f"{o}.radius"] == row[2]
             assert starts["cbf.look_ahead"] == bar.look_ahead
             assert starts["cbf.gamma"] == bar.class_k[0].gain
-    else:
-        (bar,) = ref.barriers
-        assert starts["cbf.radius"] == bar.radius
-        assert [starts["cbf.center_x"], starts["cbf.center_z"]] == list(bar.center)
-        assert starts["cbf.gamma"] == bar.class_k[0].gain == bar.class_k[1].gain
-        assert starts["model.mass"] == plant.mass and starts["model.inertia"] == plant.inertia
-        assert starts["model.arm_length"] == plant.arm_length
-        assert starts["model.gravity"] == plant.gravity
+        return
+    (bar,) = ref.barriers
+    assert starts["cbf.radius"] == bar.radius
+    assert [starts["cbf.center_x"], starts["cbf.center_z"]] == list(bar.center)
+    assert starts["cbf.gamma"] == bar.class_k[0].gain == bar.class_k[1].gain
+    assert starts["model.mass"] == plant.mass and starts["model.inertia"] == plant.inertia
+    assert starts["model.arm_length"] == plant.arm_length
+    assert starts["model.gravity"] == plant.gravity
+    # the robust configuration: RobustParams and its disturbance class
+    robust = DobCbfFilter.for_model(plant, config="robust")
+    p, dc = robust.params, robust.params.disturbance
+    for name in (
+        "facets",
+        "alpha_rot",
+        "tilt_max",
+        "a_brake",
+        "tau",
+        "drag_speed_margin",
+        "rot_thrust_factor",
+        "bisection_steps",
+        "refine_rounds",
+    ):
+        assert starts[f"robust.{name}"] == getattr(p, name), name
+    assert [starts["robust.brake_thrust[1]"], starts["robust.brake_thrust[2]"]] == list(
+        p.brake_thrusts
+    )
+    assert starts["robust.thrust_loss_max"] == dc.thrust_loss_max
+    assert starts["robust.drag_max"] == dc.drag_max
+    assert [starts["robust.wind_max_x"], starts["robust.wind_max_z"]] == list(dc.wind_max)
+    np.testing.assert_array_equal(robust.observer.gamma_vector, obs.gamma_vector)
+    np.testing.assert_array_equal(robust.observer.theta_vector, obs.theta_vector)
 
 
 @pytest.mark.parametrize("model", ["Unicycle", "Quadrotor2D"])

@@ -41,8 +41,9 @@ def test_vectors_cover_every_configuration_and_qp_outcome():
         key = (meta["fmu"], meta["parameters"]["config"])
         statuses = set(rows[:, header.index("qp_status")].astype(int))
         seen.setdefault(key, set()).update(statuses)
-    # both FMUs x both configurations (paper = 1, nominal = 2)
-    assert set(seen) == {(f, c) for f in ("DobCbfUnicycle", "DobCbfQuadrotor2D") for c in (1, 2)}
+    # both FMUs x every configuration (paper = 1, nominal = 2, robust = 3)
+    fmus = ("DobCbfUnicycle", "DobCbfQuadrotor2D")
+    assert set(seen) == {(f, c) for f in fmus for c in (1, 2, 3)}
     assert set().union(*seen.values()) >= {0, 1, 2}  # unchanged, solved, infeasible_relaxed
 
 

@@ -1,5 +1,6 @@
-/* DobCbfQuadrotor2D: the DOB-CBF safety filter for the planar quadrotor (keep-in disc, HOCBF of
- * relative degree 2). Defaults are those of DobCbfFilter.for_model(Quadrotor2D()). */
+/* DobCbfQuadrotor2D: the safety filter for the planar quadrotor. Configurations as
+ * DobCbfFilter.for_model(Quadrotor2D(), config=...): "robust" (default: the braking certificate
+ * of dobcbf.robust), "paper" (DOB + keep-in disc HOCBF of relative degree 2, QP), "nominal". */
 #ifndef DOBCBF_CONFIG_H
 #define DOBCBF_CONFIG_H
 
@@ -17,14 +18,17 @@
 #define OUTPUTS_DEPEND_ON_INPUTS 1
 /* States the disturbance enters (Quadrotor2D.disturbance_channels) and barrier outputs h[k]. */
 #define DISTURBANCE_CHANNELS {3, 4, 5}
-#define N_BARRIER_OUTPUTS 1
+#define N_BARRIER_OUTPUTS 2
 
 #define MODEL_ENUM_TYPE "FilterConfiguration"
 #define MODEL_ENUM_ITEMS(X)                                                                        \
     X(1, "paper", "the paper's DOB-CBF: disturbance observer and its empirical error bound")       \
-    X(2, "nominal", "the same barrier with the nominal model only (no disturbance estimate)")
+    X(2, "nominal", "the same barrier with the nominal model only (no disturbance estimate)")     \
+    X(3, "robust", "braking certificate checked one step ahead for a disturbance class "           \
+                   "(dobcbf.robust); h[2] = rho - W(x)")
 #define CONFIG_PAPER 1
 #define CONFIG_NOMINAL 2
+#define CONFIG_ROBUST 3
 
 #define INF HUGE_VAL
 /* id, name, type, causality, variability, start, min, max, unit, description */
@@ -59,6 +63,8 @@
       "Disturbance estimate on domega/dt")                                                         \
     X(VR_H, "h[1]", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "m2",                            \
       "Barrier value 0.5 (r^2 - |p - c|^2) at the measurement (>= 0: inside the safe disc)")       \
+    X(VR_H2, "h[2]", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "m",                            \
+      "Robust configuration: certificate margin rho - W(x) (>= 0: certified); 0 otherwise")       \
     X(VR_INTERVENED, "intervened", T_BOOLEAN, C_OUTPUT, V_DISCRETE, 0, 0, 1, "",                   \
       "u_safe differs from u_rl (the QP was solved)")                                              \
     X(VR_SLACK, "slack", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "",                         \
@@ -67,8 +73,8 @@
       "0 unchanged, 1 solved, 2 infeasible_relaxed, 3 solver_failed, -1 error")                    \
     X(VR_BOUND, "bound", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "",                         \
       "Norm of the observer error bound in force (0 for the nominal configuration)")               \
-    X(VR_CONFIG, "config", T_ENUM, C_PARAMETER, V_FIXED, 1, 1, 2, "",                              \
-      "Shipped configuration (DobCbfFilter.for_model config=)")                                   \
+    X(VR_CONFIG, "config", T_ENUM, C_PARAMETER, V_FIXED, 3, 1, 3, "",                              \
+      "Shipped configuration (DobCbfFilter.for_model config=; default robust, as there)")                                   \
     X(VR_A, "dob.a", T_REAL, C_PARAMETER, V_TUNABLE, 1.0, 1e-6, 1e6, "1/s",                        \
       "Observer predictor gain a (> 0)")                                                           \
     X(VR_T, "dob.T", T_REAL, C_PARAMETER, V_FIXED, 0.01, 1e-9, 1e3, "s",                           \
@@ -128,7 +134,37 @@
     X(VR_ARM, "model.arm_length", T_REAL, C_PARAMETER, V_FIXED, 0.046, 1e-9, 1e6, "m",             \
       "Nominal model: arm length L (moment arm L / sqrt(2))")                                      \
     X(VR_GRAVITY, "model.gravity", T_REAL, C_PARAMETER, V_FIXED, 9.81, 1e-9, 1e6, "m/s2",          \
-      "Nominal model: gravity")
+      "Nominal model: gravity") \
+    X(VR_R_FACETS, "robust.facets", T_INTEGER, C_PARAMETER, V_TUNABLE, 16, 6, 64, "",              \
+      "Robust: sides of the polygon inscribed in the keep-in disc")                               \
+    X(VR_R_ALPHA, "robust.alpha_rot", T_REAL, C_PARAMETER, V_TUNABLE, 150.0, 1e-9, 1e9, "rad/s2",   \
+      "Robust: angular acceleration of the rotation phase at the worst thrust loss")              \
+    X(VR_R_TILT, "robust.tilt_max", T_REAL, C_PARAMETER, V_TUNABLE, 0.55, 1e-9, 1.5707963267948,   \
+      "rad", "Robust: attitude envelope |theta| <= tilt_max")                                      \
+    X(VR_R_BRAKE, "robust.a_brake", T_REAL, C_PARAMETER, V_TUNABLE, 3.0, 1e-9, 1e6, "m/s2",         \
+      "Robust: braking deceleration once aligned")                                                 \
+    X(VR_R_TAU, "robust.tau", T_REAL, C_PARAMETER, V_TUNABLE, 0.05, 0, 1e6, "s",                   \
+      "Robust: linear braking-distance term")                                                      \
+    X(VR_R_BT1, "robust.brake_thrust[1]", T_REAL, C_PARAMETER, V_TUNABLE, 0.4, 1e-9, 1e6, "N",     \
+      "Robust: first total thrust a facet may brake with")                                         \
+    X(VR_R_BT2, "robust.brake_thrust[2]", T_REAL, C_PARAMETER, V_TUNABLE, 0.6, 1e-9, 1e6, "N",     \
+      "Robust: second total thrust a facet may brake with")                                        \
+    X(VR_R_DSM, "robust.drag_speed_margin", T_REAL, C_PARAMETER, V_TUNABLE, 0.5, 0, 1e6, "m/s",    \
+      "Robust: velocity change allowed for in the drag bound of the rotation phase")              \
+    X(VR_R_RTF, "robust.rot_thrust_factor", T_REAL, C_PARAMETER, V_TUNABLE, 1.3, 1, 1e6, "",       \
+      "Robust: rotation-phase thrust over the minimum giving alpha_rot (>= 1)")                    \
+    X(VR_R_BIS, "robust.bisection_steps", T_INTEGER, C_PARAMETER, V_TUNABLE, 5, 0, 60, "",         \
+      "Robust: bisection steps from the certified candidate towards u_rl")                        \
+    X(VR_R_REFINE, "robust.refine_rounds", T_INTEGER, C_PARAMETER, V_TUNABLE, 3, 0, 30, "",        \
+      "Robust: rounds of local grid refinement when no fixed candidate is certified")             \
+    X(VR_R_LOSS, "robust.thrust_loss_max", T_REAL, C_PARAMETER, V_TUNABLE, 0.25, 0, 0.999999, "",  \
+      "Robust disturbance class: largest rotor thrust loss")                                       \
+    X(VR_R_DRAG, "robust.drag_max", T_REAL, C_PARAMETER, V_TUNABLE, 0.3, 0, 1e6, "",               \
+      "Robust disturbance class: largest quadratic drag coefficient [1/m]")                        \
+    X(VR_R_WX, "robust.wind_max_x", T_REAL, C_PARAMETER, V_TUNABLE, 1.0, 0, 1e6, "m/s2",           \
+      "Robust disturbance class: largest wind acceleration along x")                               \
+    X(VR_R_WZ, "robust.wind_max_z", T_REAL, C_PARAMETER, V_TUNABLE, 1.0, 0, 1e6, "m/s2",           \
+      "Robust disturbance class: largest wind acceleration along z")
 
 #include "filter_model.h"
 

@@ -22,7 +22,6 @@ int filter_model_barriers(ModelInstance *inst, FilterConfig *cfg) {
     return STATUS_OK;
 }
 
-#ifdef CONFIG_ROBUST
 int filter_model_robust(const ModelInstance *inst, RobustParams *p) {
     p->facets = (int)V(VR_R_FACETS);
     p->alpha_rot = V(VR_R_ALPHA);
@@ -34,6 +33,7 @@ int filter_model_robust(const ModelInstance *inst, RobustParams *p) {
     p->drag_speed_margin = V(VR_R_DSM);
     p->rot_thrust_factor = V(VR_R_RTF);
     p->bisection_steps = (int)V(VR_R_BIS);
+    p->refine_rounds = (int)V(VR_R_REFINE);
     p->thrust_loss_max = V(VR_R_LOSS);
     p->drag_max = V(VR_R_DRAG);
     p->wind_max[0] = V(VR_R_WX);
@@ -47,10 +47,3 @@ int filter_model_robust(const ModelInstance *inst, RobustParams *p) {
     p->center[1] = V(VR_CENTER_Z);
     return 1;
 }
-#else
-int filter_model_robust(const ModelInstance *inst, RobustParams *params) {
-    (void)inst;
-    (void)params;
-    return 0;
-}
-#endif

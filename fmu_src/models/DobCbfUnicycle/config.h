@@ -23,9 +23,11 @@
 #define MODEL_ENUM_TYPE "FilterConfiguration"
 #define MODEL_ENUM_ITEMS(X)                                                                        \
     X(1, "paper", "the paper's DOB-CBF: disturbance observer and its empirical error bound")       \
-    X(2, "nominal", "the same barriers with the nominal model only (no disturbance estimate)")
+    X(2, "nominal", "the same barriers with the nominal model only (no disturbance estimate)")     \
+    X(3, "robust", "for the unicycle the same as paper (dobcbf.robust.robust_filter)")
 #define CONFIG_PAPER 1
 #define CONFIG_NOMINAL 2
+#define CONFIG_ROBUST 3
 
 #define INF HUGE_VAL
 /* id, name, type, causality, variability, start, min, max, unit, description */
@@ -76,7 +78,7 @@
       "0 unchanged, 1 solved, 2 infeasible_relaxed, 3 solver_failed, -1 error") \
     X(VR_BOUND, "bound", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "",                                        \
       "Norm of the observer error bound in force (0 for the nominal configuration)") \
-    X(VR_CONFIG, "config", T_ENUM, C_PARAMETER, V_FIXED, 1, 1, 2, "",                                        \
+    X(VR_CONFIG, "config", T_ENUM, C_PARAMETER, V_FIXED, 1, 1, 3, "",                                        \
       "Shipped configuration (DobCbfFilter.for_model config=)") \
     X(VR_A, "dob.a", T_REAL, C_PARAMETER, V_TUNABLE, 1.0, 1e-6, 1e6, "1/s",                                        \
       "Observer predictor gain a (> 0)") \
