@@ -22,6 +22,7 @@ from .transport import parse_address
 MODELS = ("quadrotor2d", "unicycle")
 DOWNSTREAM_KINDS = ("can", "mavlink")
 ENGINE_KINDS = ("python", "fmu")
+ENGINE_CONFIGS = ("default", "robust", "paper", "nominal")
 
 
 @dataclass
@@ -65,7 +66,9 @@ class TelemetrySection:
 class EngineSection:
     kind: str = "python"
     fmu_path: str = ""
-    config: str = "paper"  # DobCbfFilter.for_model config: "paper" or "nominal"
+    # DobCbfFilter.for_model config (the FMU's "config" parameter): "default" keeps the core's
+    # choice (robust for the quadrotor, paper for the unicycle), or "robust", "paper", "nominal"
+    config: str = "default"
 
 
 @dataclass
@@ -260,8 +263,8 @@ def validate(cfg: BridgeConfig) -> None:
         raise ValueError(f"engine.kind: {e.kind!r} is not one of {', '.join(ENGINE_KINDS)}")
     if e.kind == "fmu" and not e.fmu_path:
         raise ValueError("engine.fmu_path: required when engine.kind = 'fmu'")
-    if e.config not in ("paper", "nominal"):
-        raise ValueError(f"engine.config: {e.config!r} is not 'paper' or 'nominal'")
+    if e.config not in ENGINE_CONFIGS:
+        raise ValueError(f"engine.config: {e.config!r} is not one of {', '.join(ENGINE_CONFIGS)}")
     f = cfg.failsafe
     sc = f.safe_command
     if not (sc in ("default", "hold", "hover", "zero") or isinstance(sc, list)):

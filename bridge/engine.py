@@ -18,10 +18,12 @@ class PythonEngine:
 
     name = "python"
 
-    def __init__(self, model, config: str = "paper", **params):
+    def __init__(self, model, config: str = "default", **params):
         from dobcbf.filter import DobCbfFilter
 
-        self.filter = DobCbfFilter.for_model(model, config=config, **params)
+        self.config = config
+        core_config = None if config == "default" else config  # None: the core's own choice
+        self.filter = DobCbfFilter.for_model(model, config=core_config, **params)
 
     def reset(self, x0) -> None:
         self.filter.reset(np.asarray(x0, float))
@@ -37,7 +39,7 @@ def _python(model, cfg) -> PythonEngine:
 def _fmu(model, cfg):
     from .fmu_engine import FmuEngine
 
-    return FmuEngine(model, cfg.engine.fmu_path)
+    return FmuEngine(model, cfg.engine.fmu_path, config=cfg.engine.config)
 
 
 # engine.kind -> factory(model, BridgeConfig)

@@ -24,7 +24,7 @@ STATUS = {0: "unchanged", 1: "solved", 2: "infeasible_relaxed", 3: "solver_faile
 class FmuEngine:
     name = "fmu"
 
-    def __init__(self, model, path: str | Path):
+    def __init__(self, model, path: str | Path, config: str = "default"):
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
 
@@ -45,8 +45,13 @@ class FmuEngine:
         v = {var.name: var.valueReference for var in md.modelVariables}
         self.vr_x = [v[f"x.{s}"] for s in model.state_names]
         self.vr_in = self.vr_x + [v[f"u_rl[{i + 1}]"] for i in range(model.m)]
-        # one barrier per obstacle (unicycle) or the keep-in disc; the FMU has room for more
-        n_h = len(model.obstacles) if self.kind == "unicycle" else 1
+        # the configuration's barriers (as DobCbfFilter.for_model builds them): one per obstacle
+        # for the unicycle; the keep-in disc for the quadrotor, plus the braking certificate in
+        # its robust configuration (the default); the FMU's further h outputs are unused
+        if self.kind == "unicycle":
+            n_h = len(model.obstacles)
+        else:
+            n_h = 2 if config in ("default", "robust") else 1
         if f"h[{n_h}]" not in v:
             raise ValueError(f"{path.name} has fewer than the model's {n_h} barrier outputs")
         self.vr_out = (
@@ -59,6 +64,16 @@ class FmuEngine:
         self.vr_intervened = v["intervened"]
         self.vr_status = v["qp_status"]
         self.vr_T = v["dob.T"]
+        # "config" is an enumeration parameter (paper / nominal / robust); "default" keeps its start
+        self.config_value = None
+        if config != "default":
+            var = next((x for x in md.modelVariables if x.name == "config"), None)
+            items = {i.name: int(i.value) for i in var.declaredType.items} if var else {}
+            if config not in items:
+                raise ValueError(
+                    f"{path.name} has no configuration {config!r}; it offers {sorted(items)}"
+                )
+            self.vr_config, self.config_value = var.valueReference, items[config]
         self.fmu = FMU2Slave(
             guid=md.guid,
             unzipDirectory=extract(str(path)),
@@ -76,6 +91,8 @@ class FmuEngine:
         if self._initialized:
             self.fmu.reset()
         self.fmu.setupExperiment(startTime=0.0)
+        if self.config_value is not None:
+            self.fmu.setInteger([self.vr_config], [self.config_value])
         self.fmu.setReal([self.vr_T], [self.dt])
         self.fmu.setReal(self.vr_x, x0.tolist())
         self.fmu.enterInitializationMode()

@@ -242,8 +242,11 @@ class Bridge:
         self.counters.state_rx += 1
         self.x, self.x_time_usec, self.x_rx = x, t_usec, time.monotonic()
         self.state_src = (frame.src_system, frame.src_component)
-        odo = wire.encode_odometry(self.kind, x, t_usec)
-        self.links["upstream"].send(odo, src=self.state_src)
+        if frame.msgid == mavlink2.MAVLINK_MSG_ID_ODOMETRY:
+            self.links["upstream"].send_raw(frame.raw)  # already what the policy gets: as is
+        else:
+            odo = wire.encode_odometry(self.kind, x, t_usec)
+            self.links["upstream"].send(odo, src=self.state_src)
 
     def state_fresh(self, now: float) -> bool:
         return self.x is not None and now - self.x_rx <= self.cfg.state.timeout

@@ -19,13 +19,14 @@ def fmus():
     return build()  # incremental CMake build of fmu_src/ (seconds when up to date)
 
 
+@pytest.mark.parametrize("config", ["default", "paper"])
 @pytest.mark.parametrize(
     "kind, model, controller, steps",
     [("quadrotor2d", Quadrotor2D(), "pd-track", 300), ("unicycle", Unicycle(), "adversarial", 60)],
 )
-def test_fmu_engine_matches_the_python_engine(fmus, kind, model, controller, steps):
-    fmu = FmuEngine(model, fmus.fmu(FMU[kind], 2))
-    ref = PythonEngine(model)
+def test_fmu_engine_matches_the_python_engine(fmus, kind, model, controller, steps, config):
+    fmu = FmuEngine(model, fmus.fmu(FMU[kind], 2), config=config)
+    ref = PythonEngine(model, config=config)
     ctl = scripted_controller(controller, model)
     x = np.zeros(model.n) if kind == "quadrotor2d" else model.start.copy()
     fmu.reset(x)
@@ -48,6 +49,8 @@ def test_fmu_engine_rejects_bad_input_and_the_wrong_fmu(fmus):
     quad = Quadrotor2D()
     with pytest.raises(ValueError, match="needs DobCbfQuadrotor2D"):
         FmuEngine(quad, fmus.fmu("DobCbfUnicycle", 2))
+    with pytest.raises(ValueError, match="no configuration 'fancy'"):
+        FmuEngine(quad, fmus.fmu("DobCbfQuadrotor2D", 2), config="fancy")
     with pytest.raises(ValueError, match="FMI 2.0"):
         FmuEngine(quad, fmus.fmu("DobCbfQuadrotor2D", 3))
     fmu = FmuEngine(quad, fmus.fmu("DobCbfQuadrotor2D", 2))

@@ -56,6 +56,7 @@ def test_file_then_overrides(tmp_path):
         ({"downstream.kind": "carrier"}, "downstream.kind"),
         ({"downstream.node_id": 200}, "downstream.node_id"),
         ({"engine.kind": "fmu"}, "engine.fmu_path"),
+        ({"engine.config": "fancy"}, "engine.config"),
         ({"failsafe.safe_command": "panic"}, "failsafe.safe_command"),
         ({"failsafe.safe_command": [0.1, math.nan]}, "finite"),
         ({"signing.key_file": "/nonexistent/key"}, "signing.key_file"),

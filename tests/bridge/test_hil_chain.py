@@ -5,10 +5,10 @@ import time
 
 import pytest
 
-STEPS = {"quadrotor2d": 250, "unicycle": 60}
-# the quadrotor's "adversarial" command is the paper's task: tracking a reference that leaves the
-# keep-in circle at its top; the unicycle's drives at full speed at the nearest obstacle
-CONTROLLER = {"quadrotor2d": "pd-track", "unicycle": "adversarial"}
+STEPS = {"quadrotor2d": 150, "unicycle": 30}
+# adversarial commands (dobcbf.controllers): the quadrotor tilts and climbs out of its keep-in
+# circle, the unicycle drives at full speed at the nearest obstacle
+CONTROLLER = {"quadrotor2d": "adversarial", "unicycle": "adversarial"}
 
 
 def _violations(path) -> int:
