@@ -17,6 +17,7 @@ SUBCOMMANDS = [
     "dobcbf.sim.eval_cli",
     "dobcbf.sim.reproduce_cli",
     "dobcbf.fmu_build",
+    "dobcbf.verify",
 ]
 
 

@@ -92,6 +92,7 @@ class RobustParams:
     rot_thrust_factor: float = 1.3
     bisection_steps: int = 5
     refine_rounds: int = 3
+    first_pass: int = 12
     disturbance: DisturbanceClass = field(default_factory=DisturbanceClass)
 
     def __post_init__(self):
@@ -107,6 +108,8 @@ class RobustParams:
             raise ValueError(f"rot_thrust_factor must be >= 1, got {self.rot_thrust_factor!r}")
         for t in self.brake_thrusts:
             check_positive("brake_thrusts", t)
+        if not isinstance(self.first_pass, int) or self.first_pass < 1:
+            raise ValueError(f"first_pass must be an integer >= 1, got {self.first_pass!r}")
         if not isinstance(self.refine_rounds, int) or self.refine_rounds < 0:
             raise ValueError(f"refine_rounds must be an integer >= 0, got {self.refine_rounds!r}")
         if not isinstance(self.bisection_steps, int) or self.bisection_steps < 0:
@@ -424,11 +427,21 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray):
     if bad.size == 0:
         return u_out, status, slack
     xb = x[bad]
-    wc = cert.successor_value(xb[:, None, :], filt._cand_t[None, :], filt._cand_m[None, :])
-    feasible = wc <= cert.rho
     target = np.clip(u_rl[bad], model.u_min, model.u_max)
     diff = filt.candidates[None, :, :] - target[:, None, :]
     dist = np.einsum("bci,ij,bcj->bc", diff, filt.P, diff)
+    # First the candidates nearest the command; the whole set only where none of them works.
+    nc = len(filt.candidates)
+    near = np.argsort(dist, -1)[:, : min(filt.params.first_pass, nc)]
+    wc = np.full((bad.size, nc), np.inf)
+    rows = np.arange(bad.size)[:, None]
+    wc[rows, near] = cert.successor_value(xb[:, None, :], filt._cand_t[near], filt._cand_m[near])
+    rest = np.nonzero(~np.any(wc <= cert.rho, -1))[0]
+    if rest.size:
+        wc[rest] = cert.successor_value(
+            xb[rest, None, :], filt._cand_t[None, :], filt._cand_m[None, :]
+        )
+    feasible = wc <= cert.rho
     dist = np.where(feasible, dist, np.inf)
     best = np.argmin(dist, -1)
     has = np.isfinite(dist[np.arange(bad.size), best])

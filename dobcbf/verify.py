@@ -1,0 +1,411 @@
+"""``dobcbf verify``: a vectorised closed-loop sweep of a safety filter configuration.
+
+Thousands of rollouts from random certified initial states, each under its own random member of
+the disturbance class, driven by a policy (``random``, ``outward``, ``tracking``). The plant is
+integrated for the whole batch at once (RK4, numpy); the robust quadrotor filter decides for the
+whole batch at once too (:func:`dobcbf.robust.filter_inputs`, the function its ``step`` calls),
+the paper configuration steps one :class:`~dobcbf.filter.DobCbfFilter` per rollout. A few rollouts
+(``--timing-rollouts``) always go through the per-instance ``step`` to time it (and, for the robust
+filter, to check that ``step`` and the batch agree). Prints and writes (JSON + PNG) violations,
+the worst barrier value, the intervention rate, the filter time per step and, for the tracking
+policy, the tracking error. ``--check-barrier`` adds the gridded validity check.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dobcbf.barriers import paper_barriers
+from dobcbf.controllers import (
+    QuadrotorOutward,
+    QuadrotorPdTracker,
+    UnicycleAdversarial,
+    UnicycleGoalSeeker,
+    quadrotor_reference,
+)
+from dobcbf.filter import DobCbfFilter
+from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
+from dobcbf.robust import DisturbanceClass, RobustQuadrotorFilter, filter_inputs
+
+MODELS = ("quadrotor2d", "unicycle")
+POLICIES = ("random", "outward", "tracking")
+CONFIGS = ("robust", "paper")
+UNICYCLE_SLIP_MAX = 0.4  # loss-of-traction class of the unicycle: slip in [0, 0.4]
+
+
+# ---- disturbance class members, batched --------------------------------------------------------
+def quadrotor_disturbance(model: Quadrotor2D, members: dict):
+    """``d(x, u)`` of a batch whose row ``b`` has its own thrust loss, drag and wind."""
+    lam, drag, wind = members["thrust_loss"], members["drag"], members["wind"]
+    k = model.arm / model.inertia
+
+    def d(x, u):
+        out = np.zeros_like(x)
+        loss = -lam * (u[..., 0] + u[..., 1]) / model.mass
+        th, vx, vz = x[..., 2], x[..., 3], x[..., 4]
+        out[..., 3] = -np.sin(th) * loss - drag * vx * np.abs(vx) + wind[:, 0]
+        out[..., 4] = np.cos(th) * loss - drag * vz * np.abs(vz) + wind[:, 1]
+        out[..., 5] = -lam * (u[..., 1] - u[..., 0]) * k
+        return out
+
+    return d
+
+
+def unicycle_disturbance(slip: np.ndarray):
+    """``d(x, u)`` of a batch of unicycles, row ``b`` with loss of traction ``slip[b]``."""
+
+    def d(x, u):
+        th = x[..., 2]
+        dm = -slip * np.cos(th)
+        return np.stack([dm * np.cos(th), dm * np.sin(th), np.zeros_like(th)], -1)
+
+    return d
+
+
+# ---- initial states ----------------------------------------------------------------------------
+def initial_states(model, rng: np.random.Generator, size: int, robust=None) -> np.ndarray:
+    """Random certified initial states: for the quadrotor inside the robust certified set
+    (which lies inside the paper's ``h >= 0``, so both configurations start from the same
+    states); for the unicycle poses in the arena with every barrier ``h >= 0.05``."""
+    if isinstance(model, Quadrotor2D):
+        from dobcbf.robust import sample_certified_states
+
+        cert = robust.cert if robust is not None else RobustQuadrotorFilter(model).cert
+        return sample_certified_states(cert, rng, size)
+    bars = paper_barriers(model)
+    out = np.empty((0, 3))
+    while len(out) < size:
+        n = 4 * (size - len(out)) + 16
+        xs = np.column_stack(
+            [rng.uniform(model.x_min[0], model.x_max[0], n) * 0.9,
+             rng.uniform(model.x_min[1], model.x_max[1], n) * 0.9,
+             rng.uniform(-math.pi, math.pi, n)]
+        )  # fmt: skip
+        h = np.min(np.stack([b.h(xs) for b in bars], -1), -1)
+        out = np.vstack([out, xs[h >= 0.05]])
+    return out[:size]
+
+
+# ---- policies ----------------------------------------------------------------------------------
+def batch_policy(model, name: str, size: int, rng: np.random.Generator):
+    """``policy(t, X) -> U`` for a batch. ``random``: uniform in the input box; ``outward``:
+    the scripted adversary (quadrotor: tilt outwards and climb; unicycle: at the nearest
+    obstacle); ``tracking``: the quadrotor's PD tracker of the paper's reference, the
+    unicycle's goal seeker."""
+    if name == "random":
+        return lambda t, X: rng.uniform(model.u_min, model.u_max, (len(X), model.m))
+    quad = isinstance(model, Quadrotor2D)
+    if name == "outward":
+        ctrl = QuadrotorOutward(model) if quad else UnicycleAdversarial(model)
+    elif name == "tracking":
+        ctrl = QuadrotorPdTracker(model) if quad else UnicycleGoalSeeker(model)
+    else:
+        raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
+    return lambda t, X: np.array([ctrl(t, x) for x in X])
+
+
+def safe_values(model, X: np.ndarray) -> np.ndarray:
+    """The safe-set value the sweep counts violations of (< 0: outside): the keep-in disc
+    ``0.5 (r^2 - |p|^2)`` (quadrotor), the paper's barriers with margin (unicycle)."""
+    if isinstance(model, Quadrotor2D):
+        r = model.safe_radius
+        return 0.5 * (r * r - X[:, 0] ** 2 - X[:, 1] ** 2)
+    return np.min(np.stack([b.h(X) for b in paper_barriers(model)], -1), -1)
+
+
+# ---- the sweep ---------------------------------------------------------------------------------
+def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: int | None = None,
+              seed: int = 0, timing_rollouts: int = 20, chunk: int = 2500, keep_worst: int = 5,
+              progress: bool = True) -> dict:  # fmt: skip
+    """One closed-loop sweep; returns the summary dict (plus ``worst_paths`` for the figure)."""
+    if model_name not in MODELS:
+        raise ValueError(f"unknown model {model_name!r}; choose one of {', '.join(MODELS)}")
+    if config not in CONFIGS:
+        raise ValueError(f"unknown config {config!r}; choose one of {', '.join(CONFIGS)}")
+    if int(samples) < 1:
+        raise ValueError(f"samples must be >= 1, got {samples!r}")
+    quad = model_name == "quadrotor2d"
+    model = Quadrotor2D() if quad else Unicycle()
+    steps = (400 if quad else 400) if steps is None else int(steps)
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps!r}")
+    rng = np.random.default_rng(seed)
+    B = int(samples)
+    robust = DobCbfFilter.for_model(model, config=config) if quad and config == "robust" else None
+    X = initial_states(model, rng, B, robust)
+    if quad:
+        dclass = DisturbanceClass() if robust is None else robust.params.disturbance
+        members = dclass.sample(rng, B)
+        dist = quadrotor_disturbance(model, members)
+        dist_desc = {
+            "thrust_loss": [0.0, dclass.thrust_loss_max],
+            "drag": [0.0, dclass.drag_max],
+            "wind_abs_max": list(dclass.wind_max),
+        }
+    else:
+        members = {"slip": rng.uniform(0.0, UNICYCLE_SLIP_MAX, B)}
+        dist = unicycle_disturbance(members["slip"])
+        dist_desc = {"slip": [0.0, UNICYCLE_SLIP_MAX]}
+    pol = batch_policy(model, policy, B, rng)
+    K = min(int(timing_rollouts), B)
+    per_instance = robust is None  # the paper configuration: one filter object per rollout
+    n_inst = B if per_instance else K
+
+    def make():
+        if robust is not None:
+            return DobCbfFilter.for_model(model, config="robust")
+        return DobCbfFilter.for_model(model, config="paper")
+
+    filters = [make() for _ in range(n_inst)]
+    for i, f in enumerate(filters):
+        f.reset(X[i])
+    worst_h = safe_values(model, X)
+    min_h = worst_h.copy()
+    interventions = np.zeros(B)
+    modification = np.zeros(B)
+    infeasible = np.zeros(B, int)
+    track_err = np.zeros(B)
+    certified_left = np.zeros(B, bool)
+    active = np.ones(B, bool)
+    paths = np.zeros((steps + 1, B, 2), np.float32)
+    paths[0] = X[:, :2]
+    step_us, mismatch = [], 0.0
+    t0 = time.perf_counter()
+    it = range(steps)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"{model_name} {config} {policy}", unit="step", leave=False)
+    for k in it:
+        t = k * model.dt
+        U_rl = pol(t, X)
+        U = U_rl.copy()
+        status = np.full(B, "unchanged", dtype=object)
+        if robust is not None:
+            idx = np.nonzero(active)[0]
+            for s in range(0, len(idx), chunk):
+                j = idx[s : s + chunk]
+                U[j], status[j], _ = filter_inputs(robust, X[j], U_rl[j])
+        for i in range(n_inst):
+            if not active[i]:
+                continue
+            u_i, info = filters[i].step(X[i], U_rl[i])
+            step_us.append(info["step_us"])
+            if robust is not None:
+                mismatch = max(mismatch, float(np.max(np.abs(u_i - U[i]))))
+            U[i], status[i] = u_i, info["status"]
+        interventions += (status != "unchanged") & active
+        infeasible += (status == "infeasible_relaxed") & active
+        modification += np.linalg.norm(U - U_rl, axis=1) * active
+        Xn = simulate_step(model, X, U, disturbance=dist)
+        X = np.where(active[:, None], Xn, X)
+        h = safe_values(model, X)
+        min_h = np.minimum(min_h, h)
+        if quad:
+            p_ref, _, _ = quadrotor_reference((k + 1) * model.dt)
+            track_err += np.hypot(X[:, 0] - p_ref[0], X[:, 1] - p_ref[1]) * active
+            if robust is not None:
+                certified_left |= ~robust.cert.contains(X)
+        # A rollout that has left the safe set counts as violated: stop integrating it (saves
+        # time and avoids overflow); its worst h is the value at its first violating step.
+        active &= np.all(np.isfinite(X), 1) & (min_h >= 0.0)
+        paths[k + 1] = X[:, :2]
+    seconds = time.perf_counter() - t0
+    violated = min_h < 0.0
+    order = np.argsort(min_h)[:keep_worst]
+    su = np.array(step_us) if step_us else np.array([np.nan])
+    summary = {
+        "model": model_name,
+        "config": config,
+        "policy": policy,
+        "rollouts": B,
+        "steps": steps,
+        "seed": seed,
+        "disturbance_class": dist_desc,
+        "violations": int(np.sum(violated)),
+        "violation_rate": float(np.mean(violated)),
+        "worst_h": float(np.min(min_h)),
+        "intervention_rate": float(np.sum(interventions) / (B * steps)),
+        "mean_modification": float(np.sum(modification) / (B * steps)),
+        "infeasible_steps": int(np.sum(infeasible)),
+        "filter_step_us_median": float(np.median(su)),
+        "filter_step_us_p99": float(np.percentile(su, 99)),
+        "timed_steps": int(len(step_us)),
+        "sweep_seconds": seconds,
+    }
+    if quad:
+        summary["tracking_error_mean_m"] = float(np.mean(track_err / steps))
+        if robust is not None:
+            summary["left_certified_set"] = int(np.sum(certified_left))
+            summary["step_vs_batch_max_diff"] = mismatch
+    summary["worst_paths"] = paths[:, order, :].transpose(1, 0, 2).tolist()
+    summary["worst_h_of_paths"] = min_h[order].tolist()
+    return summary
+
+
+# ---- output ------------------------------------------------------------------------------------
+def format_row(s: dict) -> str:
+    extra = ""
+    if "tracking_error_mean_m" in s and s["policy"] == "tracking":
+        extra = f"  track err {s['tracking_error_mean_m']:.3f} m"
+    return (
+        f"{s['model']:<11} {s['config']:<6} {s['policy']:<8} {s['rollouts']:>6} rollouts  "
+        f"violations {s['violations']:>5} ({100 * s['violation_rate']:5.1f}%)  "
+        f"worst h {s['worst_h']:+.4f}  interventions {100 * s['intervention_rate']:5.1f}%  "
+        f"step {s['filter_step_us_median']:.0f}/{s['filter_step_us_p99']:.0f} us (med/p99)"
+        f"{extra}"
+    )
+
+
+def plot_worst(results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    configs = sorted({r["config"] for r in results}, key=CONFIGS.index)
+    policies = sorted({r["policy"] for r in results}, key=POLICIES.index)
+    fig, axes = plt.subplots(len(configs), len(policies), squeeze=False,
+                             figsize=(4.2 * len(policies), 4.0 * len(configs)))  # fmt: skip
+    for r in results:
+        ax = axes[configs.index(r["config"])][policies.index(r["policy"])]
+        if r["model"] == "quadrotor2d":
+            model = Quadrotor2D()
+            th = np.linspace(0, 2 * math.pi, 200)
+            ax.plot(model.safe_radius * np.cos(th), model.safe_radius * np.sin(th), "k-", lw=1.5,
+                    label="safe disc")  # fmt: skip
+            if r["config"] == "robust":
+                rb = RobustQuadrotorFilter(model).cert
+                a = np.append(rb.phi, rb.phi[0]) + math.pi / rb.params.facets
+                rr = rb.rho / math.cos(math.pi / rb.params.facets)
+                ax.plot(rr * np.cos(a), rr * np.sin(a), "g--", lw=1, label="certified polygon")
+            lim = 1.6 * model.safe_radius
+        else:
+            model = Unicycle()
+            for ox, oy, orad in model.obstacles:
+                ax.add_patch(plt.Circle((ox, oy), orad, color="0.6"))
+                ax.add_patch(plt.Circle((ox, oy), 1.2 * orad, fill=False, ls="--", color="k"))
+            lim = 3.2
+        for pth, h in zip(r["worst_paths"], r["worst_h_of_paths"]):
+            pth = np.asarray(pth)
+            ax.plot(pth[:, 0], pth[:, 1], lw=1, label=f"h_min={h:+.3f}")
+            ax.plot(pth[0, 0], pth[0, 1], "o", ms=3, color="k")
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        ax.set_title(f"{r['config']} / {r['policy']}: {r['violations']} of {r['rollouts']} left")
+        ax.legend(fontsize=6, loc="lower right")
+    fig.suptitle(f"dobcbf verify: the {len(results[0]['worst_paths'])} worst rollouts per cell")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "verify",
+        help="vectorised closed-loop sweep of a filter configuration (violations, timing)",
+        description=__doc__,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--model", choices=MODELS, default="quadrotor2d")
+    p.add_argument("--samples", type=int, default=1000, help="rollouts per config and policy")
+    p.add_argument("--policy", choices=(*POLICIES, "all"), default="all")
+    p.add_argument("--config", choices=(*CONFIGS, "all"), default="all")
+    p.add_argument("--steps", type=int, default=None, help="steps per rollout (default 400)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timing-rollouts", type=int, default=20,
+                   help="rollouts run through the per-instance step() and timed")  # fmt: skip
+    p.add_argument("--out", type=Path, default=Path("results/verify"), help="output directory")
+    p.add_argument("--check-barrier", action="store_true",
+                   help="also run the gridded validity check of the certificate")  # fmt: skip
+    p.add_argument("--grid", choices=("coarse", "fine"), default="fine",
+                   help="resolution of --check-barrier")  # fmt: skip
+    p.add_argument("--no-sweep", action="store_true", help="only --check-barrier")
+    p.add_argument("--merge", action="store_true",
+                   help="combine the per-run summaries in --out")  # fmt: skip
+    p.set_defaults(func=_main)
+
+
+GRIDS = {
+    "coarse": {"directions": 12, "speeds": 5, "attitudes": 5, "rates": 5},
+    "fine": {"directions": 32, "speeds": 11, "attitudes": 9, "rates": 9},
+}
+
+
+def merge_summaries(out: Path, model: str) -> Path:
+    """Combine the ``summary-<model>-<config>-<policy>.json`` runs in ``out`` into
+    ``summary-<model>.json`` and ``worst-<model>.png``."""
+    runs, validity = {}, None
+    for f in sorted(out.glob(f"summary-{model}-*.json")):
+        data = json.loads(f.read_text())
+        for r in data["results"]:
+            runs[(r["config"], r["policy"])] = r
+        validity = data.get("validity", validity)
+    if not runs:
+        raise FileNotFoundError(f"no summary-{model}-*.json in {out}")
+    rows = [
+        runs[k] for k in sorted(runs, key=lambda k: (CONFIGS.index(k[0]), POLICIES.index(k[1])))
+    ]
+    plot_worst(rows, out / f"worst-{model}.png")
+    merged = {"model": model, "results": rows}
+    if validity is not None:
+        merged["validity"] = validity
+    path = out / f"summary-{model}.json"
+    path.write_text(json.dumps(merged, indent=1) + "\n")
+    for r in rows:
+        print(format_row(r))
+    return path
+
+
+def _main(args) -> int:
+    if args.merge:
+        path = merge_summaries(args.out, args.model)
+        print(f"wrote {path} and {args.out / f'worst-{args.model}.png'}")
+        return 0
+    if args.samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {args.samples}")
+    if args.no_sweep and not args.check_barrier:
+        raise ValueError("--no-sweep needs --check-barrier")
+    args.out.mkdir(parents=True, exist_ok=True)
+    out = {"model": args.model, "results": []}
+    if args.check_barrier:
+        if args.model != "quadrotor2d":
+            raise ValueError("--check-barrier applies to the robust quadrotor certificate only")
+        from dobcbf.validity import check_validity, format_report
+
+        rep = check_validity(DobCbfFilter.for_model(Quadrotor2D(), config="robust"),
+                             progress=True, **GRIDS[args.grid])  # fmt: skip
+        print(format_report(rep))
+        out["validity"] = {"grid": args.grid, **GRIDS[args.grid], **rep.summary()}
+    if not args.no_sweep:
+        configs = CONFIGS if args.config == "all" else (args.config,)
+        if args.model == "unicycle":
+            configs = sorted(configs, key=lambda c: c != "paper")  # paper first: robust aliases it
+        policies = POLICIES if args.policy == "all" else (args.policy,)
+        for config in configs:
+            for policy in policies:
+                done = [r for r in out["results"] if r["policy"] == policy]
+                if args.model == "unicycle" and config == "robust" and done:
+                    # for_model(Unicycle(), config="robust") *is* the paper configuration: the
+                    # same seed gives the same rollouts, so the paper run stands for both.
+                    out["results"].append({**done[0], "config": "robust", "alias_of": "paper"})
+                    print(format_row(out["results"][-1]) + "  (same filter as paper)")
+                    continue
+                s = run_sweep(args.model, config, policy, args.samples, args.steps, args.seed,
+                              args.timing_rollouts)  # fmt: skip
+                print(format_row(s), flush=True)
+                out["results"].append(s)
+    tag = f"{args.model}-{args.config}-{args.policy}"
+    if not args.no_sweep:
+        plot_worst(out["results"], args.out / f"worst-{tag}.png")
+    json_path = args.out / f"summary-{tag}.json"
+    json_path.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {json_path}")
+    return 0
