@@ -73,7 +73,7 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(5)
 
 
-def baseline_step_us(model_name: str, dt: float, n: int = 2000) -> tuple[float, float]:
+def baseline_step_us(model_name: str, dt: float, config: str, n: int = 2000) -> tuple[float, float]:
     """Median and p99 of the bare Python engine step on a closed loop, in this process."""
     from dobcbf.bridge.engine import PythonEngine
     from dobcbf.bridge.wire import build_model
@@ -82,7 +82,7 @@ def baseline_step_us(model_name: str, dt: float, n: int = 2000) -> tuple[float, 
     from dobcbf.models import simulate_step
 
     model = build_model(model_name, dt)
-    engine = PythonEngine(model)
+    engine = PythonEngine(model, config=config)
     ctl = scripted_controller("pd-track", model)
     x = np.zeros(model.n)
     engine.reset(x)
@@ -97,7 +97,8 @@ def baseline_step_us(model_name: str, dt: float, n: int = 2000) -> tuple[float, 
     return float(np.median(us)), float(np.percentile(us, 99))
 
 
-def run_once(rate: float, duration: float, model: str, workdir: Path, warmup: float = 2.0) -> dict:
+def run_once(rate: float, duration: float, model: str, workdir: Path, config: str = "default",
+             warmup: float = 2.0, priority: int = 0) -> dict:  # fmt: skip
     dt = 1.0 / rate
     sim, canp = _port(), _port()
     up, gcs = _port(socket.SOCK_DGRAM), _port(socket.SOCK_DGRAM)
@@ -119,7 +120,8 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, warmup: fl
             ["dobcbf.bridge.cli", *common, "--upstream", f"udpin:127.0.0.1:{up}",
              "--plant", f"tcp:127.0.0.1:{sim}", "--can-channel", f"ws://127.0.0.1:{canp}/",
              "--gcs", f"udpout:127.0.0.1:{gcs}", "--stats-file", str(stats),
-             "--set", "telemetry.log_interval=0"],
+             "--set", "telemetry.log_interval=0", "--set", f"engine.config={config!r}",
+             "--set", f"bridge.realtime_priority={priority}"],
             bridge_log,
         )  # fmt: skip
         procs.append(bridge)
@@ -182,6 +184,12 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=60.0, help="measured seconds (default 60)")
     ap.add_argument("--model", default="quadrotor2d", choices=["quadrotor2d", "unicycle"])
     ap.add_argument(
+        "--engine-config",
+        default="default",
+        choices=["default", "robust", "paper", "nominal"],
+        help="the Python engine's configuration (default: the core's choice for the model)",
+    )
+    ap.add_argument(
         "--sweep",
         type=float,
         nargs="*",
@@ -189,12 +197,20 @@ def main(argv=None) -> int:
         help="also find the highest sustained rate among these (default 400..1600)",
     )
     ap.add_argument("--sweep-duration", type=float, default=10.0)
+    ap.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority for the bridge (bridge.realtime_priority; default 0: off)",
+    )
     ap.add_argument("--json", help="write the results here")
     args = ap.parse_args(argv)
     workdir = Path(tempfile.mkdtemp(prefix="bridge-bench-"))
-    base50, base99 = baseline_step_us(args.model, 1.0 / args.rate)
+    base50, base99 = baseline_step_us(args.model, 1.0 / args.rate, args.engine_config)
     print(f"baseline engine.step (this process): median {base50:.0f} us, p99 {base99:.0f} us")
-    res = run_once(args.rate, args.duration, args.model, workdir)
+    res = run_once(args.rate, args.duration, args.model, workdir, args.engine_config,
+                   priority=args.realtime_priority)  # fmt: skip
+    res["engine_config"] = args.engine_config
     lat = res["latency"]
     res["baseline_step_us"] = {"p50": base50, "p99": base99}
     res["ratio_p50_to_baseline"] = lat["p50_us"] / base50
@@ -218,7 +234,8 @@ def main(argv=None) -> int:
         best = None
         res["sweep"] = []
         for r in rates:
-            out = run_once(r, args.sweep_duration, args.model, workdir)
+            out = run_once(r, args.sweep_duration, args.model, workdir, args.engine_config,
+                           priority=args.realtime_priority)  # fmt: skip
             ok = sustained(out)
             res["sweep"].append(out)
             print(

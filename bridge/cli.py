@@ -115,6 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     try:
         bridge.run(args.duration)
+    except OSError as exc:
+        print(f"dobcbf-bridge: error: {exc}", file=sys.stderr)
+        return 2
     finally:
         summary = bridge.summary()
         logging.getLogger("dobcbf.bridge").info("exit counters %s", json.dumps(summary))

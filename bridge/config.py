@@ -30,6 +30,8 @@ class BridgeSection:
     system_id: int = 1
     component_id: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
     heartbeat_hz: float = 1.0
+    # SCHED_FIFO priority 1..99 for the bridge process (needs CAP_SYS_NICE); 0 leaves it as is
+    realtime_priority: int = 0
 
 
 @dataclass
@@ -223,6 +225,8 @@ def validate(cfg: BridgeConfig) -> None:
     if not 1 <= b.component_id <= 255:
         raise ValueError(f"bridge.component_id: {b.component_id} outside 1..255")
     _positive("bridge.heartbeat_hz", b.heartbeat_hz)
+    if not 0 <= b.realtime_priority <= 99:
+        raise ValueError(f"bridge.realtime_priority: {b.realtime_priority} outside 0..99")
     for key, addr in (
         ("upstream.address", cfg.upstream.address),
         ("downstream.mavlink", cfg.downstream.mavlink),

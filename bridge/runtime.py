@@ -13,6 +13,7 @@ import gc
 import json
 import logging
 import math
+import os
 import select
 import sys
 import time
@@ -149,7 +150,22 @@ class Bridge:
     def stop(self) -> None:
         self._stop = True
 
+    def set_realtime_priority(self) -> None:
+        """SCHED_FIFO at ``bridge.realtime_priority``: the loop is then not preempted by ordinary
+        processes (it sleeps in select between messages, so it cannot starve them)."""
+        prio = self.cfg.bridge.realtime_priority
+        if prio == 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        except (OSError, AttributeError) as exc:
+            raise OSError(
+                f"bridge.realtime_priority = {prio}: cannot switch to SCHED_FIFO ({exc}); "
+                "run with CAP_SYS_NICE or set it to 0"
+            ) from None
+
     def run(self, duration: float | None = None) -> None:
+        self.set_realtime_priority()
         log.info("effective configuration:\n%s", self.describe())
         self.statustext("bridge started", mavlink2.MAV_SEVERITY_INFO)
         c = self.cfg
