@@ -260,6 +260,17 @@ class BrakingCertificate:
         x = np.asarray(x, float)
         return np.minimum(self.rho - self.value(x), -self.envelope(x[..., 2], x[..., 5]))
 
+    def envelope_ok(self, x, moment):
+        """Whether the successor's attitude stays in the envelope for both thrust-loss
+        extremes (the attitude part of :meth:`successor_value`, cheap)."""
+        dt = self.dt
+        th, om = x[..., 2, None], x[..., 5, None]
+        alpha = (self.k_rot * np.asarray(moment, float))[..., None] * np.array(
+            [1.0, 1.0 - self.lam_max]
+        )
+        e = self.envelope(th + om * dt + 0.5 * dt * dt * alpha, om + alpha * dt)
+        return np.all(e <= 0, -1)
+
     # ---- worst-case successor --------------------------------------------------------------
     def successor_value(self, x, thrust, moment):
         """Worst ``W`` one step of ``dt`` after ``x`` with ``(T, M)`` held, over the class: both
@@ -430,9 +441,11 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray):
     target = np.clip(u_rl[bad], model.u_min, model.u_max)
     diff = filt.candidates[None, :, :] - target[:, None, :]
     dist = np.einsum("bci,ij,bcj->bc", diff, filt.P, diff)
-    # First the candidates nearest the command; the whole set only where none of them works.
+    # First the candidates nearest the command among those whose successor stays in the
+    # attitude envelope (cheap: attitude only); the whole set only where none of them works.
     nc = len(filt.candidates)
-    near = np.argsort(dist, -1)[:, : min(filt.params.first_pass, nc)]
+    env_ok = cert.envelope_ok(xb[:, None, :], filt._cand_m[None, :])
+    near = np.argsort(np.where(env_ok, dist, np.inf), -1)[:, : min(filt.params.first_pass, nc)]
     wc = np.full((bad.size, nc), np.inf)
     rows = np.arange(bad.size)[:, None]
     wc[rows, near] = cert.successor_value(xb[:, None, :], filt._cand_t[near], filt._cand_m[near])

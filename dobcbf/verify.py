@@ -335,7 +335,7 @@ def register(sub) -> None:
 
 GRIDS = {
     "coarse": {"directions": 12, "speeds": 5, "attitudes": 5, "rates": 5},
-    "fine": {"directions": 32, "speeds": 11, "attitudes": 9, "rates": 9},
+    "fine": {"directions": 24, "speeds": 9, "attitudes": 7, "rates": 7},
 }
 
 
