@@ -57,6 +57,7 @@ def test_file_then_overrides(tmp_path):
         ({"downstream.node_id": 200}, "downstream.node_id"),
         ({"engine.kind": "fmu"}, "engine.fmu_path"),
         ({"engine.config": "fancy"}, "engine.config"),
+        ({"bridge.realtime_priority": 120}, "bridge.realtime_priority"),
         ({"failsafe.safe_command": "panic"}, "failsafe.safe_command"),
         ({"failsafe.safe_command": [0.1, math.nan]}, "finite"),
         ({"signing.key_file": "/nonexistent/key"}, "signing.key_file"),
