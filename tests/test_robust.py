@@ -1,0 +1,167 @@
+"""The robust quadrotor configuration: dispatch, certified set, minimal modification, validity."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dobcbf.filter import DobCbfFilter
+from dobcbf.models import Quadrotor2D, Unicycle
+from dobcbf.robust import (
+    DisturbanceClass,
+    RobustParams,
+    RobustQuadrotorFilter,
+    filter_inputs,
+    sample_certified_states,
+)
+from dobcbf.validity import boundary_layer, check_validity
+
+
+@pytest.fixture(scope="module")
+def quad():
+    return Quadrotor2D()
+
+
+@pytest.fixture(scope="module")
+def robust(quad):
+    return DobCbfFilter.for_model(quad, config="robust")
+
+
+def test_dispatch_default_is_robust_for_the_quadrotor_only(quad):
+    assert isinstance(DobCbfFilter.for_model(quad), RobustQuadrotorFilter)
+    paper = DobCbfFilter.for_model(quad, config="paper")
+    assert type(paper) is DobCbfFilter and paper.observer is not None
+    assert type(DobCbfFilter.for_model(Unicycle())) is DobCbfFilter
+    assert type(DobCbfFilter.for_model(Unicycle(), config="robust")) is DobCbfFilter
+    with pytest.raises(ValueError, match="robust"):
+        DobCbfFilter.for_model(quad, config="magic")
+    with pytest.raises(ValueError, match="unknown robust parameter"):
+        DobCbfFilter.for_model(quad, config="robust", gamma=3.0)
+
+
+def test_default_disturbance_is_in_the_certified_class(quad):
+    dc = DisturbanceClass()
+    assert dc.contains(quad)
+    assert not dc.contains(Quadrotor2D(thrust_loss=0.3))
+    m = dc.sample(np.random.default_rng(0), 100)
+    assert np.all(m["thrust_loss"] <= dc.thrust_loss_max) and np.all(np.abs(m["wind"]) <= 1.0)
+
+
+def test_certified_set_membership(robust, quad):
+    r = quad.safe_radius
+    assert robust.certified_set(np.zeros(6))
+    assert robust.certified_set([0.0, 0.3, 0.1, 0.3, -0.2, 1.0])
+    assert not robust.certified_set([0.0, 0.9, 0.0, 0.0, 0.0, 0.0])  # outside the disc
+    assert not robust.certified_set([0.75, 0.0, 0.0, 1.5, 0.0, 0.0])  # cannot brake in time
+    assert not robust.certified_set([0.0, 0.0, 0.7, 0.0, 0.0, 0.0])  # beyond the tilt envelope
+    assert not robust.certified_set([0.0, 0.0, 0.4, 0.0, 0.0, 10.0])  # cannot stop the rotation
+    # The certified set lies inside the inscribed polygon, hence inside the disc.
+    xs = sample_certified_states(robust.cert, np.random.default_rng(1), 2000, speed=2.0)
+    assert np.all(np.hypot(xs[:, 0], xs[:, 1]) <= r)
+    assert np.all(robust.cert.contains(xs))
+    with pytest.raises(ValueError, match="x must have shape"):
+        robust.certified_set(np.zeros(5))
+
+
+def test_paper_configs_certify_their_barrier_set(quad):
+    paper = DobCbfFilter.for_model(quad, config="paper")
+    assert paper.certified_set([0.0, 0.5, 0.0, 5.0, 0.0, 0.0])  # h >= 0 only: no velocity bound
+    assert not paper.certified_set([0.0, 0.9, 0.0, 0.0, 0.0, 0.0])
+    uni = DobCbfFilter.for_model(Unicycle())
+    assert not uni.certified_set([0.0, 0.0, 0.0])  # inside the central obstacle
+    assert uni.certified_set([-2.5, -0.2, 0.0])
+
+
+def test_safe_command_is_returned_unchanged(robust, quad):
+    x = np.array([0.0, 0.4, 0.0, 0.0, 0.0, 0.0])
+    robust.reset(x)
+    hover = np.full(2, quad.hover_thrust)
+    u, info = robust.step(x, hover)
+    assert np.array_equal(u, hover) and info["status"] == "unchanged" and not info["intervened"]
+    # Any command whose worst-case successor is certified passes bit for bit.
+    rng = np.random.default_rng(2)
+    xs = sample_certified_states(robust.cert, rng, 300)
+    us = rng.uniform(quad.u_min, quad.u_max, (300, 2))
+    t, m = robust.cert.inputs_to_tm(us)
+    ok = robust.cert.successor_value(xs, t, m) <= robust.cert.rho
+    out, status, _ = filter_inputs(robust, xs, us)
+    assert ok.any() and (~ok).any()
+    assert np.array_equal(out[ok], us[ok]) and np.all(status[ok] == "unchanged")
+    assert np.all(status[~ok] != "unchanged")
+
+
+def test_filtered_command_is_certified_and_in_the_box(robust, quad):
+    rng = np.random.default_rng(3)
+    xs = sample_certified_states(robust.cert, rng, 500, speed=1.5)
+    us = rng.uniform(-0.5, 2.5, (500, 2))  # some outside the box on purpose
+    out, status, slack = filter_inputs(robust, xs, us)
+    assert np.all(out >= quad.u_min) and np.all(out <= quad.u_max)
+    t, m = robust.cert.inputs_to_tm(out)
+    assert np.all(robust.cert.successor_value(xs, t, m) <= robust.cert.rho)
+    assert np.all(status != "infeasible_relaxed") and np.all(slack == 0.0)
+
+
+def test_step_matches_the_batch_decision_and_reports(robust, quad):
+    rng = np.random.default_rng(4)
+    x = sample_certified_states(robust.cert, rng, 1)[0]
+    robust.reset(x)
+    for _ in range(5):
+        u_rl = rng.uniform(quad.u_min, quad.u_max)
+        u, info = robust.step(x, u_rl)
+        ub, _, _ = filter_inputs(robust, x[None], u_rl[None])
+        assert np.array_equal(u, ub[0])
+        assert set(info) >= {"h", "d_hat", "bound", "intervened", "slack", "status", "solve_us"}
+        assert info["h"].shape == (2,) and np.all(np.isfinite(u))
+
+
+def test_outside_the_certified_set_it_degrades_gracefully(robust):
+    x = np.array([0.8, 0.0, -0.5, 3.0, 0.0, 0.0])  # cannot be saved
+    robust.reset(x)
+    u, info = robust.step(x, np.array([2.0, 0.0]))
+    assert np.all(np.isfinite(u)) and info["status"] == "infeasible_relaxed" and info["slack"] > 0
+
+
+def test_bad_input_is_rejected(robust):
+    robust.reset(np.zeros(6))
+    with pytest.raises(ValueError, match="u_rl must be finite"):
+        robust.step(np.zeros(6), np.array([np.nan, 0.1]))
+    with pytest.raises(ValueError, match="x must have shape"):
+        robust.step(np.zeros(4), np.zeros(2))
+    with pytest.raises(ValueError, match="tilt_max"):
+        RobustParams(tilt_max=2.0)
+    with pytest.raises(ValueError, match="thrust_loss_max"):
+        DisturbanceClass(thrust_loss_max=1.5)
+    with pytest.raises(ValueError, match="Quadrotor2D"):
+        RobustQuadrotorFilter(Unicycle())
+    with pytest.raises(RuntimeError, match="before reset"):
+        RobustQuadrotorFilter(Quadrotor2D()).step(np.zeros(6), np.zeros(2))
+
+
+def test_rotation_time_decreases_along_full_acceleration(robust):
+    """The alignment time of the certificate is a hitting time: one step of the full-rate
+    rotation towards the arc shortens it by at least dt (up to the O(dt^2) integration)."""
+    cert = robust.cert
+    a, dt = cert.params.alpha_rot, cert.dt
+    for i in cert.partial:
+        side, edge = cert.side[i], cert.edge[i]
+        th = edge - side * 0.3  # outside the arc, at rest
+        t0 = cert.rotation_time(np.array(th), np.array(0.0))[i]
+        th1, om1 = th + side * 0.5 * a * dt * dt, side * a * dt
+        t1 = cert.rotation_time(np.array(th1), np.array(om1))[i]
+        assert t0 > 0 and t1 <= t0 - dt + 1e-9
+
+
+def test_validity_check_on_a_coarse_grid(robust):
+    """Gridded check of the boundary layer: from every grid point the filter's own fallback
+    search finds an input whose worst-case successor is certified, except at a handful of
+    points at the attitude envelope's corner (full tilt, rate on the braking curve) where the
+    residual stays below 0.2 mm (see docs/robust-quadrotor.md, known gaps)."""
+    xs = boundary_layer(robust, directions=12, speeds=5, attitudes=5, rates=5)
+    assert len(xs) > 3000
+    assert np.all(robust.cert.contains(xs))
+    # Every point is on the layer: W within 2 mm of rho or the envelope active.
+    rep = check_validity(robust, states=xs)
+    assert rep.points == len(xs)
+    assert rep.feasible >= 0.999 * rep.points
+    assert rep.worst_excess < 2e-4
+    assert math.isfinite(rep.worst_excess)

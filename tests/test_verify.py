@@ -1,0 +1,77 @@
+"""``dobcbf verify``: small closed-loop sweeps (hundreds of rollouts) and the CLI."""
+
+import json
+
+import pytest
+
+from dobcbf.cli import main
+from dobcbf.verify import run_sweep
+
+
+@pytest.mark.parametrize("policy", ["random", "outward", "tracking"])
+def test_robust_quadrotor_sweep_has_no_violation(policy):
+    s = run_sweep("quadrotor2d", "robust", policy, samples=300, steps=150, seed=11,
+                  timing_rollouts=2, progress=False)  # fmt: skip
+    assert s["violations"] == 0 and s["worst_h"] > 0
+    assert s["left_certified_set"] == 0
+    assert s["infeasible_steps"] == 0
+    assert s["step_vs_batch_max_diff"] == 0.0  # step() and the batch decide identically
+    if policy == "random":
+        assert s["intervention_rate"] > 0.5
+
+
+@pytest.mark.parametrize("policy", ["random", "outward"])
+def test_paper_quadrotor_configuration_is_not_enough(policy):
+    """The contrast: the paper's position-only barrier lets these commands leave the disc."""
+    s = run_sweep("quadrotor2d", "paper", policy, samples=40, steps=150, seed=11,
+                  timing_rollouts=2, progress=False)  # fmt: skip
+    assert s["violations"] >= 10
+
+
+def test_unicycle_sweep_has_no_violation():
+    for policy in ("random", "outward"):
+        s = run_sweep("unicycle", "paper", policy, samples=60, steps=60, seed=3,
+                      timing_rollouts=2, progress=False)  # fmt: skip
+        assert s["violations"] == 0, policy
+
+
+def test_sweep_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="unknown model"):
+        run_sweep("boat", "robust", "random", 10)
+    with pytest.raises(ValueError, match="unknown policy"):
+        run_sweep("quadrotor2d", "robust", "dance", 10, steps=2, progress=False)
+    with pytest.raises(ValueError, match="samples"):
+        run_sweep("quadrotor2d", "robust", "random", 0)
+
+
+def test_cli_writes_summary_figure_and_merges(tmp_path, capsys):
+    out = tmp_path / "v"
+    rc = main(["verify", "--model", "quadrotor2d", "--samples", "30", "--steps", "30",
+               "--policy", "outward", "--timing-rollouts", "2", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    data = json.loads((out / "summary-quadrotor2d-all-outward.json").read_text())
+    configs = {r["config"]: r for r in data["results"]}
+    assert set(configs) == {"robust", "paper"} and configs["robust"]["violations"] == 0
+    assert (out / "worst-quadrotor2d-all-outward.png").stat().st_size > 10_000
+    assert main(["verify", "--model", "quadrotor2d", "--merge", "--out", str(out)]) == 0
+    merged = json.loads((out / "summary-quadrotor2d.json").read_text())
+    assert len(merged["results"]) == 2
+    text = capsys.readouterr().out
+    assert "violations" in text and "worst h" in text
+
+
+def test_cli_check_barrier_prints_the_worst_point(tmp_path, capsys):
+    rc = main(["verify", "--check-barrier", "--no-sweep", "--grid", "coarse",
+               "--out", str(tmp_path)])  # fmt: skip
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "validity check" in text and "worst point" in text
+    rep = json.loads((tmp_path / "summary-quadrotor2d-all-all.json").read_text())["validity"]
+    assert rep["points"] > 3000 and rep["feasible"] >= 0.999 * rep["points"]
+
+
+def test_cli_errors_are_actionable(tmp_path, capsys):
+    assert main(["verify", "--samples", "0", "--out", str(tmp_path)]) == 2
+    assert "--samples must be >= 1" in capsys.readouterr().err
+    assert main(["verify", "--model", "unicycle", "--check-barrier", "--out", str(tmp_path)]) == 2
+    assert "robust quadrotor certificate only" in capsys.readouterr().err
