@@ -28,6 +28,7 @@ from dobcbf.sim.envs_common import PlantEnv
 from dobcbf.barriers import KeepInDisc
 from dobcbf.controllers import QuadrotorPdTracker, quadrotor_reference
 from dobcbf.models import Quadrotor2D, simulate_step
+from dobcbf.robust import BrakingCertificate
 
 W_STATE = np.diag([16.0, 16.0, 0.0, 7.0, 7.0, 0.0])
 W_INPUT = np.diag([0.01, 0.01])
@@ -91,19 +92,25 @@ class Quadrotor2DEnv(PlantEnv):
         self.policy_high = np.ones(2)
         self.reference = reference_trajectory(model, max_episode_steps)
         self._keep_in = KeepInDisc(model, model.safe_radius)
+        self._certificate = BrakingCertificate(model)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(12,), dtype=np.float32)
         self.state = self.reference[0].copy()
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
         """The reference's first state plus a small uniform perturbation of position and
-        velocity (height perturbed upwards only: the reference starts on the ground line)."""
-        x0 = self.reference[0].copy()
-        s = self.start_noise
-        if s > 0:
-            x0[0] += rng.uniform(-s, s)
-            x0[1] += rng.uniform(0.0, s)
-            x0[3:5] += rng.uniform(-s, s, size=2)
-        return x0
+        velocity (height perturbed upwards only: the reference starts on the ground line),
+        redrawn until it lies in the robust filter's certified set (the states from which
+        ``DobCbfFilter.for_model(model)`` keeps the vehicle in the circle for any command)."""
+        for _ in range(1000):
+            x0 = self.reference[0].copy()
+            s = self.start_noise
+            if s > 0:
+                x0[0] += rng.uniform(-s, s)
+                x0[1] += rng.uniform(0.0, s)
+                x0[3:5] += rng.uniform(-s, s, size=2)
+            if self._certificate.contains(x0):
+                return x0
+        raise ValueError(f"start_noise={self.start_noise} leaves the certified set: lower it")
 
     def _observation(self) -> np.ndarray:
         ref = self.reference[min(self.steps + 1, len(self.reference) - 1)]
