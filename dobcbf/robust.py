@@ -93,6 +93,7 @@ class RobustParams:
     bisection_steps: int = 5
     refine_rounds: int = 3
     first_pass: int = 12
+    integration_margin: float = 1e-4
     disturbance: DisturbanceClass = field(default_factory=DisturbanceClass)
 
     def __post_init__(self):
@@ -108,6 +109,7 @@ class RobustParams:
             raise ValueError(f"rot_thrust_factor must be >= 1, got {self.rot_thrust_factor!r}")
         for t in self.brake_thrusts:
             check_positive("brake_thrusts", t)
+        check_nonnegative("integration_margin", self.integration_margin)
         if not isinstance(self.first_pass, int) or self.first_pass < 1:
             raise ValueError(f"first_pass must be an integer >= 1, got {self.first_pass!r}")
         if not isinstance(self.refine_rounds, int) or self.refine_rounds < 0:
@@ -275,7 +277,8 @@ class BrakingCertificate:
     def successor_value(self, x, thrust, moment):
         """Worst ``W`` one step of ``dt`` after ``x`` with ``(T, M)`` held, over the class: both
         thrust-loss extremes (axis -1 of the intermediate arrays), wind and drag at their worst
-        along each normal; ``+inf`` where a successor leaves the attitude envelope."""
+        along each normal; ``+inf`` where a successor leaves the attitude envelope. Plus
+        ``integration_margin``, which covers the error of Simpson's rule over the step."""
         dt, g = self.dt, self.g
         x = np.asarray(x, float)
         lamf = np.array([1.0, 1.0 - self.lam_max])
@@ -303,7 +306,7 @@ class BrakingCertificate:
         d_n = self.wind_n + self.drag_max * (self.ax * ix * ix + self.az * iz * iz)
         w = np.max(self._facets(px1, pz1, th1, vx1, vz1, om1, d_n), -1)
         w = np.where(self.envelope(th1, om1) <= 0, w, np.inf)
-        return np.max(w, -1)
+        return np.max(w, -1) + self.params.integration_margin
 
     @staticmethod
     def inputs_to_tm(u):

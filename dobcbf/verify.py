@@ -168,6 +168,7 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
     worst_h = safe_values(model, X)
     min_h = worst_h.copy()
     interventions = np.zeros(B)
+    active_steps = np.zeros(B)
     modification = np.zeros(B)
     infeasible = np.zeros(B, int)
     track_err = np.zeros(B)
@@ -200,6 +201,7 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
             if robust is not None:
                 mismatch = max(mismatch, float(np.max(np.abs(u_i - U[i]))))
             U[i], status[i] = u_i, info["status"]
+        active_steps += active
         interventions += (status != "unchanged") & active
         infeasible += (status == "infeasible_relaxed") & active
         modification += np.linalg.norm(U - U_rl, axis=1) * active
@@ -231,8 +233,9 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
         "violations": int(np.sum(violated)),
         "violation_rate": float(np.mean(violated)),
         "worst_h": float(np.min(min_h)),
-        "intervention_rate": float(np.sum(interventions) / (B * steps)),
-        "mean_modification": float(np.sum(modification) / (B * steps)),
+        # rates over the steps actually run (a violating rollout stops at its first violation)
+        "intervention_rate": float(np.sum(interventions) / np.sum(active_steps)),
+        "mean_modification": float(np.sum(modification) / np.sum(active_steps)),
         "infeasible_steps": int(np.sum(infeasible)),
         "filter_step_us_median": float(np.median(su)),
         "filter_step_us_p99": float(np.percentile(su, 99)),
@@ -240,7 +243,7 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
         "sweep_seconds": seconds,
     }
     if quad:
-        summary["tracking_error_mean_m"] = float(np.mean(track_err / steps))
+        summary["tracking_error_mean_m"] = float(np.sum(track_err) / np.sum(active_steps))
         if robust is not None:
             summary["left_certified_set"] = int(np.sum(certified_left))
             summary["step_vs_batch_max_diff"] = mismatch
