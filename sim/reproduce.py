@@ -254,9 +254,12 @@ def reproduce(root, protocols: list[Protocol], base: dict, workers: int = DEFAUL
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     results = {}
+    if train_runs:  # one pool per phase for all systems: fewer worker start-ups
+        phases = [job_configs(root, p, base) for p in protocols]
+        for jobs in ([c for first, _ in phases for c in first],
+                     [c for _, second in phases for c in second]):  # fmt: skip
+            run_jobs(jobs, workers, backend, address, progress)
     for protocol in protocols:
-        if train_runs:
-            train_protocol(root, protocol, base, workers, backend, address, progress)
         results[protocol.system] = analyse(root, protocol)
     write_outputs(root, results, notes or [])
     return results

@@ -49,11 +49,16 @@ def test_train_then_eval_with_and_without_filter(tmp_path, capsys):
     assert "episodes violated" in capsys.readouterr().out
 
 
-def test_eval_errors_are_clear(tmp_path):
-    res = _run("eval", str(tmp_path / "missing"), "--env", "unicycle", "--out", str(tmp_path))
-    assert res.returncode == 2 and "no saved policy" in res.stderr
-    res = _run("eval", str(tmp_path), "--env", "unicycle", "--filters", "foo", "--out", "x")
-    assert res.returncode == 2 and "unknown filter" in res.stderr
+def test_eval_errors_are_clear(tmp_path, capsys):
+    rc = main(["eval", str(tmp_path / "missing"), "--env", "unicycle", "--out", str(tmp_path)])
+    assert rc == 2 and "no saved policy" in capsys.readouterr().err
+    rc = main(["eval", str(tmp_path), "--env", "unicycle", "--filters", "foo", "--out", "x"])
+    assert rc == 2 and "unknown filter" in capsys.readouterr().err
+
+
+def test_cli_help_runs_in_a_fresh_process():
+    res = _run("train", "--help")
+    assert res.returncode == 0 and "--filter" in res.stdout and "resumes" in res.stdout
 
 
 def test_reproduce_quick_end_to_end(tmp_path):
