@@ -308,6 +308,86 @@ class BrakingCertificate:
         w = np.where(self.envelope(th1, om1) <= 0, w, np.inf)
         return np.max(w, -1) + self.params.integration_margin
 
+    # ---- the same two functions for one state in plain floats (the per-step fast path) -----
+    def _scalar_tables(self):
+        if not hasattr(self, "_tab"):
+            rows = zip(self.partial, self._edge_p, self._side_p, self._env_p)
+            side = {int(i): (float(e), float(sd), float(L)) for i, e, sd, L in rows}
+            self._tab = [
+                (float(nx), float(nz), float(sx), float(sz), float(ax), float(az), float(wn),
+                 float(acc), side.get(i))
+                for i, (nx, nz, sx, sz, ax, az, wn, acc) in enumerate(zip(
+                    self.nx, self.nz, self.sx, self.sz, self.ax, self.az, self.wind_n,
+                    self.accel_rot))
+            ]  # fmt: skip
+        return self._tab
+
+    def _scalar_w(self, px, pz, th, vx, vz, om, d_pair=None):
+        """``max_i W_i`` of one state (floats); ``d_pair = (vx0, vz0)``: add the worst
+        disturbance of the step that started at velocity ``(vx0, vz0)`` (successor use)."""
+        prm, dt = self.params, self.dt
+        a, tau, ab2 = prm.alpha_rot, prm.tau, 2.0 * prm.a_brake
+        mg, cd = prm.drag_speed_margin, self.drag_max
+        sq2a = math.sqrt(2.0 * a)
+        worst = -math.inf
+        for nx, nz, sx, sz, ax, az, wn, acc0, part in self._scalar_tables():
+            y = nx * px + nz * pz
+            vn = nx * vx + nz * vz
+            if d_pair is not None:
+                qx = max(0.0, -sx * d_pair[0], -sx * vx)
+                qz = max(0.0, -sz * d_pair[1], -sz * vz)
+                dn = wn + cd * (ax * qx * qx + az * qz * qz)
+                y += 0.5 * dt * dt * dn
+                vn += dt * dn
+            t = 0.0
+            if part is not None:
+                e, sd, L = part
+                psi, w = sd * (th - e), sd * om
+                if not (psi >= 0.0 and psi + w * abs(w) / (2.0 * a) >= 0.0):
+                    w_s = math.sqrt(0.5 * w * w + a * max(L - psi, 0.0))
+                    if L - w_s * w_s / (2.0 * a) >= 0.0:
+                        t = (math.sqrt(max(w * w - 2.0 * a * psi, 0.0)) - w) / a
+                    else:
+                        t = (2.0 * w_s - w - sq2a * math.sqrt(L)) / a
+            ix = max(0.0, -sx * vx) + mg
+            iz = max(0.0, -sz * vz) + mg
+            acc = acc0 + cd * (ax * ix * ix + az * iz * iz)
+            sv = vn + acc * t
+            kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
+            d = vn * t + 0.5 * acc * t * t + kap
+            wi = y + (d if d > 0.0 else 0.0)
+            if wi > worst:
+                worst = wi
+        return worst
+
+    def scalar_value(self, x) -> float:
+        """:meth:`value` of one state, in plain floats."""
+        return self._scalar_w(*(float(v) for v in x))
+
+    def scalar_successor_value(self, x, thrust: float, moment: float) -> float:
+        """:meth:`successor_value` of one state and input, in plain floats."""
+        px, pz, th, vx, vz, om = (float(v) for v in x)
+        dt, g, tm, a = self.dt, self.g, self.params.tilt_max, self.params.alpha_rot
+        s0, c0 = math.sin(th), math.cos(th)
+        worst = -math.inf
+        for lamf in (1.0, 1.0 - self.lam_max):
+            alpha = self.k_rot * moment * lamf
+            th1 = th + om * dt + 0.5 * dt * dt * alpha
+            om1 = om + alpha * dt
+            if max(abs(th1), abs(th1 + om1 * abs(om1) / (2.0 * a))) > tm:
+                return math.inf
+            thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha
+            sh, ch, s1, c1 = math.sin(thh), math.cos(thh), math.sin(th1), math.cos(th1)
+            f = thrust / self.mass * lamf
+            k1, k2 = f * dt / 6.0, f * dt * dt / 6.0
+            vx1 = vx - k1 * (s0 + 4.0 * sh + s1)
+            vz1 = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt
+            px1 = px + vx * dt - k2 * (s0 + 2.0 * sh)
+            pz1 = pz + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt
+            w = self._scalar_w(px1, pz1, th1, vx1, vz1, om1, d_pair=(vx, vz))
+            worst = max(worst, w)
+        return worst + self.params.integration_margin
+
     @staticmethod
     def inputs_to_tm(u):
         u = np.asarray(u, float)
@@ -370,6 +450,8 @@ class RobustQuadrotorFilter:
         self.P = P
         self.candidates = _candidate_inputs(model, self.cert.t_rot, 1.02 * self.cert.m_rot)
         self._cand_t, self._cand_m = self.cert.inputs_to_tm(self.candidates)
+        self._box = (*map(float, (model.u_min[0], model.u_max[0])),
+                     *map(float, (model.u_min[1], model.u_max[1])))  # fmt: skip
         self._u_prev = None
         self._x0 = None
 
@@ -402,14 +484,22 @@ class RobustQuadrotorFilter:
         else:
             d_hat, bound = np.zeros(self.model.n), 0.0
         t1 = time.perf_counter()
-        u, status, slack = filter_inputs(self, x[None, :], u_rl[None, :])
-        u, status, slack = u[0], str(status[0]), float(slack[0])
+        cert = self.cert
+        xl, (u1, u2) = x.tolist(), u_rl.tolist()
+        lo1, hi1, lo2, hi2 = self._box
+        # Fast path (same test as filter_inputs, in floats): the command passes unchanged.
+        if (lo1 <= u1 <= hi1 and lo2 <= u2 <= hi2
+                and cert.scalar_successor_value(xl, u1 + u2, u2 - u1) <= cert.rho):  # fmt: skip
+            u, status, slack = u_rl, "unchanged", 0.0
+        else:
+            u, status, slack = filter_inputs(self, x[None, :], u_rl[None, :])
+            u, status, slack = u[0], str(status[0]), float(slack[0])
         t2 = time.perf_counter()
         self._u_prev = u
-        w = float(self.cert.value(x))
+        w = cert.scalar_value(xl)
         r = self.model.safe_radius
         info = {
-            "h": np.array([0.5 * (r * r - x[0] ** 2 - x[1] ** 2), self.cert.rho - w]),
+            "h": np.array([0.5 * (r * r - xl[0] ** 2 - xl[1] ** 2), cert.rho - w]),
             "d_hat": d_hat,
             "bound": bound,
             "intervened": status != "unchanged",
@@ -417,7 +507,7 @@ class RobustQuadrotorFilter:
             "status": status,
             "solve_us": (t2 - t1) * 1e6,
             "step_us": (time.perf_counter() - t0) * 1e6,
-            "margin": self.cert.rho - w,
+            "margin": cert.rho - w,
         }
         return u.copy(), info
 

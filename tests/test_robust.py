@@ -165,3 +165,17 @@ def test_validity_check_on_a_coarse_grid(robust):
     assert rep.feasible >= 0.999 * rep.points
     assert rep.worst_excess < 3e-4
     assert math.isfinite(rep.worst_excess)
+
+
+def test_scalar_fast_path_equals_the_vectorised_certificate(robust, quad):
+    """``step`` tests the command with the plain-float version of the same math."""
+    cert = robust.cert
+    rng = np.random.default_rng(5)
+    xs = sample_certified_states(cert, rng, 500, speed=2.0)
+    t, m = cert.inputs_to_tm(rng.uniform(quad.u_min, quad.u_max, (500, 2)))
+    vec = cert.successor_value(xs, t, m)
+    sca = np.array([cert.scalar_successor_value(x, a, b) for x, a, b in zip(xs, t, m)])
+    assert np.array_equal(np.isfinite(vec), np.isfinite(sca))
+    fin = np.isfinite(vec)
+    np.testing.assert_allclose(sca[fin], vec[fin], rtol=0, atol=1e-12)
+    np.testing.assert_allclose([cert.scalar_value(x) for x in xs], cert.value(xs), atol=1e-12)
