@@ -492,7 +492,7 @@ class RobustQuadrotorFilter:
                 and cert.scalar_successor_value(xl, u1 + u2, u2 - u1) <= cert.rho):  # fmt: skip
             u, status, slack = u_rl, "unchanged", 0.0
         else:
-            u, status, slack = filter_inputs(self, x[None, :], u_rl[None, :])
+            u, status, slack = filter_inputs(self, x[None, :], u_rl[None, :], known_bad=True)
             u, status, slack = u[0], str(status[0]), float(slack[0])
         t2 = time.perf_counter()
         self._u_prev = u
@@ -512,7 +512,8 @@ class RobustQuadrotorFilter:
         return u.copy(), info
 
 
-def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray):
+def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
+                  known_bad: bool = False):  # fmt: skip
     """The filter decision for a batch: ``x (B, 6)``, ``u_rl (B, 2)`` ->
     ``(u_safe (B, 2), status (B,) str array, slack (B,))``. Stateless (the observer plays no
     part in the decision), so a sweep may call it on many rollouts at once."""
@@ -524,7 +525,9 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray):
     in_box = np.all((u_rl >= model.u_min) & (u_rl <= model.u_max), -1)
     T, M = cert.inputs_to_tm(u_rl)
     ok = in_box.copy()
-    if np.any(in_box):
+    if known_bad:  # the caller has already found the command not certified
+        ok[:] = False
+    elif np.any(in_box):
         idx = np.nonzero(in_box)[0]
         ok[idx] = cert.successor_value(x[idx], T[idx], M[idx]) <= cert.rho
     bad = np.nonzero(~ok)[0]
@@ -582,7 +585,21 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray):
         tt, mm = cert.inputs_to_tm(target[j])
         pass_t = cert.successor_value(xb[j], tt, mm) <= cert.rho
         a_lo[j[pass_t]] = 1.0
-    for _ in range(filt.params.bisection_steps):
+    if bad.size == 1 and has[0] and a_lo[0] < 1.0:  # one state (step()): plain floats
+        xl, (l1, l2), (t1, t2) = xb[0].tolist(), lo[0].tolist(), target[0].tolist()
+        lo_f, hi_f = 0.0, 1.0
+        for _ in range(filt.params.bisection_steps):
+            mid = 0.5 * (lo_f + hi_f)
+            v1, v2 = l1 + mid * (t1 - l1), l2 + mid * (t2 - l2)
+            if cert.scalar_successor_value(xl, v1 + v2, v2 - v1) <= cert.rho:
+                lo_f = mid
+            else:
+                hi_f = mid
+        a_lo[0] = lo_f
+        has_todo = False
+    else:
+        has_todo = True
+    for _ in range(filt.params.bisection_steps if has_todo else 0):
         mid = 0.5 * (a_lo + a_hi)
         todo = has & (a_lo < 1.0)
         if not np.any(todo):
