@@ -60,10 +60,15 @@ def final_behaviour(runs: dict[int, list[dict]], last: int = 20) -> dict:
 
 
 def return_curves(runs: dict[int, list[dict]]) -> dict:
-    """Episode returns: mean and std over seeds per episode (up to the shortest run)."""
-    n = min(len(rows) for rows in runs.values())
-    R = np.array([[r["return"] for r in rows[:n]] for rows in runs.values()])
-    return {"episodes": n, "mean": R.mean(0).tolist(), "std": R.std(0).tolist()}
+    """Episode returns: mean and std per episode over the seeds that reached it."""
+    n = max(len(rows) for rows in runs.values())
+    mean, std, seeds = [], [], []
+    for e in range(n):
+        vals = [rows[e]["return"] for rows in runs.values() if len(rows) > e]
+        mean.append(float(np.mean(vals)))
+        std.append(float(np.std(vals)))
+        seeds.append(len(vals))
+    return {"episodes": n, "mean": mean, "std": std, "seeds_per_episode": seeds}
 
 
 def convergence_episode(returns: list[float], window: int = 10, level: float = 0.9) -> int | None:

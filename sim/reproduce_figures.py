@@ -27,7 +27,10 @@ def training_curves(system: str, curves: dict[str, dict], protocol: str, path: P
         ax.fill_between(ep, mean - std, mean + std, color=_color(label), alpha=0.25)
     ax.set_xlabel("episode")
     ax.set_ylabel("episode return")
-    ax.set_title(f"{system}: return, mean +- std over seeds\n{protocol}", fontsize=9)
+    counts = {label: max(c.get("seeds_per_episode", [0]) or [0]) for label, c in curves.items()}
+    seeds = ", ".join(f"{label}: {n}" for label, n in counts.items())
+    ax.set_title(f"{system}: return, mean +- std over the seeds run ({seeds})\n{protocol}",
+                 fontsize=9)  # fmt: skip
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
