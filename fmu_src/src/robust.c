@@ -296,7 +296,7 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
         }
         worst = max2(worst, w);
     }
-    return worst;
+    return worst + prm->integration_margin;
 }
 
 static int certified(const RobustCertificate *cert, const double *x, const double *u) {

@@ -20,6 +20,7 @@ typedef struct {
     double drag_speed_margin, rot_thrust_factor;
     int bisection_steps;
     int refine_rounds;
+    double integration_margin; /* added to every worst successor (Simpson's rule error) */
     double thrust_loss_max, drag_max, wind_max[2];
     /* model */
     double mass, gravity, k_rot, dt, safe_radius, center[2];

@@ -157,6 +157,8 @@
       "Robust: bisection steps from the certified candidate towards u_rl")                        \
     X(VR_R_REFINE, "robust.refine_rounds", T_INTEGER, C_PARAMETER, V_TUNABLE, 3, 0, 30, "",        \
       "Robust: rounds of local grid refinement when no fixed candidate is certified")             \
+    X(VR_R_IMARGIN, "robust.integration_margin", T_REAL, C_PARAMETER, V_TUNABLE, 1e-4, 0, 1e6, "m",\
+      "Robust: margin added to the worst successor for the one-step integration error")          \
     X(VR_R_LOSS, "robust.thrust_loss_max", T_REAL, C_PARAMETER, V_TUNABLE, 0.25, 0, 0.999999, "",  \
       "Robust disturbance class: largest rotor thrust loss")                                       \
     X(VR_R_DRAG, "robust.drag_max", T_REAL, C_PARAMETER, V_TUNABLE, 0.3, 0, 1e6, "",               \

@@ -34,6 +34,7 @@ int filter_model_robust(const ModelInstance *inst, RobustParams *p) {
     p->rot_thrust_factor = V(VR_R_RTF);
     p->bisection_steps = (int)V(VR_R_BIS);
     p->refine_rounds = (int)V(VR_R_REFINE);
+    p->integration_margin = V(VR_R_IMARGIN);
     p->thrust_loss_max = V(VR_R_LOSS);
     p->drag_max = V(VR_R_DRAG);
     p->wind_max[0] = V(VR_R_WX);
