@@ -385,6 +385,9 @@ class Bridge:
                     self.n_latency += 1
         else:
             self.counters.write_failures += 1
+            # the engine's observer assumed this command would be applied: it was not, so the
+            # next command (or failsafe) restarts the engine instead of counting the sample done
+            self.engine_ready = False
         self._engine_time = math.nan
 
     # --------------------------------------------------------------------------- modes

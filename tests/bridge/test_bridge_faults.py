@@ -293,3 +293,22 @@ def test_unicycle_commands_go_out_as_differential_wheel_speeds():
         assert np.allclose(r.actuators.raw_to_input([left, right]), [0.5, 0.8], atol=2e-3)
     finally:
         r.close()
+
+
+def test_a_lost_write_is_retried_for_the_same_state_sample():
+    """A command that could not be written does not use up its state sample: in lockstep the
+    plant would otherwise wait for it forever."""
+    rig = Rig(**{"state.timeout": 5.0, "upstream.timeout": 0.3})
+    try:
+        rig.step(HOVER, np.array([0.2, 0.2]))
+        rig.send_state(HOVER)
+        rig.wait_until(lambda: rig.bridge.x_time_usec == rig.t_usec)
+        rig.bridge.can._drop(ConnectionError("test: bus unplugged"))  # down for retry_period
+        rig.send_command(np.array([0.3, 0.3]))
+        rig.wait_until(lambda: rig.counters.write_failures >= 1)
+        rig.can.receive(10_000)
+        (u,) = rig.read_raw_commands(1, timeout=3.0)  # the failsafe writes once the bus is back
+        assert np.all(np.isfinite(u))
+        assert rig.bridge.mode == "FAILSAFE_UPSTREAM_SILENT"
+    finally:
+        rig.close()
