@@ -106,7 +106,7 @@ def test_real_time_chain_stays_safe(chain_factory):
         "plant",
         ["dobcbf.sim.plant_cli", "--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}",
          "--can-server", f"127.0.0.1:{chain.can_port}", "--can-channel", chain.channel,
-         "--duration", "25", "--steps", "300", "--summary-file", str(chain.tmp / "plant.json"),
+         "--duration", "100", "--steps", "300", "--summary-file", str(chain.tmp / "plant.json"),
          "--log-level", "WARNING"],
     )  # fmt: skip
     plant.wait_for("dobcbf-plant: ready")
