@@ -1,5 +1,5 @@
-"""``dobcbf demo``: closed-loop runs of both systems under a command that leaves the safe set,
-without a filter, with the nominal-model CBF and with the DOB-CBF filter; prints violations."""
+"""``dobcbf demo``: closed-loop runs of both systems under commands that leave the safe set,
+without a filter, with the nominal-model CBF and with the DOB-CBF filters; prints violations."""
 
 from __future__ import annotations
 
@@ -8,11 +8,13 @@ import time
 
 import numpy as np
 
-from dobcbf.controllers import QuadrotorPdTracker, UnicycleAdversarial
+from dobcbf.controllers import QuadrotorOutward, QuadrotorPdTracker, UnicycleAdversarial
 from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 
-FILTERS = ("none", "nominal-cbf", "dob-cbf")
+# (label, DobCbfFilter.for_model config or None for no filter)
+PAPER_FILTERS = (("none", None), ("nominal-cbf", "nominal"), ("dob-cbf", "paper"))
+ROBUST_FILTERS = (("none", None), ("dob-cbf paper", "paper"), ("dob-cbf robust", "robust"))
 
 
 def unicycle_initial_state(model: Unicycle, rng: np.random.Generator, margin: float = 1.2):
@@ -28,16 +30,6 @@ def unicycle_initial_state(model: Unicycle, rng: np.random.Generator, margin: fl
 def quadrotor_initial_state(model: Quadrotor2D, rng: np.random.Generator):
     """Near the bottom of the reference circle, at rest."""
     return np.array([rng.uniform(-0.2, 0.2), rng.uniform(0.05, 0.3), 0.0, 0.0, 0.0, 0.0])
-
-
-def make_filter(name: str, model):
-    if name == "none":
-        return None
-    if name == "nominal-cbf":
-        return DobCbfFilter.for_model(model, config="nominal")
-    if name == "dob-cbf":
-        return DobCbfFilter.for_model(model)
-    raise ValueError(f"unknown filter {name!r}; choose one of {', '.join(FILTERS)}")
 
 
 def rollout(model, filt, controller, x0: np.ndarray, steps: int, safe_value) -> dict:
@@ -57,12 +49,19 @@ def rollout(model, filt, controller, x0: np.ndarray, steps: int, safe_value) -> 
     return {"min_h": worst, "violated": worst < 0.0, "interventions": interventions}
 
 
-def demo_systems(seed: int = 0):
-    """The two demo set-ups: (label, model, controller factory, initial-state sampler, steps,
-    safety margin function). The quadrotor flies its reference under an updraft the nominal
-    model does not know; the reference leaves the keep-in circle near its top."""
+def demo_systems():
+    """The demo's scenarios: (label, model, controller factory, initial-state sampler, steps,
+    safety margin function, filters).
+
+    1. The unicycle driven at full speed at the nearest obstacle (slip it does not model).
+    2. The quadrotor tracking the paper's reference, which leaves the keep-in circle near its
+       top, under an updraft the nominal model does not know: the paper's contrast.
+    3. The quadrotor pushed outward with 20 degrees of tilt (default disturbance: thrust loss,
+       drag, side wind): the paper's position-only barrier cannot stop it, the robust one can.
+    """
     uni = Unicycle()
-    quad = Quadrotor2D(wind=(0.0, 2.5))
+    quad_updraft = Quadrotor2D(wind=(0.0, 2.5))
+    quad = Quadrotor2D()
     margin = 1.2
 
     def uni_safe(x):
@@ -80,36 +79,49 @@ def demo_systems(seed: int = 0):
             unicycle_initial_state,
             60,
             uni_safe,
+            PAPER_FILTERS,
         ),
         (
             "quadrotor2d, tracking a reference that leaves the circle, updraft",
-            quad,
-            lambda: QuadrotorPdTracker(quad),
+            quad_updraft,
+            lambda: QuadrotorPdTracker(quad_updraft),
             quadrotor_initial_state,
             400,
             quad_safe,
+            PAPER_FILTERS,
+        ),
+        (
+            "quadrotor2d, pushed outward with 20 deg tilt",
+            quad,
+            lambda: QuadrotorOutward(quad),
+            quadrotor_initial_state,
+            200,
+            quad_safe,
+            ROBUST_FILTERS,
         ),
     ]
 
 
 def run_demo(episodes: int, seed: int, out=print) -> dict:
+    """Run every scenario with every filter from the same initial states; returns the number of
+    violating runs per (scenario index, filter label)."""
     results = {}
-    for label, model, controller, sample, steps, safe in demo_systems(seed):
+    for i, (label, model, controller, sample, steps, safe, filters) in enumerate(demo_systems()):
         out(f"{label}: {episodes} runs of {steps} steps (dt = {model.dt} s)")
         rng = np.random.default_rng(seed)
         x0s = [sample(model, rng) for _ in range(episodes)]
-        for name in FILTERS:
+        for name, config in filters:
             t0 = time.perf_counter()
-            runs = [
-                rollout(model, make_filter(name, model), controller(), x0, steps, safe)
-                for x0 in x0s
-            ]
+            runs = []
+            for x0 in x0s:
+                filt = None if config is None else DobCbfFilter.for_model(model, config=config)
+                runs.append(rollout(model, filt, controller(), x0, steps, safe))
             violated = sum(r["violated"] for r in runs)
             worst = min(r["min_h"] for r in runs)
-            results[(model.__class__.__name__, name)] = violated
+            results[(i, name)] = violated
             secs = time.perf_counter() - t0
             out(
-                f"  {name:<12} violating runs {violated:>3}/{episodes}   "
+                f"  {name:<15} violating runs {violated:>3}/{episodes}   "
                 f"closest approach {worst * 100:+7.2f} cm   ({secs:.1f} s)"
             )
     return results
