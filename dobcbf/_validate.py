@@ -10,6 +10,11 @@ import numpy as np
 def check_finite_array(name: str, value, shape: tuple | None = None) -> np.ndarray:
     """``value`` as a float array; ``ValueError`` naming ``name`` if it is not finite or has the
     wrong shape (``None`` in ``shape`` matches any length)."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == shape:
+        # fast path of the filter's hot loop: a few floats are checked quicker as Python floats
+        if not all(map(math.isfinite, value.tolist())):
+            raise ValueError(f"{name} must be finite, got {value!r}")
+        return value.copy()
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -103,6 +103,8 @@ class DisturbanceObserver:
             weights[k] += later * (c0 - c1)
             weights[k + 1] += later * c1
         self._weights = weights
+        self._w_sum = float(weights.sum())  # = (1 - exp(-aT)) / a
+        self._w_ramp = float(weights @ np.linspace(0.0, 1.0, K + 1))
         self._decay_T = math.exp(-aT)
         self._gain = self.a / math.expm1(aT)
         self._nodes = np.linspace(0.0, 1.0, substeps + 1)[:, None]
@@ -139,11 +141,11 @@ class DisturbanceObserver:
     def _propagate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """``update`` for inputs already validated (the filter's hot path)."""
         model = self.model
-        xs = self.x_prev + self._nodes * (x - self.x_prev)  # interpolated measurements
-        forcing = model.nominal_rate(xs, u) + self.a * xs
-        # d_hat is constant over the period: its weights sum to (1 - exp(-aT)) / a
-        x_hat = self._decay_T * self.x_hat + self._weights @ forcing
-        x_hat += (-math.expm1(-self.a * self.T) / self.a) * self.d_hat
+        step = x - self.x_prev
+        xs = self.x_prev + self._nodes * step  # interpolated measurements
+        # sum_k w_k (F_k + a x_k + d_hat), with sum_k w_k x_k and sum_k w_k folded into constants
+        x_hat = self._decay_T * self.x_hat + self._weights @ model.nominal_rate(xs, u)
+        x_hat += self._w_sum * (self.a * self.x_prev + self.d_hat) + self._w_ramp * self.a * step
         self.x_hat = x_hat
         self.d_hat = -self._gain * (x_hat - x) * self.mask
         self.x_prev = x
