@@ -16,15 +16,13 @@ import numpy as np
 
 from dobcbf._validate import check_finite_array, check_positive
 
-try:  # torch is optional at import time; only autodiff barriers need it
-    import torch
-except ImportError:  # pragma: no cover - torch is a declared dependency
-    torch = None
-
 
 def _lib(x):
-    """The array library of ``x`` (numpy or torch), so one formula serves both."""
-    if torch is not None and isinstance(x, torch.Tensor):
+    """The array library of ``x`` (numpy or torch), so one formula serves both. torch is only
+    imported when a tensor is passed: importing the models stays fast."""
+    if type(x).__module__.startswith("torch"):
+        import torch
+
         return torch
     return np
 
