@@ -16,6 +16,7 @@ def test_policy_kill_restart_and_plant_restart(chain_factory):
     time.sleep(0.5)  # commands flowing
     policy.p.kill()  # no goodbye: the bridge only notices the silence
     policy.wait(10)
+    time.sleep(2.0)  # twice the upstream timeout: the silence must outlast it before a restart
     policy2 = chain.policy("pd-track")
     assert plant.wait(120) == 0, plant.output
     first = chain.json("plant")
