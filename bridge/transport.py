@@ -252,19 +252,11 @@ class TcpClientTransport(Transport):
         return self._sock.fileno() if self._sock is not None else -1
 
     def recv(self) -> list[bytes]:
-        chunks = []
-        while self._sock is not None:
-            try:
-                data = self._sock.recv(_MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                self._drop()
-                break
-            if not data:  # orderly close by the peer
-                self._drop()
-                break
-            chunks.append(data)
+        if self._sock is None:
+            return []
+        chunks, closed = _drain_stream(self._sock)
+        if closed:
+            self._drop()
         return chunks
 
     def send(self, data: bytes) -> bool:
@@ -340,18 +332,11 @@ class TcpServerTransport(Transport):
         return self._client.fileno() if self._client is not None else -1
 
     def recv(self) -> list[bytes]:
-        chunks = []
-        while self._client is not None:
-            try:
-                data = self._client.recv(_MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                data = b""
-            if not data:
-                self._close_client()
-                break
-            chunks.append(data)
+        if self._client is None:
+            return []
+        chunks, closed = _drain_stream(self._client)
+        if closed:
+            self._close_client()
         return chunks
 
     def send(self, data: bytes) -> bool:
@@ -388,3 +373,19 @@ def open_transport(text: str) -> Transport:
         return BACKENDS[address.scheme](address)
     except OSError as exc:
         raise OSError(exc.errno, f"cannot open {address}: {exc.strerror}") from exc
+
+
+def _drain_stream(sock) -> tuple[list[bytes], bool]:
+    """Everything a non-blocking stream socket has ready, and whether the peer closed it (an
+    orderly close or a socket error both end the connection)."""
+    chunks = []
+    while True:
+        try:
+            data = sock.recv(_MAX_DATAGRAM)
+        except (BlockingIOError, InterruptedError):
+            return chunks, False
+        except OSError:
+            return chunks, True
+        if not data:
+            return chunks, True
+        chunks.append(data)
