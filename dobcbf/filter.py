@@ -144,9 +144,7 @@ class DobCbfFilter:
             obs = self.observer
             # x and u_prev were validated here and by the QP; skip the observer's own checks
             d_hat = obs.update(x, None) if self._u_prev is None else obs._propagate(x, self._u_prev)
-            t = self.observer.t
-            delta = self.observer.bound(t)
-            delta_vec = self.observer.bound_vector(t)
+            delta, delta_vec = obs.bound(obs.t), obs.bound_vector(obs.t)
         else:
             d_hat, delta, delta_vec = np.zeros(self.model.n), 0.0, None
         fx, gx = self.model.f(x), self.model.g(x)
