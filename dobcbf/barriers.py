@@ -28,11 +28,17 @@ from dobcbf.models import ControlAffineModel, Quadrotor2D, Unicycle
 
 
 class ClassK:
-    """An extended class-K function with its derivative: linear ``gain * s`` by default, or any
-    strictly increasing callable with ``fn(0) = 0`` (derivative by torch autograd)."""
+    """An extended class-K function with its derivative: the power law
+    ``gain * sign(s) |s|^power`` (linear by default), or any strictly increasing callable with
+    ``fn(0) = 0`` (derivative by torch autograd)."""
 
-    def __init__(self, fn: float | Callable[[float], float], name: str = "class_k"):
+    def __init__(
+        self, fn: float | Callable[[float], float], name: str = "class_k", power: float = 1.0
+    ):
+        self.power = check_positive(f"{name} power", power)
         if callable(fn):
+            if power != 1.0:
+                raise ValueError(f"{name}: power applies to a gain, not to a callable")
             if abs(float(fn(0.0))) > 1e-12:
                 raise ValueError(f"{name} must satisfy beta(0) = 0, got beta(0) = {fn(0.0)!r}")
             self.gain = None
@@ -42,11 +48,17 @@ class ClassK:
             self._fn = None
 
     def __call__(self, s):
-        return self.gain * s if self._fn is None else self._fn(s)
+        if self._fn is not None:
+            return self._fn(s)
+        if self.power == 1.0:
+            return self.gain * s
+        return self.gain * np.sign(s) * np.abs(s) ** self.power
 
     def derivative(self, s: float) -> float:
         if self._fn is None:
-            return self.gain
+            if self.power == 1.0:
+                return self.gain
+            return self.gain * self.power * abs(float(s)) ** (self.power - 1.0)
         import torch
 
         t = torch.tensor(float(s), dtype=torch.float64, requires_grad=True)
@@ -250,17 +262,20 @@ def paper_barriers(model: ControlAffineModel, **params) -> list[Barrier]:
     """The paper's barriers for a shipped model.
 
     Unicycle: one :class:`KeepOutDisc` per obstacle of ``model.obstacles`` with radius times
-    ``margin`` (1.2, draft code), look-ahead ``look_ahead`` (0.03) and gain ``gamma`` (1.0).
+    ``margin`` (1.2), look-ahead ``look_ahead`` (0.03) and the cubic class-K
+    ``gamma * h^power`` with ``gamma = 20``, ``power = 3``: all four are the authors' draft code.
+    A linear gain of 1 lets the DOB bound's tightening cancel ``beta(h)`` 0.5 m outside the
+    margin, which closes the arena's gaps (the vehicle parks at its start).
     Quadrotor: :class:`KeepInDisc` of ``model.safe_radius`` with gains ``(gamma, gamma)``,
     ``gamma = 20`` (paper-parameters).
     """
     if isinstance(model, Unicycle):
         margin = check_positive("margin", params.pop("margin", 1.2))
         look = params.pop("look_ahead", 0.03)
-        gamma = params.pop("gamma", 1.0)
+        beta = ClassK(params.pop("gamma", 20.0), "gamma", power=params.pop("power", 3.0))
         _no_extra(params)
         return [
-            KeepOutDisc(model, row[:2], margin * row[2], look, gamma) for row in model.obstacles
+            KeepOutDisc(model, row[:2], margin * row[2], look, beta) for row in model.obstacles
         ]
     if isinstance(model, Quadrotor2D):
         gamma = params.pop("gamma", 20.0)

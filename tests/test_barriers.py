@@ -103,3 +103,24 @@ def test_bad_gain_is_rejected(bad):
 def test_class_k_must_vanish_at_zero():
     with pytest.raises(ValueError, match="beta\\(0\\)"):
         ClassK(lambda s: s + 1.0)
+
+
+def test_power_class_k_is_odd_and_its_derivative_matches_finite_differences():
+    beta = ClassK(20.0, power=3.0)
+    for s in (-0.7, -0.1, 0.05, 0.4, 1.3):
+        assert beta(s) == pytest.approx(20.0 * s**3)
+        fd = (beta(s + 1e-6) - beta(s - 1e-6)) / 2e-6
+        assert beta.derivative(s) == pytest.approx(fd, rel=1e-6)
+    assert beta(0.0) == 0.0 and beta.derivative(0.0) == 0.0
+    np.testing.assert_allclose(beta(np.array([-0.5, 0.5])), [-2.5, 2.5])
+
+
+@pytest.mark.parametrize("power", [0.0, -2.0, float("nan")])
+def test_bad_power_is_rejected(power):
+    with pytest.raises(ValueError, match="power"):
+        ClassK(1.0, power=power)
+
+
+def test_power_with_a_callable_is_rejected():
+    with pytest.raises(ValueError, match="power"):
+        ClassK(lambda s: s, power=3.0)

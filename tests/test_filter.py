@@ -143,3 +143,22 @@ def test_gp_cbf_learns_the_disturbance():
         GpCbfFilter.for_model(uni, k_d=-1)
     with pytest.raises(RuntimeError, match="reset"):
         GpCbfFilter.for_model(uni).step(np.zeros(3), np.zeros(2))
+
+
+def test_unicycle_filter_lets_the_vehicle_close_in_on_an_obstacle():
+    """A command 0.5 m outside the CBF margin passes unchanged (a linear class-K gain of 1 already
+    cuts it), and driving straight at the obstacle stops just outside the margin: where the
+    cubic class-K term equals the DOB bound's tightening, about 0.19 m out."""
+    uni = Unicycle(obstacles=[(0.0, 0.0, 1.0)])
+    filt = DobCbfFilter.for_model(uni)
+    (bar,) = filt.barriers
+    x = np.array([-(bar.radius + 0.5) - bar.look_ahead, 0.0, 0.0])
+    filt.reset(x)
+    command = np.array([1.0, 0.0])
+    u, info = filt.step(x, command)
+    assert not info["intervened"] and np.array_equal(u, command)
+    for _ in range(60):
+        x = simulate_step(uni, x, u)
+        u, info = filt.step(x, command)
+    clearance = np.hypot(x[0] + bar.look_ahead, x[1]) - bar.radius
+    assert 0.0 <= clearance < 0.25, clearance
