@@ -22,6 +22,12 @@ def register(subparsers) -> None:
         default="dob-cbf,none",
         help=f"comma list of {', '.join(FILTER_CHOICES)} (default: dob-cbf,none)",
     )
+    p.add_argument(
+        "--config",
+        choices=("paper", "robust", "nominal"),
+        help="DobCbfFilter configuration of dob-cbf (default: the run folder's, else the "
+        "model's default: robust for the quadrotor, paper for the unicycle)",
+    )
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--seed", type=int, default=1000, help="first reset seed")
     p.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
@@ -35,6 +41,7 @@ def run(args) -> int:
         evaluate,
         learned_filter_state,
         load_policy,
+        run_filter_params,
         save_trajectories,
     )
 
@@ -43,12 +50,16 @@ def run(args) -> int:
     if bad or not filters:
         raise ValueError(f"unknown filter(s) {bad}; choose from {', '.join(FILTER_CHOICES)}")
     model = load_policy(args.policy)
+    run_dir = Path(args.policy) if Path(args.policy).is_dir() else None
     for filt in filters:
-        # a run folder's GP-CBF keeps the data it learned in training
-        state = learned_filter_state(args.policy, filt) if Path(args.policy).is_dir() else None
+        # a run folder's filter: the parameters it trained with and (GP-CBF) what it learned
+        state = learned_filter_state(run_dir, filt) if run_dir else None
+        params = run_filter_params(run_dir, filt) if run_dir else {}
+        if args.config and filt == "dob-cbf":
+            params["config"] = args.config
         records = evaluate(model, args.env, filt, args.episodes, args.seed,
                            not args.stochastic, not args.no_disturbance,
-                           filter_state=state)  # fmt: skip
+                           filter_state=state, filter_params=params)  # fmt: skip
         path = save_trajectories(records, Path(args.out) / f"trajectories_{filt}")
         rets = [r["return"] for r in records]
         viol = sum(r["violated"] for r in records)

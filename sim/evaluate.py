@@ -26,6 +26,16 @@ def load_policy(path) -> SafeSAC:
     return SafeSAC.load(path, device="cpu")
 
 
+def run_filter_params(run_dir, filter: str) -> dict:
+    """The filter parameters the run in ``run_dir`` trained with (e.g. the quadrotor's
+    ``config``), if it trained with ``filter``; else ``{}``."""
+    cfg_path = Path(run_dir) / "config.json"
+    if not cfg_path.exists():
+        return {}
+    cfg = json.loads(cfg_path.read_text())
+    return dict(cfg.get("filter_params") or {}) if cfg.get("filter") == filter else {}
+
+
 def learned_filter_state(run_dir, filter: str):
     """What the run in ``run_dir`` taught its filter (the GP-CBF's data and fit), if it trained
     with ``filter`` and saved a checkpoint; else None (DOB-CBF and the others learn nothing)."""
@@ -41,15 +51,18 @@ def learned_filter_state(run_dir, filter: str):
 
 def evaluate(policy, env: str, filter: str, episodes: int = 5, seed: int = 0,
              deterministic: bool = True, disturbance: bool = True,
-             env_params: dict | None = None, filter_state=None) -> list[dict]:  # fmt: skip
+             env_params: dict | None = None, filter_state=None,
+             filter_params: dict | None = None) -> list[dict]:  # fmt: skip
     """Run ``episodes`` episodes of ``policy`` (a model or a path) on ``env`` behind ``filter``;
-    ``env_params`` go to the env's constructor (e.g. ``max_episode_steps``), ``filter_state``
+    ``env_params`` go to the env's constructor (e.g. ``max_episode_steps``), ``filter_params``
+    to the filter's (e.g. ``{"config": "paper"}``, as in training), ``filter_state``
     (see :func:`learned_filter_state`) restores what the filter learned in training."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
     model = policy if isinstance(policy, SafeSAC) else load_policy(policy)
     cfg = TrainConfig(env=env, filter=filter, disturbance=disturbance,
-                      env_params=dict(env_params or {})).validate()  # fmt: skip
+                      env_params=dict(env_params or {}),
+                      filter_params=dict(filter_params or {})).validate()  # fmt: skip
     wenv = make_env(cfg)
     if filter_state is not None:
         _restore_filter(wenv.filter, filter_state)

@@ -56,7 +56,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
             continue
         entry = {
             "filter": method.filter,
-            "filter_params": dict(protocol.filter_params.get(method.filter, {})),
+            "filter_params": method.filter_params(protocol),
             "pretrained": method.pretrain,
             "seeds_found": sorted(runs),
             "episodes_found": {s: len(r) for s, r in runs.items()},
@@ -87,6 +87,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
         if eval_trajectories and model.exists():
             rec = evaluate(model, protocol.system, method.filter, episodes=1, seed=1000,
                            env_params=protocol.env_params,
+                           filter_params=method.filter_params(protocol),
                            filter_state=learned_filter_state(run0, method.filter))[0]  # fmt: skip
             paths[method.label] = rec["states"]
             keys = ("return", "length", "violated", "interventions", "termination")

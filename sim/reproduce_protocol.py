@@ -18,6 +18,18 @@ class Method:
     label: str
     filter: str
     pretrain: bool = False
+    # the filter's ``for_model`` parameters, e.g. ``{"config": "paper"}``; ``slug`` names the
+    # method's run folder when two methods share a filter
+    params: dict = field(default_factory=dict, hash=False)
+    slug: str = ""
+
+    @property
+    def folder(self) -> str:
+        return (self.slug or self.filter) + ("-pretrained" if self.pretrain else "")
+
+    def filter_params(self, protocol: Protocol) -> dict:
+        """Protocol-wide parameters of this filter (e.g. the GP data cap), then the method's."""
+        return {**protocol.filter_params.get(self.filter, {}), **self.params}
 
 
 @dataclass(frozen=True)
@@ -42,6 +54,11 @@ class Protocol:
 DOB = Method("DOB-CBF", "dob-cbf")
 GP = Method("GP-CBF", "gp-cbf")
 GP_PRE = Method("GP-CBF (w/ pre-training)", "gp-cbf", pretrain=True)
+# Quadrotor: the paper's barrier for the table, and our robust configuration beside it.
+DOB_PAPER = Method("DOB-CBF", "dob-cbf", params={"config": "paper"})
+DOB_ROBUST = Method(
+    "DOB-CBF (robust)", "dob-cbf", params={"config": "robust"}, slug="dob-cbf-robust"
+)
 
 # The paper's protocols (section 4, Tables 1-2).
 PAPER = {
@@ -51,7 +68,7 @@ PAPER = {
         seeds=5,
         episodes=2000,
         block=500,
-        methods=(DOB, GP, GP_PRE),
+        methods=(DOB_PAPER, DOB_ROBUST, GP, GP_PRE),
         pretrain_episodes=500,
     ),
 }
@@ -87,7 +104,7 @@ def resized(protocol: Protocol, seeds: int | None = None, episodes: int | None =
         p = replace(p, episodes=episodes, block=episodes // 4)
     if methods is not None:
         keep = tuple(m for m in p.methods if m.label in methods or m.filter in methods
-                     or (m.pretrain and "gp-cbf-pretrained" in methods))  # fmt: skip
+                     or m.folder in methods)  # fmt: skip
         if not keep:
             choices = ", ".join(m.label for m in p.methods)
             raise ValueError(f"no method of {p.system} matches {methods}; choose from {choices}")
@@ -96,8 +113,7 @@ def resized(protocol: Protocol, seeds: int | None = None, episodes: int | None =
 
 
 def method_dir(root: Path, protocol: Protocol, method: Method) -> Path:
-    slug = method.filter + ("-pretrained" if method.pretrain else "")
-    return Path(root) / protocol.system / slug
+    return Path(root) / protocol.system / method.folder
 
 
 def pretrain_config(root: Path, protocol: Protocol, seed: int, base: dict) -> TrainConfig:
@@ -128,7 +144,7 @@ def job_configs(root: Path, protocol: Protocol, base: dict) -> tuple[list, list]
                 seed=seed,
                 out=str(method_dir(root, protocol, method) / f"seed{seed}"),
                 env_params=dict(protocol.env_params),
-                filter_params=dict(protocol.filter_params.get(method.filter, {})),
+                filter_params=method.filter_params(protocol),
                 **{**base, **protocol.sac},
             )
             if method.pretrain:

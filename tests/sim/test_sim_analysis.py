@@ -46,13 +46,21 @@ def test_protocols_match_the_paper_and_shrink():
     uni, quad = PAPER["unicycle"], PAPER["quadrotor2d"]
     assert (uni.seeds, uni.episodes, uni.block) == (5, 200, 50)
     assert (quad.seeds, quad.episodes, quad.block) == (5, 2000, 500)
-    assert [m.label for m in quad.methods] == ["DOB-CBF", "GP-CBF", "GP-CBF (w/ pre-training)"]
-    small = resized(quad, seeds=1, episodes=400, methods=["dob-cbf"])
-    assert (small.seeds, small.block, [m.filter for m in small.methods]) == (1, 100, ["dob-cbf"])
+    labels = ["DOB-CBF", "DOB-CBF (robust)", "GP-CBF", "GP-CBF (w/ pre-training)"]
+    assert [m.label for m in quad.methods] == labels
+    assert [m.params.get("config") for m in quad.methods[:2]] == ["paper", "robust"]
+    small = resized(quad, seeds=1, episodes=400, methods=["dob-cbf-robust"])
+    assert (small.seeds, small.block, [m.label for m in small.methods]) == (
+        1, 100, ["DOB-CBF (robust)"]
+    )  # fmt: skip
+    both = resized(quad, methods=["dob-cbf"])
+    assert [m.folder for m in both.methods] == ["dob-cbf", "dob-cbf-robust"]
     with pytest.raises(ValueError, match="no method"):
         resized(uni, methods=["shield"])
     first, second = job_configs("root", quick(quad), {})
-    assert [c.filter for c in first[:4]] == ["dob-cbf", "gp-cbf", "none", "dob-cbf"]
+    assert [c.filter for c in first[:5]] == ["dob-cbf", "dob-cbf", "gp-cbf", "none", "dob-cbf"]
+    assert [c.filter_params.get("config") for c in first[:2]] == ["paper", "robust"]
+    assert first[0].out != first[1].out
     assert all(c.init_policy.endswith("model.zip") for c in second)
     assert all(not c.disturbance for c in first if c.filter == "none")
 

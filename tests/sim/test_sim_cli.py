@@ -67,7 +67,7 @@ def test_reproduce_quick_end_to_end(tmp_path):
     assert rc == 0
     res = json.loads((out / "results.json").read_text())
     for system, methods in (("unicycle", {"DOB-CBF", "GP-CBF"}),
-                            ("quadrotor2d", {"DOB-CBF", "GP-CBF",
+                            ("quadrotor2d", {"DOB-CBF", "DOB-CBF (robust)", "GP-CBF",
                                              "GP-CBF (w/ pre-training)"})):  # fmt: skip
         r = res[system]
         assert r["protocol"] == "2 seeds x 4 episodes (blocks of 2)"
@@ -81,6 +81,9 @@ def test_reproduce_quick_end_to_end(tmp_path):
         table = (out / f"table_{system}.md").read_text()
         assert "DOB-CBF" in table and "Paper" in table
     assert (out / "quadrotor2d" / "pretrain" / "seed0" / "model.zip").exists()
+    configs = [json.loads((out / "quadrotor2d" / d / "seed0" / "config.json").read_text())
+               ["filter_params"].get("config") for d in ("dob-cbf", "dob-cbf-robust")]  # fmt: skip
+    assert configs == ["paper", "robust"]
     report = (out / "report.md").read_text()
     assert "2 seeds x 4 episodes" in report and "fig_quadrotor2d_training.png" in report
     # a second call finds every run finished and only rebuilds the outputs
