@@ -219,6 +219,17 @@ void barrier_top(const Barrier *bar, int n, const double *x, double *phi, double
     }
 }
 
+/* beta_m(phi) = gain sign(phi) |phi|^power (dobcbf.barriers.ClassK); exactly gain * phi for
+ * power 1, as in the reference. */
+static double class_k_last(const Barrier *bar, double phi) {
+    double sign;
+    if (bar->power_last == 1.0) {
+        return bar->gain_last * phi;
+    }
+    sign = phi > 0.0 ? 1.0 : (phi < 0.0 ? -1.0 : 0.0);
+    return bar->gain_last * sign * pow(fabs(phi), bar->power_last);
+}
+
 static double masked_norm(int n, const double *v, const double *mask) {
     double s = 0.0;
     int i;
@@ -303,7 +314,7 @@ int filter_step(const FilterConfig *cfg, const Dyn *dyn, ObsState *obs, const do
             }
             A[k * m + j] = a;
         }
-        b[k] = drift - tightening + bar->gain_last * phi;
+        b[k] = drift - tightening + class_k_last(bar, phi);
     }
     status = dobcbf_safety_qp(m, cfg->P, u_rl, cfg->n_barriers, A, b, cfg->u_min, cfg->u_max, u,
                               &slack);

@@ -71,7 +71,8 @@ typedef struct {
     double radius;
     double look_ahead; /* keep-out: look-ahead distance of the point kept out */
     double gain1;      /* keep-in (relative degree 2): linear class-K gain of phi_1 */
-    double gain_last;  /* linear class-K gain of the last order (beta_m) */
+    double gain_last;  /* class-K gain of the last order: beta_m(s) = gain_last s^power_last */
+    double power_last; /* its exponent (> 0; odd extension sign(s) |s|^power for s < 0) */
 } Barrier;
 
 double barrier_h(const Barrier *bar, const double *x);

@@ -157,6 +157,7 @@ def scenarios() -> list[Scenario]:
                 **custom_obstacle_parameters(),
                 "cbf.margin": 1.1,
                 "cbf.gamma": 2.0,
+                "cbf.power": 1.5,
                 "cbf.look_ahead": 0.05,
                 "dob.a": 2.0,
                 "P[1,1]": 2.0,
@@ -170,6 +171,7 @@ def scenarios() -> list[Scenario]:
             {
                 "margin": 1.1,
                 "gamma": 2.0,
+                "power": 1.5,
                 "look_ahead": 0.05,
                 "a": 2.0,
                 "P": [[2.0, 0.3], [0.3, 0.5]],

@@ -169,6 +169,59 @@ def test_out_of_range_parameter_is_rejected_with_its_name(fmu_build, fmi_version
 
 
 @pytest.mark.parametrize("fmi_version", VERSIONS)
+@pytest.mark.parametrize("power", [0.0, -3.0, math.nan, math.inf])
+def test_bad_class_k_power_is_rejected_with_its_name(fmu_build, fmi_version, power):
+    inst = filter_instance(fmu_build, "DobCbfUnicycle", fmi_version)
+    with pytest.raises(FMICallException):
+        inst.set("cbf.power", power)
+    assert any("cbf.power" in m for m in inst.errors()), inst.errors()
+    assert inst.get("cbf.power") == 3.0  # the previous value is kept
+    inst.close()
+
+
+# Poses around obstacle 1 (centre (0, 0), radius 1.2 with the margin): inside it (h < 0, where
+# the odd extension sign(h) |h|^power matters), on it and outside; commands towards it.
+CLASS_K_CASES = [
+    ((-1.1, 0.1, 0.0), (1.0, 0.3)),
+    ((-1.15, -0.3, 0.4), (0.8, -0.5)),
+    ((-1.0, -0.5, 0.5), (0.8, -0.5)),
+    ((-1.23, 0.0, 0.0), (1.5, 0.0)),
+    ((-1.6, -0.2, 0.1), (1.2, 0.2)),
+]
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+@pytest.mark.parametrize("power", [1.0, 1.5, 3.0])
+@pytest.mark.parametrize("config", ["paper", "nominal"])
+def test_unicycle_class_k_power_matches_python_inside_and_outside_the_margin(
+    fmu_build, fmi_version, power, config
+):
+    """The vectors never enter a margin; here the first step from poses inside and outside it
+    agrees with DobCbfFilter.for_model(Unicycle(), power=...)."""
+    from dobcbf.filter import DobCbfFilter
+
+    outputs = ["u_safe[1]", "u_safe[2]", "h[1]", "slack", "qp_status"]
+    inst = filter_instance(fmu_build, "DobCbfUnicycle", fmi_version)
+    filt = DobCbfFilter.for_model(Unicycle(), config=config, power=power)
+    codes = {"unchanged": 0, "solved": 1, "infeasible_relaxed": 2, "solver_failed": 3}
+    seen_inside = False
+    for x, u_rl in CLASS_K_CASES:
+        inputs = dict(zip([f"x.{s}" for s in Unicycle.state_names], x))
+        inputs.update({"u_rl[1]": u_rl[0], "u_rl[2]": u_rl[1]})
+        inst.reset()
+        inst.initialize({"config": 1 if config == "paper" else 2, "cbf.power": power, **inputs})
+        got = inst.get_many(outputs)
+        filt.reset(np.array(x))
+        u, info = filt.step(np.array(x), np.array(u_rl))
+        want = [*u, info["h"][0], info["slack"], codes[info["status"]]]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6, err_msg=str((x, u_rl)))
+        seen_inside |= info["h"][0] < 0.0 and info["intervened"]
+    assert seen_inside
+    assert not inst.errors()
+    inst.close()
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
 def test_inconsistent_parameters_fail_initialization(fmu_build, fmi_version):
     inst = filter_instance(fmu_build, fmi_version=fmi_version)
     inst.set("u_min[1]", 1.0)
@@ -322,6 +375,7 @@ def test_filter_defaults_are_those_of_for_model(fmu_build, model):
             assert starts[f"{o}.radius"] == row[2]
             assert starts["cbf.look_ahead"] == bar.look_ahead
             assert starts["cbf.gamma"] == bar.class_k[0].gain
+            assert starts["cbf.power"] == bar.class_k[0].power
         return
     (bar,) = ref.barriers
     assert starts["cbf.radius"] == bar.radius

@@ -18,6 +18,7 @@ int filter_model_barriers(ModelInstance *inst, FilterConfig *cfg) {
     bar->look_ahead = 0.0;
     bar->gain1 = V(VR_CBF_GAMMA);
     bar->gain_last = V(VR_CBF_GAMMA);
+    bar->power_last = 1.0; /* linear: paper_barriers' quadrotor class-K */
     cfg->n_barriers = 1;
     return STATUS_OK;
 }

@@ -98,8 +98,8 @@
       "Error bound on channel p_y after the first period") \
     X(VR_GAMMA_THETA, "dob.gamma.theta", T_REAL, C_PARAMETER, V_TUNABLE, 0, 0, INF, "rad/s",                                        \
       "Error bound on channel theta after the first period (not a disturbance channel)") \
-    X(VR_CBF_GAMMA, "cbf.gamma", T_REAL, C_PARAMETER, V_TUNABLE, 1.0, 1e-9, 1e6, "1/s",                                        \
-      "Linear class-K gain of the barrier rows") \
+    X(VR_CBF_GAMMA, "cbf.gamma", T_REAL, C_PARAMETER, V_TUNABLE, 20.0, 1e-9, 1e6, "",                                        \
+      "Class-K gain of the barrier rows: beta(h) = cbf.gamma sign(h) |h|^cbf.power (unit m^(2 - 2 cbf.power)/s)") \
     X(VR_MARGIN, "cbf.margin", T_REAL, C_PARAMETER, V_TUNABLE, 1.2, 1e-9, 1e6, "",                                        \
       "Safety margin: each obstacle radius is multiplied by it") \
     X(VR_LOOK_AHEAD, "cbf.look_ahead", T_REAL, C_PARAMETER, V_TUNABLE, 0.03, 0, 1e6, "m",                                        \
@@ -167,6 +167,8 @@
     X(VR_P12, "P[1,2]", T_REAL, C_PARAMETER, V_TUNABLE, 0.0, -1e6, 1e6, "",                                        \
       "QP weight, off-diagonal (P[2,1] = P[1,2])") \
     X(VR_P22, "P[2,2]", T_REAL, C_PARAMETER, V_TUNABLE, 1.0, -1e6, 1e6, "",                                        \
-      "QP weight (symmetric positive definite)")
+      "QP weight (symmetric positive definite)") \
+    X(VR_CBF_POWER, "cbf.power", T_REAL, C_PARAMETER, V_TUNABLE, 3.0, 1e-9, 1e6, "",                                        \
+      "Class-K exponent of the barrier rows (> 0; 1 linear; default 3 with cbf.gamma = 20: the authors' draft code's 20 h^3)")
 
 #endif

@@ -26,6 +26,7 @@ int filter_model_barriers(ModelInstance *inst, FilterConfig *cfg) {
         bar->look_ahead = V(VR_LOOK_AHEAD);
         bar->gain1 = 0.0;
         bar->gain_last = V(VR_CBF_GAMMA);
+        bar->power_last = V(VR_CBF_POWER);
     }
     cfg->n_barriers = count;
     return STATUS_OK;
