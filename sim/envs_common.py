@@ -11,6 +11,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from dobcbf._validate import check_finite_array
 from dobcbf.models import ControlAffineModel, simulate_step
 
 # Inputs this far outside the box (relative to its width) are accepted as solver round-off and
@@ -51,6 +52,22 @@ class PlantEnv(gym.Env):
         self.state = np.array(model.start if hasattr(model, "start") else np.zeros(model.n))
         self.steps = 0
         self.trajectory: list[np.ndarray] = []
+
+    def observation_at(self, x, step: int | None = None) -> np.ndarray:
+        """The policy's observation of state ``x`` at time step ``step`` (default: the current
+        one), leaving the env as it was: what a deployed policy is fed from a measured state
+        (the policy stub ``dobcbf-policy --sac`` uses it)."""
+        x = check_finite_array("x", x, (self.model.n,))
+        if step is not None and (not isinstance(step, (int, np.integer)) or step < 0):
+            raise ValueError(f"step must be an integer >= 0, got {step!r}")
+        saved = self.state, self.steps
+        try:
+            self.state = x
+            if step is not None:
+                self.steps = int(step)
+            return self._observation()
+        finally:
+            self.state, self.steps = saved
 
     # --- hooks -----------------------------------------------------------------------------
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:

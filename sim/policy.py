@@ -30,8 +30,8 @@ class SacController:
     own observation; its action is the command ``u_rl`` in model units (as in training, where
     the safety-filter wrapper passes it on unchanged).
 
-    The observation layout belongs to the envs in :mod:`dobcbf.sim`; we rebuild it by placing
-    the measured state into a fresh env of the same model (its step counter from the time).
+    The observation layout belongs to the envs in :mod:`dobcbf.sim`: a fresh env of the same
+    model builds it from the measured state (``observation_at``, its step from the time).
     """
 
     def __init__(self, model, path: str):
@@ -55,9 +55,7 @@ class SacController:
             )
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
-        self.env.state = np.asarray(x, float)
-        self.env.steps = int(round(t / self.model.dt))
-        obs = self.env._observation()
+        obs = self.env.observation_at(x, int(round(t / self.model.dt)))
         action, _ = self.sac.predict(obs, deterministic=True)
         return np.clip(np.asarray(action, float), self.model.u_min, self.model.u_max)
 

@@ -117,3 +117,21 @@ def test_render_returns_rgb_array(env_id):
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert frame.std() > 0  # not a blank image
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_observation_at_rebuilds_the_step_observation_and_leaves_the_env_alone(env_id):
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=3)
+    for _ in range(5):
+        obs, *_ = env.step(env.action_space.sample())
+    state, steps = env.state.copy(), env.steps
+    other = env.observation_at(state + 0.01, 0)
+    np.testing.assert_array_equal(env.observation_at(state), obs)
+    assert not np.array_equal(other, obs)
+    np.testing.assert_array_equal(env.state, state)
+    assert env.steps == steps
+    with pytest.raises(ValueError, match="x"):
+        env.observation_at(np.full(env.model.n, np.nan))
+    with pytest.raises(ValueError, match="step"):
+        env.observation_at(state, -1)
