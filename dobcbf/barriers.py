@@ -52,6 +52,8 @@ class ClassK:
             return self._fn(s)
         if self.power == 1.0:
             return self.gain * s
+        if isinstance(s, float):  # the filter's hot path: one row at a time
+            return self.gain * math.copysign(abs(s) ** self.power, s)
         return self.gain * np.sign(s) * np.abs(s) ** self.power
 
     def derivative(self, s: float) -> float:
