@@ -162,3 +162,26 @@ def test_unicycle_filter_lets_the_vehicle_close_in_on_an_obstacle():
         u, info = filt.step(x, command)
     clearance = np.hypot(x[0] + bar.look_ahead, x[1]) - bar.radius
     assert 0.0 <= clearance < 0.25, clearance
+
+
+def test_unicycle_outer_route_to_the_goal_passes_the_filter():
+    """The draft arena's 1.2x-margin discs overlap, so the only route to the goal goes round them;
+    the filter must let a waypoint follower take it without any violation."""
+    uni = Unicycle()
+    filt = DobCbfFilter.for_model(uni)
+    x = np.array(uni.start, float)
+    filt.reset(x)
+    waypoints = iter([(-2.3, -3.1), (3.1, -3.1), (3.1, 2.5), tuple(uni.goal)])
+    target, reached = np.array(next(waypoints)), False
+    for _ in range(400):
+        if np.hypot(*(target - x[:2])) < 0.25:
+            target = np.array(next(waypoints, target))
+        e = target - x[:2]
+        err = (np.arctan2(e[1], e[0]) - x[2] + np.pi) % (2 * np.pi) - np.pi
+        u, _ = filt.step(x, np.array([max(0.0, np.cos(err)), np.clip(3 * err, -1, 1)]))
+        x = simulate_step(uni, x, u)
+        assert min(bar.h(x) for bar in filt.barriers) >= 0
+        if np.hypot(*(uni.goal - x[:2])) <= uni.goal_radius:
+            reached = True
+            break
+    assert reached, x
