@@ -266,8 +266,7 @@ def paper_barriers(model: ControlAffineModel, **params) -> list[Barrier]:
     Unicycle: one :class:`KeepOutDisc` per obstacle of ``model.obstacles`` with radius times
     ``margin`` (1.2), look-ahead ``look_ahead`` (0.03) and the cubic class-K
     ``gamma * h^power`` with ``gamma = 20``, ``power = 3``: all four are the authors' draft code.
-    A linear gain of 1 lets the DOB bound's tightening cancel ``beta(h)`` 0.5 m outside the
-    margin, which closes the arena's gaps (the vehicle parks at its start).
+    (A linear gain of 1 let the DOB bound's tightening cut commands 0.5 m outside the margin.)
     Quadrotor: :class:`KeepInDisc` of ``model.safe_radius`` with gains ``(gamma, gamma)``,
     ``gamma = 20`` (paper-parameters).
     """
