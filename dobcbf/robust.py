@@ -118,6 +118,14 @@ class RobustParams:
             raise ValueError(f"bisection_steps must be an integer >= 0, got {self.bisection_steps}")
 
 
+# Width of the rate band the rotation plan keeps below the envelope's braking curve, in units
+# of the worst one-step spread of the deceleration, lambda_max alpha_rot dt / (1 - lambda_max).
+RATE_BAND_FACTOR = 1.5
+# One rotor at this multiple of m_rot decelerates the rotation at least at alpha_rot for every
+# thrust loss of the class (the fallback's envelope-following candidate, the least braking thrust).
+ENVELOPE_MOMENT_FACTOR = 1.02
+
+
 class BrakingCertificate:
     """The certificate ``W`` of a :class:`Quadrotor2D` and its worst-case one-step successor.
 
@@ -158,9 +166,12 @@ class BrakingCertificate:
         # Braking arc of each facet: attitudes with sin(phi - theta) <= sigma brake at a_brake
         # with one of the thrust levels (zero thrust: gravity alone), at the worst thrust loss
         # and wind. Arc: theta - phi in [-asin(sigma), pi + asin(sigma)] (all if sigma >= 1).
+        # No zero-thrust (gravity alone) arc: braking at the envelope's corner needs moment,
+        # and moment needs thrust, so the least braking thrust is one rotor at m_env.
         need = self.g * np.sin(phi) - self.wind_n - p.a_brake
-        best = np.where(need >= 0, np.inf, -np.inf)
-        for thrust in (self.t_rot, *p.brake_thrusts):
+        self.m_env = ENVELOPE_MOMENT_FACTOR * self.m_rot
+        best = np.full(p.facets, -np.inf)
+        for thrust in (self.m_env, self.t_rot, *p.brake_thrusts):
             f = thrust / self.mass
             best = np.maximum(best, np.where(need >= 0, need / f, need / ((1 - self.lam_max) * f)))
         self.sigma = best
@@ -195,30 +206,55 @@ class BrakingCertificate:
         self._edge_p, self._side_p = edge[self.partial], side[self.partial]
         # Distance from each arc's edge to the envelope's edge on the arc's side (> 0).
         self._env_p = tm - self._side_p * self._edge_p
+        # The rotation plan rides a curve rate_band below the envelope's braking curve: with
+        # the thrust loss unknown, a moment decelerates by a factor 1 / (1 - lambda_max) more
+        # than at the worst loss, so the filter can hold the rate only within such a band.
+        self.rate_band = (
+            RATE_BAND_FACTOR * self.lam_max * p.alpha_rot * self.dt / (1 - self.lam_max)
+        )
+        self._u0_p = np.sqrt(2 * p.alpha_rot * self._env_p)  # envelope curve's rate at the arc
+        if np.any(self._u0_p <= 2 * self.rate_band):
+            raise ValueError("a braking arc is too close to the tilt envelope's edge for the "
+                             "rate band: lower thrust_loss_max or raise tilt_max")  # fmt: skip
+        self._lg0_p = np.log(self._u0_p - self.rate_band)
+        # Facets that must rotate although gravity pulls back: their travel peaks mid-rotation.
+        self._pull_back = bool(np.any((side != 0) & (self.accel_rot < 0)))
 
     # ---- the certificate -------------------------------------------------------------------
     def rotation_time(self, theta, omega):
         """``(..., N)``: time until the attitude is *aligned* with each facet's braking arc: in
         the arc with the stopping point of full deceleration (``alpha_rot``) in it as well.
 
-        Not aligned: the time at which the time-optimal rotation that stays in the attitude
-        envelope (full acceleration towards the arc, then full deceleration onto the envelope's
-        edge) crosses the arc's edge; it decreases by ``dt`` per step along that input."""
-        a = self.params.alpha_rot
+        Not aligned: the time at which the rotation plan reaches the arc's edge. The plan
+        accelerates at ``alpha_rot`` towards the arc until its rate meets the *plan curve*
+        ``u(psi) - rate_band`` (``u``: the envelope's braking curve, the largest rate from which
+        full deceleration stops at the envelope's edge), then rides that curve; a state above
+        the plan curve (in the band) rides it from where it is. The time does not grow under any
+        rotation whose rate stays above the plan's, whatever the thrust loss (see the note)."""
+        a, beta = self.params.alpha_rot, self.rate_band
         t = np.zeros(np.shape(theta) + (self.params.facets,))
-        sd = self._side_p
+        sd, L = self._side_p, self._env_p
         psi = sd * (theta[..., None] - self._edge_p)  # >= 0: inside
         w = sd * omega[..., None]
         aligned = (psi >= 0) & (psi + w * np.abs(w) / (2 * a) >= 0)
-        # Switching speed of the bang-bang to rest at the envelope's edge (distance dist ahead).
-        dist = np.maximum(self._env_p - psi, 0.0)
-        w_s = np.sqrt(0.5 * w * w + a * dist)
-        psi_s = self._env_p - w_s * w_s / (2 * a)
-        hit_acc = (np.sqrt(np.maximum(w * w - 2 * a * psi, 0.0)) - w) / a
-        hit_dec = (2 * w_s - w - math.sqrt(2 * a) * np.sqrt(self._env_p)) / a
-        hit = np.where(psi_s >= 0, hit_acc, hit_dec)
+        e0 = np.maximum(w * w - 2 * a * psi, 0.0)  # rate^2 at the edge on the acceleration arc
+        u = np.sqrt(2 * a * np.maximum(L - psi, 0.0))
+        in_band = (psi <= 0) & (w > u - beta)
+        # The acceleration parabola meets the plan curve at envelope rate u_s (rate u_s - beta).
+        u_s = 0.5 * (beta + np.sqrt(np.maximum(2 * (e0 + 2 * a * L) - beta * beta, 0.0)))
+        hit_acc = (np.sqrt(e0) - w) / a
+        hit_ride = (u_s - beta - w) / a + self._ride_time(u_s)
+        hit = np.where(in_band, self._ride_time(u),
+                       np.where(L - u_s * u_s / (2 * a) >= 0, hit_acc, hit_ride))  # fmt: skip
         t[..., self.partial] = np.where(aligned, 0.0, hit)
         return t
+
+    def _ride_time(self, u):
+        """Time along the plan curve from envelope rate ``u`` to the arc's edge (rate ``u0``):
+        ``int du u / (a (u - beta))`` (vectorised over the partial facets on axis -1)."""
+        beta = self.rate_band
+        lg = np.log(np.maximum(u - beta, 1e-300))
+        return ((u - self._u0_p) + beta * (lg - self._lg0_p)) / self.params.alpha_rot
 
     def facet_values(self, x):
         """``W_i(x)``, shape ``(..., N)``."""
@@ -237,10 +273,27 @@ class BrakingCertificate:
         ix = np.maximum(0.0, -self.sx * vx[..., None]) + mg
         iz = np.maximum(0.0, -self.sz * vz[..., None]) + mg
         acc = self.accel_rot + self.drag_max * (self.ax * ix * ix + self.az * iz * iz)
-        s = vn + acc * t
-        sp = np.maximum(s, 0.0)
-        kappa = prm.tau * sp + sp * sp / (2 * prm.a_brake)
-        return y + np.maximum(0.0, vn * t + 0.5 * acc * t * t + kappa)
+        d = np.maximum(0.0, self._travel(vn, acc, t))
+        if self._pull_back:  # some facet's rotation phase may pull the vehicle back inwards
+            d = np.maximum(d, self._travel(vn, acc, self._peak_time(vn, acc, t)))
+        return y + d
+
+    def _travel(self, vn, acc, s):
+        """Travel along the normal after rotating for ``s`` at ``acc``, plus braking from there."""
+        sp = np.maximum(vn + acc * s, 0.0)
+        prm = self.params
+        return vn * s + 0.5 * acc * s * s + prm.tau * sp + sp * sp / (2 * prm.a_brake)
+
+    def _peak_time(self, vn, acc, t):
+        """Where ``_travel`` peaks on ``[0, t]`` when ``acc < 0`` (it is concave there for
+        ``acc > -a_brake``: stationary at the speed ``q* = -acc tau / (1 + acc / a_brake)``);
+        ``t`` where ``acc >= 0`` (increasing there once the speed is outward), ``0`` otherwise."""
+        ab = self.params.a_brake
+        pull = (acc < 0) & (acc > -ab)
+        a_safe = np.where(pull, acc, -1.0)
+        q = -a_safe * self.params.tau / (1 + a_safe / ab)
+        s = np.clip((vn - q) / -a_safe, 0.0, t)
+        return np.where(acc >= 0, t, np.where(pull, s, 0.0))
 
     def value(self, x):
         """``W(x) = max_i W_i(x)``; ``x`` is certified iff ``W(x) <= rho`` and ``E(x) <= 0``."""
@@ -311,8 +364,9 @@ class BrakingCertificate:
     # ---- the same two functions for one state in plain floats (the per-step fast path) -----
     def _scalar_tables(self):
         if not hasattr(self, "_tab"):
-            rows = zip(self.partial, self._edge_p, self._side_p, self._env_p)
-            side = {int(i): (float(e), float(sd), float(L)) for i, e, sd, L in rows}
+            rows = zip(self.partial, self._edge_p, self._side_p, self._env_p, self._u0_p,
+                       self._lg0_p)  # fmt: skip
+            side = {int(i): tuple(map(float, r)) for i, *r in rows}
             self._tab = [
                 (float(nx), float(nz), float(sx), float(sz), float(ax), float(az), float(wn),
                  float(acc), side.get(i))
@@ -326,9 +380,10 @@ class BrakingCertificate:
         """``max_i W_i`` of one state (floats); ``d_pair = (vx0, vz0)``: add the worst
         disturbance of the step that started at velocity ``(vx0, vz0)`` (successor use)."""
         prm, dt = self.params, self.dt
-        a, tau, ab2 = prm.alpha_rot, prm.tau, 2.0 * prm.a_brake
+        a, tau, ab, ab2 = prm.alpha_rot, prm.tau, prm.a_brake, 2.0 * prm.a_brake
         mg, cd = prm.drag_speed_margin, self.drag_max
-        sq2a = math.sqrt(2.0 * a)
+        beta = self.rate_band
+        bb = beta * beta
         worst = -math.inf
         for nx, nz, sx, sz, ax, az, wn, acc0, part in self._scalar_tables():
             y = nx * px + nz * pz
@@ -341,21 +396,36 @@ class BrakingCertificate:
                 vn += dt * dn
             t = 0.0
             if part is not None:
-                e, sd, L = part
+                e, sd, L, u0, lg0 = part
                 psi, w = sd * (th - e), sd * om
                 if not (psi >= 0.0 and psi + w * abs(w) / (2.0 * a) >= 0.0):
-                    w_s = math.sqrt(0.5 * w * w + a * max(L - psi, 0.0))
-                    if L - w_s * w_s / (2.0 * a) >= 0.0:
-                        t = (math.sqrt(max(w * w - 2.0 * a * psi, 0.0)) - w) / a
+                    e0 = max(w * w - 2.0 * a * psi, 0.0)
+                    u = math.sqrt(2.0 * a * max(L - psi, 0.0))
+                    if psi <= 0.0 and w > u - beta:
+                        t = ((u - u0) + beta * (math.log(max(u - beta, 1e-300)) - lg0)) / a
                     else:
-                        t = (2.0 * w_s - w - sq2a * math.sqrt(L)) / a
+                        u_s = 0.5 * (beta + math.sqrt(max(2.0 * (e0 + 2.0 * a * L) - bb, 0.0)))
+                        if L - u_s * u_s / (2.0 * a) >= 0.0:
+                            t = (math.sqrt(e0) - w) / a
+                        else:
+                            lg = math.log(max(u_s - beta, 1e-300))
+                            t = (u_s - beta - w) / a + ((u_s - u0) + beta * (lg - lg0)) / a
             ix = max(0.0, -sx * vx) + mg
             iz = max(0.0, -sz * vz) + mg
             acc = acc0 + cd * (ax * ix * ix + az * iz * iz)
             sv = vn + acc * t
             kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
             d = vn * t + 0.5 * acc * t * t + kap
-            wi = y + (d if d > 0.0 else 0.0)
+            d = d if d > 0.0 else 0.0
+            if acc < 0.0 and t > 0.0:  # travel peaks mid-rotation (see _peak_time)
+                s = 0.0
+                if acc > -ab:
+                    s = min(max((vn + acc * tau / (1.0 + acc / ab)) / -acc, 0.0), t)
+                sv = vn + acc * s
+                kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
+                dp = vn * s + 0.5 * acc * s * s + kap
+                d = dp if dp > d else d
+            wi = y + d
             if wi > worst:
                 worst = wi
         return worst
@@ -448,7 +518,7 @@ class RobustQuadrotorFilter:
         if not np.allclose(P, P.T) or np.min(np.linalg.eigvalsh(P)) <= 0:
             raise ValueError(f"P must be symmetric positive definite, got {P.tolist()}")
         self.P = P
-        self.candidates = _candidate_inputs(model, self.cert.t_rot, 1.02 * self.cert.m_rot)
+        self.candidates = _candidate_inputs(model, self.cert.t_rot, self.cert.m_env)
         self._cand_t, self._cand_m = self.cert.inputs_to_tm(self.candidates)
         self._box = (*map(float, (model.u_min[0], model.u_max[0])),
                      *map(float, (model.u_min[1], model.u_max[1])))  # fmt: skip

@@ -51,13 +51,33 @@ def boundary_layer(filt: RobustQuadrotorFilter, directions: int = 24, speeds: in
                    attitudes: int = 7, rates: int = 7, offsets=(0.0, 2e-3),
                    max_speed: float = 2.0) -> np.ndarray:  # fmt: skip
     """Grid states on the boundary layer of the certified set (rows ``(K, 6)``)."""
-    cert = filt.cert
-    tm, a = cert.params.tilt_max, cert.params.alpha_rot
+    tm = filt.cert.params.tilt_max
     ang = 2 * math.pi * np.arange(directions) / directions
     vs = np.linspace(-max_speed, max_speed, speeds)
     ths = np.linspace(-tm, tm, attitudes)
     g = np.stack(np.meshgrid(ang, vs, vs, ths, np.linspace(-1, 1, rates), indexing="ij"), -1)
-    g = g.reshape(-1, 5)
+    return _push_to_layer(filt, g.reshape(-1, 5), offsets)
+
+
+def random_boundary_layer(filt: RobustQuadrotorFilter, rng: np.random.Generator, size: int,
+                          offsets=(0.0, 2e-3), max_speed: float = 2.0) -> np.ndarray:  # fmt: skip
+    """Random states on the boundary layer: direction, velocity, attitude and (envelope-scaled)
+    rate uniform, layer depth uniform in ``[min(offsets), max(offsets)]`` (complements the
+    grid between its nodes)."""
+    tm = filt.cert.params.tilt_max
+    g = np.column_stack([
+        rng.uniform(0, 2 * math.pi, size), rng.uniform(-max_speed, max_speed, (size, 2)),
+        rng.uniform(-tm, tm, size), rng.uniform(-1, 1, size),
+    ])  # fmt: skip
+    depth = rng.uniform(min(offsets), max(offsets), size)
+    return _push_to_layer(filt, g, (depth,))
+
+
+def _push_to_layer(filt, g: np.ndarray, offsets) -> np.ndarray:
+    """Rows ``(direction, v_x, v_z, theta, rate in [-1, 1])`` -> states with the position pushed
+    along the direction until ``W = rho - offset`` (each offset a scalar or one per row)."""
+    cert = filt.cert
+    tm, a = cert.params.tilt_max, cert.params.alpha_rot
     th = g[:, 3]
     # Rates scaled to the envelope at this attitude: the edge (E = 0) is on the grid.
     w_hi = np.sqrt(np.maximum(2 * a * (tm - th), 0.0))

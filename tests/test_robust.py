@@ -14,7 +14,7 @@ from dobcbf.robust import (
     filter_inputs,
     sample_certified_states,
 )
-from dobcbf.validity import boundary_layer, check_validity
+from dobcbf.validity import boundary_layer, check_validity, random_boundary_layer
 
 
 @pytest.fixture(scope="module")
@@ -152,19 +152,42 @@ def test_rotation_time_decreases_along_full_acceleration(robust):
 
 
 def test_validity_check_on_a_coarse_grid(robust):
-    """Gridded check of the boundary layer: from every grid point the filter's own fallback
-    search finds an input whose worst-case successor is certified, except at a handful of
-    points at the attitude envelope's corner (full tilt, rate on the braking curve) where the
-    residual stays below 0.3 mm (see docs/robust-quadrotor.md, known gaps)."""
+    """Gridded check of the boundary layer: from every grid point (the attitude envelope's
+    corners included) the filter's own fallback search finds an input whose worst-case
+    successor is certified."""
     xs = boundary_layer(robust, directions=12, speeds=5, attitudes=5, rates=5)
     assert len(xs) > 3000
     assert np.all(robust.cert.contains(xs))
-    # Every point is on the layer: W within 2 mm of rho or the envelope active.
     rep = check_validity(robust, states=xs)
     assert rep.points == len(xs)
-    assert rep.feasible >= 0.999 * rep.points
-    assert rep.worst_excess < 3e-4
-    assert math.isfinite(rep.worst_excess)
+    assert rep.feasible == rep.points and rep.valid
+    assert rep.worst_excess <= 0.0 and math.isfinite(rep.worst_excess)
+
+
+def test_validity_check_on_random_boundary_states(robust):
+    """Between the grid's nodes: random states on the boundary layer, all with a certified
+    input (this is where a travel bound that ignored a mid-rotation peak failed)."""
+    xs = random_boundary_layer(robust, np.random.default_rng(7), 6000)
+    assert len(xs) > 3000 and np.all(robust.cert.contains(xs))
+    w = robust.cert.value(xs)
+    assert np.all(w >= robust.cert.rho - 2e-3 - 1e-9)  # on the layer
+    rep = check_validity(robust, states=xs)
+    assert rep.valid and rep.worst_excess <= 0.0
+
+
+def test_travel_bound_covers_a_peak_during_the_rotation(robust):
+    """A facet whose rotation phase pulls the vehicle back (gravity) still counts the
+    outward travel before the turn-around: W >= n.p + v_n^2 / (2 |A|) > n.p."""
+    cert = robust.cert
+    i = next(j for j in cert.partial if cert.accel_rot[j] < 0)
+    n = np.array([cert.nx[i], cert.nz[i]])
+    th = cert.edge[i] - cert.side[i] * 0.2  # outside the arc: must rotate first
+    vn, pull = 0.04, -cert.accel_rot[i]  # drag only weakens the pull
+    x = np.array([*(0.5 * n), th, *(vn * n), 0.0])
+    t = cert.rotation_time(np.array(th), np.array(0.0))[i]
+    assert t > vn / pull > 0  # the turn-around happens during the rotation
+    assert cert.facet_values(x)[i] >= 0.5 + vn**2 / (2 * pull) - 1e-12
+    assert cert.scalar_value(x) == pytest.approx(cert.value(x), abs=1e-12)
 
 
 def test_scalar_fast_path_equals_the_vectorised_certificate(robust, quad):

@@ -53,6 +53,9 @@ static const double candidate_fracs[] = {-1.0, -0.5, 0.0, 0.5, 1.0};
  * (times u_max[1]), halved each round. */
 #define REFINE_GRID 7
 #define REFINE_SPAN 0.25
+/* RATE_BAND_FACTOR and ENVELOPE_MOMENT_FACTOR of robust.py. */
+#define RATE_BAND_FACTOR 1.5
+#define ENVELOPE_MOMENT_FACTOR 1.02
 
 static double wrap(double a) {
     return remainder_py(a + PI, TWO_PI) - PI;
@@ -86,7 +89,10 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
     /* Rotation phase: one rotor at t_rot gives at least rot_thrust_factor * alpha_rot. */
     m_rot = p->alpha_rot / ((1.0 - lam) * p->k_rot);
     cert->m_rot = m_rot;
+    cert->m_env = ENVELOPE_MOMENT_FACTOR * m_rot;
     cert->t_rot = p->rot_thrust_factor * m_rot;
+    /* The rotation plan rides a curve rate_band below the envelope's braking curve. */
+    cert->rate_band = RATE_BAND_FACTOR * lam * p->alpha_rot * p->dt / (1.0 - lam);
     if (cert->t_rot > min2(p->u_max[0], p->u_max[1])) {
         *why = "robust.alpha_rot needs more thrust on one rotor than u_max allows";
         return -2;
@@ -101,11 +107,12 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
         }
         push = push * cert->t_rot / p->mass;
         cert->accel_rot[i] = push + cert->wind_n[i] - p->gravity * sin(phi);
-        /* Braking arc: theta - phi in [-asin(sigma), pi + asin(sigma)] brakes at a_brake. */
+        /* Braking arc: theta - phi in [-asin(sigma), pi + asin(sigma)] brakes at a_brake. No
+         * zero-thrust arc: braking at the envelope's corner needs moment, hence thrust. */
         need = p->gravity * sin(phi) - cert->wind_n[i] - p->a_brake;
-        best = need >= 0 ? HUGE_VAL : -HUGE_VAL;
-        for (k = 0; k <= ROBUST_BRAKE_THRUSTS; k++) {
-            double thrust = k == 0 ? cert->t_rot : p->brake_thrusts[k - 1];
+        best = -HUGE_VAL;
+        for (k = 0; k <= ROBUST_BRAKE_THRUSTS + 1; k++) {
+            double thrust = k == 0 ? cert->m_env : (k == 1 ? cert->t_rot : p->brake_thrusts[k - 2]);
             double f = thrust / p->mass;
             best = max2(best, need >= 0 ? need / f : need / ((1 - lam) * f));
         }
@@ -145,6 +152,13 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
             cert->side[i] = -1.0;
         }
         cert->env[i] = tm - cert->side[i] * cert->edge[i];
+        cert->u0[i] = sqrt(2 * p->alpha_rot * cert->env[i]);
+        if (cert->u0[i] <= 2 * cert->rate_band) {
+            *why = "a braking arc is too close to the tilt envelope's edge for the rate band: lower "
+                   "robust.thrust_loss_max or raise robust.tilt_max";
+            return -6;
+        }
+        cert->lg0[i] = log(cert->u0[i] - cert->rate_band);
     }
     /* Fallback candidates: thrust levels times moment fractions, clipped, sorted, unique. */
     umax = p->u_max[0];
@@ -178,7 +192,7 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
     }
     /* One rotor at m_env, just enough to follow the envelope's braking curve. */
     for (i = 0; i < 4; i++) {
-        const double m_env = 1.02 * m_rot * (i < 2 ? 1.0 : 1.15);
+        const double m_env = cert->m_env * (i < 2 ? 1.0 : 1.15);
         double c[2];
         c[0] = clip(i % 2 == 0 ? 0.0 : m_env, p->u_min[0], p->u_max[0]);
         c[1] = clip(i % 2 == 0 ? m_env : 0.0, p->u_min[1], p->u_max[1]);
@@ -197,13 +211,22 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
     return 0;
 }
 
+/* Time along the plan curve from envelope rate u to facet i's arc edge (_ride_time). */
+static double ride_time(const RobustCertificate *cert, int i, double u) {
+    const double beta = cert->rate_band;
+    return ((u - cert->u0[i]) + beta * (log(max2(u - beta, 1e-300)) - cert->lg0[i])) /
+           cert->p.alpha_rot;
+}
+
 /* Time until the attitude is aligned with facet i's braking arc (rotation_time): 0 if aligned
- * (inside, and the stopping point of full deceleration too), else the time at which the
- * time-optimal rotation that stays in the attitude envelope (full acceleration towards the arc,
- * then full deceleration onto the envelope's edge) crosses the arc's edge. */
+ * (inside, and the stopping point of full deceleration too), else the time at which the rotation
+ * plan reaches the arc's edge: accelerate at alpha_rot until the rate meets the plan curve (the
+ * envelope's braking curve u(psi) minus rate_band), then ride that curve; a state above the plan
+ * curve rides it from where it is. */
 static double rotation_time(const RobustCertificate *cert, int i, double theta, double omega) {
-    const double a = cert->p.alpha_rot, sd = cert->side[i], env = cert->env[i];
-    double psi, w, dist, w_s, psi_s;
+    const double a = cert->p.alpha_rot, sd = cert->side[i], L = cert->env[i];
+    const double beta = cert->rate_band;
+    double psi, w, e0, u, u_s;
     if (sd == 0.0) {
         return 0.0;
     }
@@ -212,14 +235,23 @@ static double rotation_time(const RobustCertificate *cert, int i, double theta, 
     if (psi >= 0 && psi + w * fabs(w) / (2 * a) >= 0) {
         return 0.0;
     }
-    /* Switching speed of the bang-bang to rest at the envelope's edge (distance dist ahead). */
-    dist = max2(env - psi, 0.0);
-    w_s = sqrt(0.5 * w * w + a * dist);
-    psi_s = env - w_s * w_s / (2 * a);
-    if (psi_s >= 0) {
-        return (sqrt(max2(w * w - 2 * a * psi, 0.0)) - w) / a;
+    e0 = max2(w * w - 2 * a * psi, 0.0);
+    u = sqrt(2 * a * max2(L - psi, 0.0));
+    if (psi <= 0 && w > u - beta) {
+        return ride_time(cert, i, u);
     }
-    return (2 * w_s - w - sqrt(2 * a) * sqrt(env)) / a;
+    /* The acceleration parabola meets the plan curve at envelope rate u_s. */
+    u_s = 0.5 * (beta + sqrt(max2(2 * (e0 + 2 * a * L) - beta * beta, 0.0)));
+    if (L - u_s * u_s / (2 * a) >= 0) {
+        return (sqrt(e0) - w) / a;
+    }
+    return (u_s - beta - w) / a + ride_time(cert, i, u_s);
+}
+
+/* Travel along the normal after rotating for s at acc, plus braking from there (_travel). */
+static double travel(const RobustParams *prm, double vn, double acc, double s) {
+    const double sp = max2(vn + acc * s, 0.0);
+    return vn * s + 0.5 * acc * s * s + prm->tau * sp + sp * sp / (2 * prm->a_brake);
 }
 
 /* W_i for facet i; d_n: the worst disturbance of the step just taken along the normal (_facets). */
@@ -230,7 +262,7 @@ static double facet_value(const RobustCertificate *cert, int i, const double *p,
     const double dt = prm->dt, mg = prm->drag_speed_margin;
     double y = (p[0] - prm->center[0]) * n[0] + (p[1] - prm->center[1]) * n[1];
     double vn = v[0] * n[0] + v[1] * n[1];
-    double t, ix, iz, acc, s, sp, kappa;
+    double t, ix, iz, acc, d;
     if (with_d) {
         y = y + 0.5 * dt * dt * d_n;
         vn = vn + dt * d_n;
@@ -239,10 +271,16 @@ static double facet_value(const RobustCertificate *cert, int i, const double *p,
     ix = max2(0.0, -sign_of(n[0]) * v[0]) + mg;
     iz = max2(0.0, -sign_of(n[1]) * v[1]) + mg;
     acc = cert->accel_rot[i] + prm->drag_max * (fabs(n[0]) * ix * ix + fabs(n[1]) * iz * iz);
-    s = vn + acc * t;
-    sp = max2(s, 0.0);
-    kappa = prm->tau * sp + sp * sp / (2 * prm->a_brake);
-    return y + max2(0.0, vn * t + 0.5 * acc * t * t + kappa);
+    d = max2(0.0, travel(prm, vn, acc, t));
+    if (acc < 0.0 && t > 0.0) {
+        /* Pulled back while rotating: the travel peaks where the speed is q* (_peak_time). */
+        double s = 0.0;
+        if (acc > -prm->a_brake) {
+            s = min2(max2((vn + acc * prm->tau / (1.0 + acc / prm->a_brake)) / -acc, 0.0), t);
+        }
+        d = max2(d, travel(prm, vn, acc, s));
+    }
+    return y + d;
 }
 
 double robust_value(const RobustCertificate *cert, const double *x) {

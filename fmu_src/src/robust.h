@@ -40,7 +40,10 @@ typedef struct RobustCertificateTag {
     double edge[ROBUST_MAX_FACETS];
     double side[ROBUST_MAX_FACETS];
     double env[ROBUST_MAX_FACETS]; /* edge to the envelope's edge on the arc's side (> 0) */
-    double m_rot;
+    double u0[ROBUST_MAX_FACETS];  /* envelope braking-curve rate at the arc's edge */
+    double lg0[ROBUST_MAX_FACETS]; /* log(u0 - rate_band) */
+    double rate_band;              /* the rotation plan's rate margin below that curve */
+    double m_rot, m_env;
     int n_candidates;
     double candidate[ROBUST_MAX_CANDIDATES][2];
 } RobustCertificate;
