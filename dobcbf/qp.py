@@ -5,7 +5,9 @@
 Infeasibility policy (input limits can make the rows unsatisfiable): compute the smallest uniform
 relaxation ``s* = min_{u in U} max_j max(0, -(a_j . u + b_j))`` and return the QP's solution
 with every row relaxed by ``s*``: the input in U that best satisfies the rows, and among those the
-closest to ``u_rl``. ``slack`` reports ``s*``. Every piqp status is checked.
+closest to ``u_rl``. ``slack`` reports ``s*``. Every piqp status is checked. The rows go to piqp
+scaled to unit size (same constraints, same ``s*``); an answer that satisfies the rows within
+the relaxation tolerance is labelled ``solved`` whichever stage found it.
 """
 
 from __future__ import annotations
@@ -92,16 +94,23 @@ class CbfQp:
         t0 = time.perf_counter()
         if (A @ u_rl + b).min() >= -FEASIBLE_TOL and self._in_box(u_rl):
             return QpResult(u_rl.copy(), "unchanged", 0.0, (time.perf_counter() - t0) * 1e6)
-        G = np.asfortranarray(-A)
+        # Each row scaled to unit inf-norm: the same constraints, far better conditioned
+        # (quadrotor rows carry gamma^2 ~ 400; unscaled rows of size 1e6 made piqp fail).
+        scale = np.abs(A).max(axis=1)
+        scale[scale == 0.0] = 1.0
+        G = np.asfortranarray(-A / scale[:, None])
+        h = b / scale
         c = -(self.P @ u_rl)
-        self._main.update(c=c, G=G, h_u=b)
+        self._main.update(c=c, G=G, h_u=h)
         status = self._main.solve()
         if status == piqp.PIQP_SOLVED:
             u = self._project(self._main.result.x)
             return QpResult(u, "solved", 0.0, (time.perf_counter() - t0) * 1e6)
-        # Infeasible (or numerically stuck): minimal uniform relaxation, then the relaxed QP.
+        # Infeasible (or numerically stuck): minimal uniform relaxation s* of the rows as given
+        # (row j relaxed by s* / scale_j once scaled), then the relaxed QP.
         self._G1[:, : self.m] = G
-        self._slack.update(c=np.append(_SLACK_REG * c, 1.0), G=self._G1, h_u=b)
+        self._G1[:, self.m] = -1.0 / scale
+        self._slack.update(c=np.append(_SLACK_REG * c, 1.0), G=self._G1, h_u=h)
         status1 = self._slack.solve()
         if status1 != piqp.PIQP_SOLVED:
             u = self._best_effort_box(u_rl, A, b)
@@ -109,10 +118,14 @@ class CbfQp:
             return QpResult(u, "solver_failed", s, (time.perf_counter() - t0) * 1e6)
         z = self._slack.result.x
         s_star = float(max(z[self.m], 0.0, -np.min(A @ self._project(z[: self.m]) + b)))
-        self._main.update(h_u=b + s_star + _RELAX_TOL * (1.0 + s_star))
+        self._main.update(h_u=h + (s_star + _RELAX_TOL * (1.0 + s_star)) / scale)
         status2 = self._main.solve()
         u = self._project(self._main.result.x if status2 == piqp.PIQP_SOLVED else z[: self.m])
         slack = float(max(0.0, -np.min(A @ u + b)))
+        # A feasible QP on which piqp's first solve stalled comes back with s* ~ 0: label it by
+        # what the answer satisfies, not by the path that found it.
+        if slack <= _RELAX_TOL * (1.0 + float(np.max(scale))):
+            return QpResult(u, "solved", 0.0, (time.perf_counter() - t0) * 1e6)
         return QpResult(u, "infeasible_relaxed", slack, (time.perf_counter() - t0) * 1e6)
 
     def _in_box(self, u: np.ndarray) -> bool:

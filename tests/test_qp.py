@@ -105,3 +105,24 @@ def test_kkt_conditions_hold():
         lam, *_ = np.linalg.lstsq(C.T, P @ (u - u_rl), rcond=None)
         np.testing.assert_allclose(C.T @ lam, P @ (u - u_rl), atol=1e-6)
         assert np.all(lam >= -1e-6)
+
+
+def test_badly_scaled_feasible_problems_are_solved_not_relaxed():
+    """Rows from 1e-3 to 1e7 in size, some tight at a feasible point: every one is labelled
+    solved and optimal. (Unscaled, piqp failed on about 3 % of these and the QP reported them
+    as infeasible or as a solver failure.)"""
+    rng = np.random.default_rng(0)
+    lo, hi, P = np.array([-1.5, -1.5]), np.array([1.5, 1.5]), np.eye(2)
+    qp = CbfQp(P, lo, hi, 3)
+    for _ in range(500):
+        size = 10 ** rng.uniform(-3, 7)
+        A = rng.normal(size=(3, 2)) * size
+        u_feasible = rng.uniform(lo, hi)
+        b = -(A @ u_feasible) + np.abs(rng.normal(size=3)) * size * rng.choice([0, 1e-9, 1e-3], 3)
+        u_rl = rng.uniform(lo, hi) * 1.2
+        res = qp.solve(u_rl, A, b)
+        assert res.status in ("solved", "unchanged"), (res.status, size)
+        assert res.slack == 0.0
+        assert np.min((A @ res.u + b) / np.abs(A).max(axis=1)) >= -1e-8
+        ref = _enumerate_qp(P, u_rl, A / size, b / size, lo, hi)
+        np.testing.assert_allclose(res.u, ref, atol=1e-6)
