@@ -363,88 +363,118 @@ class BrakingCertificate:
 
     # ---- the same two functions for one state in plain floats (the per-step fast path) -----
     def _scalar_tables(self):
+        """Per-facet rows ``(n_x, n_z, j_x, j_z, |n_x|, |n_z|, w_n, A_i, arc)`` (``j``: index of
+        the normal's sign, 0 for +, 1 for -, 2 for 0; ``arc``: the partial facets' rotation
+        constants or None) and the scalar constants, built once."""
         if not hasattr(self, "_tab"):
             rows = zip(self.partial, self._edge_p, self._side_p, self._env_p, self._u0_p,
                        self._lg0_p)  # fmt: skip
             side = {int(i): tuple(map(float, r)) for i, *r in rows}
+            sign_index = {1.0: 0, -1.0: 1, 0.0: 2}
             self._tab = [
-                (float(nx), float(nz), float(sx), float(sz), float(ax), float(az), float(wn),
-                 float(acc), side.get(i))
+                (float(nx), float(nz), sign_index[float(sx)], sign_index[float(sz)], float(ax),
+                 float(az), float(wn), float(acc), side.get(i))
                 for i, (nx, nz, sx, sz, ax, az, wn, acc) in enumerate(zip(
                     self.nx, self.nz, self.sx, self.sz, self.ax, self.az, self.wind_n,
                     self.accel_rot))
             ]  # fmt: skip
+            # The same rows starting at each facet: a test against a limit starts at the facet
+            # that exceeded it last time (an early exit sooner; the maximum is order-free).
+            n = len(self._tab)
+            self._tab_from = [[(k, *self._tab[k]) for k in (*range(i, n), *range(i))]
+                              for i in range(n)]  # fmt: skip
+            self._first = 0
         return self._tab
 
-    def _scalar_w(self, px, pz, th, vx, vz, om, d_pair=None):
+    def _scalar_w(self, px, pz, th, vx, vz, om, d_pair=None, limit=math.inf, margin=0.0):
         """``max_i W_i`` of one state (floats); ``d_pair = (vx0, vz0)``: add the worst
-        disturbance of the step that started at velocity ``(vx0, vz0)`` (successor use)."""
+        disturbance of the step that started at velocity ``(vx0, vz0)`` (successor use).
+        Returns as soon as some ``W_i + margin > limit`` (that ``W_i``: the test against
+        ``limit`` fails either way; the value is then a lower bound of the maximum)."""
         prm, dt = self.params, self.dt
         a, tau, ab, ab2 = prm.alpha_rot, prm.tau, prm.a_brake, 2.0 * prm.a_brake
         mg, cd = prm.drag_speed_margin, self.drag_max
         beta = self.rate_band
-        bb = beta * beta
+        bb, a2 = beta * beta, 2.0 * a
+        # Inward speeds by the sign of the normal's component (+, -, 0), for the drag terms.
+        ix = ((-vx if vx < 0.0 else 0.0) + mg, (vx if vx > 0.0 else 0.0) + mg, mg)
+        iz = ((-vz if vz < 0.0 else 0.0) + mg, (vz if vz > 0.0 else 0.0) + mg, mg)
+        if d_pair is not None:
+            vx0, vz0 = d_pair
+            qx = (max(0.0, -vx0, -vx), max(0.0, vx0, vx), 0.0)
+            qz = (max(0.0, -vz0, -vz), max(0.0, vz0, vz), 0.0)
         worst = -math.inf
-        for nx, nz, sx, sz, ax, az, wn, acc0, part in self._scalar_tables():
+        self._scalar_tables()
+        for k, nx, nz, jx, jz, ax, az, wn, acc0, part in self._tab_from[self._first]:
             y = nx * px + nz * pz
             vn = nx * vx + nz * vz
             if d_pair is not None:
-                qx = max(0.0, -sx * d_pair[0], -sx * vx)
-                qz = max(0.0, -sz * d_pair[1], -sz * vz)
-                dn = wn + cd * (ax * qx * qx + az * qz * qz)
+                q1, q2 = qx[jx], qz[jz]
+                dn = wn + cd * (ax * q1 * q1 + az * q2 * q2)
                 y += 0.5 * dt * dt * dn
                 vn += dt * dn
             t = 0.0
             if part is not None:
                 e, sd, L, u0, lg0 = part
                 psi, w = sd * (th - e), sd * om
-                if not (psi >= 0.0 and psi + w * abs(w) / (2.0 * a) >= 0.0):
-                    e0 = max(w * w - 2.0 * a * psi, 0.0)
-                    u = math.sqrt(2.0 * a * max(L - psi, 0.0))
+                if psi < 0.0 or psi + w * abs(w) / a2 < 0.0:
+                    e0 = w * w - a2 * psi
+                    e0 = e0 if e0 > 0.0 else 0.0
+                    u = math.sqrt(a2 * (L - psi if L > psi else 0.0))
                     if psi <= 0.0 and w > u - beta:
                         t = ((u - u0) + beta * (math.log(max(u - beta, 1e-300)) - lg0)) / a
                     else:
-                        u_s = 0.5 * (beta + math.sqrt(max(2.0 * (e0 + 2.0 * a * L) - bb, 0.0)))
-                        if L - u_s * u_s / (2.0 * a) >= 0.0:
+                        r = 2.0 * (e0 + a2 * L) - bb
+                        u_s = 0.5 * (beta + math.sqrt(r if r > 0.0 else 0.0))
+                        if L - u_s * u_s / a2 >= 0.0:
                             t = (math.sqrt(e0) - w) / a
                         else:
                             lg = math.log(max(u_s - beta, 1e-300))
                             t = (u_s - beta - w) / a + ((u_s - u0) + beta * (lg - lg0)) / a
-            ix = max(0.0, -sx * vx) + mg
-            iz = max(0.0, -sz * vz) + mg
-            acc = acc0 + cd * (ax * ix * ix + az * iz * iz)
-            sv = vn + acc * t
-            kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
-            d = vn * t + 0.5 * acc * t * t + kap
-            d = d if d > 0.0 else 0.0
-            if acc < 0.0 and t > 0.0:  # travel peaks mid-rotation (see _peak_time)
-                s = 0.0
-                if acc > -ab:
-                    s = min(max((vn + acc * tau / (1.0 + acc / ab)) / -acc, 0.0), t)
-                sv = vn + acc * s
+            if t == 0.0:  # aligned: braking only
+                wi = y + (tau * vn + vn * vn / ab2 if vn > 0.0 else 0.0)
+            else:
+                i1, i2 = ix[jx], iz[jz]
+                acc = acc0 + cd * (ax * i1 * i1 + az * i2 * i2)
+                sv = vn + acc * t
                 kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
-                dp = vn * s + 0.5 * acc * s * s + kap
-                d = dp if dp > d else d
-            wi = y + d
+                d = vn * t + 0.5 * acc * t * t + kap
+                d = d if d > 0.0 else 0.0
+                if acc < 0.0:  # travel peaks mid-rotation (see _peak_time)
+                    s = 0.0
+                    if acc > -ab:
+                        s = (vn + acc * tau / (1.0 + acc / ab)) / -acc
+                        s = 0.0 if s < 0.0 else (t if s > t else s)
+                    sv = vn + acc * s
+                    kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
+                    dp = vn * s + 0.5 * acc * s * s + kap
+                    d = dp if dp > d else d
+                wi = y + d
             if wi > worst:
                 worst = wi
+                if worst + margin > limit:
+                    self._first = k
+                    return worst
         return worst
 
     def scalar_value(self, x) -> float:
         """:meth:`value` of one state, in plain floats."""
         return self._scalar_w(*(float(v) for v in x))
 
-    def scalar_successor_value(self, x, thrust: float, moment: float) -> float:
-        """:meth:`successor_value` of one state and input, in plain floats."""
-        px, pz, th, vx, vz, om = (float(v) for v in x)
+    def scalar_successor_value(self, x, thrust: float, moment: float, limit=math.inf) -> float:
+        """:meth:`successor_value` of one state and input, in plain floats. With ``limit``
+        (e.g. ``rho``) it may stop early once the value exceeds it (the test ``<= limit`` is
+        unchanged; the value is then only a lower bound)."""
+        px, pz, th, vx, vz, om = x
         dt, g, tm, a = self.dt, self.g, self.params.tilt_max, self.params.alpha_rot
+        margin = self.params.integration_margin
         s0, c0 = math.sin(th), math.cos(th)
         worst = -math.inf
         for lamf in (1.0, 1.0 - self.lam_max):
             alpha = self.k_rot * moment * lamf
             th1 = th + om * dt + 0.5 * dt * dt * alpha
             om1 = om + alpha * dt
-            if max(abs(th1), abs(th1 + om1 * abs(om1) / (2.0 * a))) > tm:
+            if abs(th1) > tm or abs(th1 + om1 * abs(om1) / (2.0 * a)) > tm:
                 return math.inf
             thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha
             sh, ch, s1, c1 = math.sin(thh), math.cos(thh), math.sin(th1), math.cos(th1)
@@ -454,9 +484,12 @@ class BrakingCertificate:
             vz1 = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt
             px1 = px + vx * dt - k2 * (s0 + 2.0 * sh)
             pz1 = pz + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt
-            w = self._scalar_w(px1, pz1, th1, vx1, vz1, om1, d_pair=(vx, vz))
-            worst = max(worst, w)
-        return worst + self.params.integration_margin
+            w = self._scalar_w(px1, pz1, th1, vx1, vz1, om1, (vx, vz), limit, margin)
+            if w > worst:
+                worst = w
+                if worst + margin > limit:
+                    break
+        return worst + margin
 
     @staticmethod
     def inputs_to_tm(u):
@@ -520,6 +553,15 @@ class RobustQuadrotorFilter:
         self.P = P
         self.candidates = _candidate_inputs(model, self.cert.t_rot, self.cert.m_env)
         self._cand_t, self._cand_m = self.cert.inputs_to_tm(self.candidates)
+        # Per candidate: the attitude increments of one step at both thrust-loss extremes (the
+        # envelope pre-check) and the inputs as floats (the one-state search).
+        c, dt = self.cert, model.dt
+        alpha = (c.k_rot * self._cand_m)[:, None] * np.array([1.0, 1.0 - c.lam_max])
+        self._cand_dth, self._cand_dom = 0.5 * dt * dt * alpha, alpha * dt
+        self._cand_list = [
+            (float(u1), float(u2), float(t), float(m))
+            for (u1, u2), t, m in zip(self.candidates, self._cand_t, self._cand_m)
+        ]
         self._box = (*map(float, (model.u_min[0], model.u_max[0])),
                      *map(float, (model.u_min[1], model.u_max[1])))  # fmt: skip
         self._u_prev = None
@@ -558,12 +600,11 @@ class RobustQuadrotorFilter:
         xl, (u1, u2) = x.tolist(), u_rl.tolist()
         lo1, hi1, lo2, hi2 = self._box
         # Fast path (same test as filter_inputs, in floats): the command passes unchanged.
-        if (lo1 <= u1 <= hi1 and lo2 <= u2 <= hi2
-                and cert.scalar_successor_value(xl, u1 + u2, u2 - u1) <= cert.rho):  # fmt: skip
+        in_box = lo1 <= u1 <= hi1 and lo2 <= u2 <= hi2
+        if in_box and cert.scalar_successor_value(xl, u1 + u2, u2 - u1, cert.rho) <= cert.rho:
             u, status, slack = u_rl, "unchanged", 0.0
         else:
-            u, status, slack = filter_inputs(self, x[None, :], u_rl[None, :], known_bad=True)
-            u, status, slack = u[0], str(status[0]), float(slack[0])
+            u, status, slack = self._fallback_one(x, xl, u_rl, in_box)
         t2 = time.perf_counter()
         self._u_prev = u
         w = cert.scalar_value(xl)
@@ -580,6 +621,47 @@ class RobustQuadrotorFilter:
             "margin": cert.rho - w,
         }
         return u.copy(), info
+
+    def _fallback_one(self, x, xl, u_rl, in_box):
+        """:func:`filter_inputs` for one state whose command is not certified, in plain
+        floats: the candidates in the same order (nearest first among those whose attitude
+        stays in the envelope, stable on ties), stopping at the first certified one -- the
+        batch's choice -- then the same bisection. Nothing certified: the batch function."""
+        cert, model, rho = self.cert, self.model, self.cert.rho
+        target = np.minimum(np.maximum(u_rl, model.u_min), model.u_max)
+        diff = self.candidates - target
+        dist = np.einsum("ci,ij,cj->c", diff, self.P, diff)
+        th1 = (x[2] + x[5] * model.dt) + self._cand_dth
+        om1 = x[5] + self._cand_dom
+        stop = th1 + om1 * np.abs(om1) / (2 * cert.params.alpha_rot)
+        env_ok = np.all(np.maximum(np.abs(th1), np.abs(stop)) <= cert.params.tilt_max, -1)
+        order = np.argsort(np.where(env_ok, dist, np.inf), kind="stable").tolist()
+        cands = self._cand_list
+        best = None
+        for c in order:
+            _, _, t, m = cands[c]
+            if cert.scalar_successor_value(xl, t, m, rho) <= rho:
+                best = c
+                break
+        if best is None:  # outside the certified set: the batch search (refinement, least W)
+            u, status, slack = filter_inputs(self, x[None, :], u_rl[None, :], known_bad=True)
+            return u[0], str(status[0]), float(slack[0])
+        l1, l2 = cands[best][0], cands[best][1]
+        t1, t2 = target.tolist()
+        lo_f, hi_f = 0.0, 1.0
+        if not in_box and cert.scalar_successor_value(xl, t1 + t2, t2 - t1, rho) <= rho:
+            lo_f = 1.0  # the box-projected command itself is certified
+        else:
+            for _ in range(self.params.bisection_steps):
+                mid = 0.5 * (lo_f + hi_f)
+                v1, v2 = l1 + mid * (t1 - l1), l2 + mid * (t2 - l2)
+                if cert.scalar_successor_value(xl, v1 + v2, v2 - v1, rho) <= rho:
+                    lo_f = mid
+                else:
+                    hi_f = mid
+        lo = np.array([l1, l2])
+        u = lo + lo_f * (target - lo)
+        return np.minimum(np.maximum(u, model.u_min), model.u_max), "solved", 0.0
 
 
 def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
@@ -611,7 +693,8 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
     # attitude envelope (cheap: attitude only); the whole set only where none of them works.
     nc = len(filt.candidates)
     env_ok = cert.envelope_ok(xb[:, None, :], filt._cand_m[None, :])
-    near = np.argsort(np.where(env_ok, dist, np.inf), -1)[:, : min(filt.params.first_pass, nc)]
+    near = np.argsort(np.where(env_ok, dist, np.inf), -1, kind="stable")
+    near = near[:, : min(filt.params.first_pass, nc)]
     wc = np.full((bad.size, nc), np.inf)
     rows = np.arange(bad.size)[:, None]
     wc[rows, near] = cert.successor_value(xb[:, None, :], filt._cand_t[near], filt._cand_m[near])
