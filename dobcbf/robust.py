@@ -218,7 +218,7 @@ class BrakingCertificate:
                              "rate band: lower thrust_loss_max or raise tilt_max")  # fmt: skip
         self._lg0_p = np.log(self._u0_p - self.rate_band)
         # Facets that must rotate although gravity pulls back: their travel peaks mid-rotation.
-        self._pull_back = bool(np.any((side != 0) & (self.accel_rot < 0)))
+        self._pull_back = np.nonzero((side != 0) & (self.accel_rot < 0))[0]
 
     # ---- the certificate -------------------------------------------------------------------
     def rotation_time(self, theta, omega):
@@ -243,9 +243,10 @@ class BrakingCertificate:
         # The acceleration parabola meets the plan curve at envelope rate u_s (rate u_s - beta).
         u_s = 0.5 * (beta + np.sqrt(np.maximum(2 * (e0 + 2 * a * L) - beta * beta, 0.0)))
         hit_acc = (np.sqrt(e0) - w) / a
-        hit_ride = (u_s - beta - w) / a + self._ride_time(u_s)
-        hit = np.where(in_band, self._ride_time(u),
-                       np.where(L - u_s * u_s / (2 * a) >= 0, hit_acc, hit_ride))  # fmt: skip
+        ride = self._ride_time(np.where(in_band, u, u_s))
+        hit = np.where(in_band, ride,
+                       np.where(L - u_s * u_s / (2 * a) >= 0, hit_acc,
+                                (u_s - beta - w) / a + ride))  # fmt: skip
         t[..., self.partial] = np.where(aligned, 0.0, hit)
         return t
 
@@ -274,8 +275,10 @@ class BrakingCertificate:
         iz = np.maximum(0.0, -self.sz * vz[..., None]) + mg
         acc = self.accel_rot + self.drag_max * (self.ax * ix * ix + self.az * iz * iz)
         d = np.maximum(0.0, self._travel(vn, acc, t))
-        if self._pull_back:  # some facet's rotation phase may pull the vehicle back inwards
-            d = np.maximum(d, self._travel(vn, acc, self._peak_time(vn, acc, t)))
+        j = self._pull_back  # facets whose rotation phase may pull the vehicle back inwards
+        if j.size:  # (elsewhere the peak is at t: acc >= 0, or t = 0)
+            vj, aj, tj = vn[..., j], acc[..., j], t[..., j]
+            d[..., j] = np.maximum(d[..., j], self._travel(vj, aj, self._peak_time(vj, aj, tj)))
         return y + d
 
     def _travel(self, vn, acc, s):
