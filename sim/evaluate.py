@@ -19,8 +19,9 @@ from dobcbf.sim.train_sac import SafeSAC
 
 def load_policy(path) -> SafeSAC:
     path = Path(path)
-    if path.is_dir():
-        path = path / "model.zip"
+    if path.is_dir():  # a run folder: its final policy, else (unfinished) its last checkpoint
+        final, last = path / "model.zip", path / "checkpoint" / "model.zip"
+        path = final if final.exists() or not last.exists() else last
     if not path.exists():
         raise FileNotFoundError(f"no saved policy at {path} (expected a model.zip or a run folder)")
     return SafeSAC.load(path, device="cpu")

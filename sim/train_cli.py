@@ -44,6 +44,12 @@ def register(subparsers) -> None:
     )
     p.add_argument("--env", required=True, choices=sorted(ENV_IDS), help="benchmark system")
     p.add_argument("--filter", default="dob-cbf", choices=FILTER_CHOICES, help="safety filter")
+    p.add_argument(
+        "--config",
+        choices=("paper", "robust", "nominal"),
+        help="DobCbfFilter configuration of --filter dob-cbf (default: the model's, robust for "
+        "the quadrotor and paper for the unicycle)",
+    )
     p.add_argument("--episodes", type=int, default=200, help="training episodes (200)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="run folder (resumed if it holds a checkpoint)")
@@ -81,6 +87,11 @@ def config_from_args(args, out: str, **overrides):
         torch_threads=args.threads,
         env_params=env_params,
     )
+    config = getattr(args, "config", None)
+    if config:
+        if args.filter != "dob-cbf":
+            raise ValueError(f"--config applies to --filter dob-cbf, not {args.filter!r}")
+        kw["filter_params"] = {"config": config}
     kw.update(overrides)
     return TrainConfig(**kw).validate()
 

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from dobcbf.cli import main
@@ -47,6 +48,28 @@ def test_train_then_eval_with_and_without_filter(tmp_path, capsys):
         assert summary[0]["length"] == 400  # eval uses the env's own episode length
         assert (tmp_path / "eval" / f"trajectories_{filt}.npz").exists()
     assert "episodes violated" in capsys.readouterr().out
+
+
+def test_train_and_eval_take_the_filter_configuration(tmp_path, capsys):
+    out = tmp_path / "quad"
+    rc = main(["train", "--env", "quadrotor2d", "--filter", "dob-cbf", "--config", "paper",
+               "--episodes", "1", "--max-episode-steps", "20", "--out", str(out),
+               "--no-progress", "--no-tensorboard", *TINY])  # fmt: skip
+    assert rc == 0
+    assert json.loads((out / "config.json").read_text())["filter_params"] == {"config": "paper"}
+    (out / "model.zip").unlink()  # an unfinished run: eval takes its last checkpoint
+    u_safe = {}
+    for extra, label in (([], "paper"), (["--config", "robust"], "robust")):
+        ev = tmp_path / f"eval-{label}"
+        rc = main(["eval", str(out), "--env", "quadrotor2d", "--filters", "dob-cbf",
+                   "--episodes", "1", "--out", str(ev), *extra])  # fmt: skip
+        assert rc == 0
+        u_safe[label] = np.load(ev / "trajectories_dob-cbf.npz")["u_safe_0"]
+    n = min(len(u_safe["paper"]), len(u_safe["robust"]))
+    assert not np.allclose(u_safe["paper"][:n], u_safe["robust"][:n])  # two different filters
+    rc = main(["train", "--env", "unicycle", "--filter", "gp-cbf", "--config", "paper",
+               "--out", str(tmp_path / "x")])  # fmt: skip
+    assert rc == 2 and "--config applies to --filter dob-cbf" in capsys.readouterr().err
 
 
 def test_eval_errors_are_clear(tmp_path, capsys):
