@@ -1,7 +1,10 @@
 """Median and p99 of one ``step`` of the robust quadrotor filter under three commands, beside
-the paper configuration in the same process (ratio = robust / paper)."""
+the paper configuration in the same process (ratio = robust / paper). Prints the machine's load
+average before and after: the figures only mean something next to it."""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 
@@ -31,6 +34,7 @@ def main() -> None:
         "outward": QuadrotorOutward(model),
         "random": RandomCommand(model, seed=0),
     }
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     print(f"{'command':<9} {'robust med':>10} {'p99':>8} {'paper med':>10} {'p99':>8} {'ratio':>6}")
     for name, ctrl in ctrls.items():
         r = closed_loop_step_times("robust", ctrl)
@@ -38,6 +42,7 @@ def main() -> None:
         print(f"{name:<9} {np.median(r):10.1f} {np.percentile(r, 99):8.1f} "
               f"{np.median(p):10.1f} {np.percentile(p, 99):8.1f} "
               f"{np.median(r) / np.median(p):6.2f}")  # fmt: skip
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 
 if __name__ == "__main__":

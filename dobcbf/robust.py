@@ -219,6 +219,7 @@ class BrakingCertificate:
         self._lg0_p = np.log(self._u0_p - self.rate_band)
         # Facets that must rotate although gravity pulls back: their travel peaks mid-rotation.
         self._pull_back = np.nonzero((side != 0) & (self.accel_rot < 0))[0]
+        self._scalar_tables()
 
     # ---- the certificate -------------------------------------------------------------------
     def rotation_time(self, theta, omega):
@@ -387,6 +388,14 @@ class BrakingCertificate:
             self._tab_from = [[(k, *self._tab[k]) for k in (*range(i, n), *range(i))]
                               for i in range(n)]  # fmt: skip
             self._first = 0
+            self._lam_orders = ((1.0, 1.0 - self.lam_max), (1.0 - self.lam_max, 1.0))
+            self._lam_first = 0
+            prm = self.params
+            self._scalar_constants = (
+                self.dt, 0.5 * self.dt * self.dt, prm.alpha_rot, 2.0 * prm.alpha_rot, prm.tau,
+                prm.a_brake, 2.0 * prm.a_brake, prm.drag_speed_margin, self.drag_max,
+                self.rate_band, self.rate_band * self.rate_band,
+            )  # fmt: skip
         return self._tab
 
     def _scalar_w(self, px, pz, th, vx, vz, om, d_pair=None, limit=math.inf, margin=0.0):
@@ -394,11 +403,8 @@ class BrakingCertificate:
         disturbance of the step that started at velocity ``(vx0, vz0)`` (successor use).
         Returns as soon as some ``W_i + margin > limit`` (that ``W_i``: the test against
         ``limit`` fails either way; the value is then a lower bound of the maximum)."""
-        prm, dt = self.params, self.dt
-        a, tau, ab, ab2 = prm.alpha_rot, prm.tau, prm.a_brake, 2.0 * prm.a_brake
-        mg, cd = prm.drag_speed_margin, self.drag_max
-        beta = self.rate_band
-        bb, a2 = beta * beta, 2.0 * a
+        dt, h2, a, a2, tau, ab, ab2, mg, cd, beta, bb = self._scalar_constants
+        sqrt, log = math.sqrt, math.log
         # Inward speeds by the sign of the normal's component (+, -, 0), for the drag terms.
         ix = ((-vx if vx < 0.0 else 0.0) + mg, (vx if vx > 0.0 else 0.0) + mg, mg)
         iz = ((-vz if vz < 0.0 else 0.0) + mg, (vz if vz > 0.0 else 0.0) + mg, mg)
@@ -407,14 +413,13 @@ class BrakingCertificate:
             qx = (max(0.0, -vx0, -vx), max(0.0, vx0, vx), 0.0)
             qz = (max(0.0, -vz0, -vz), max(0.0, vz0, vz), 0.0)
         worst = -math.inf
-        self._scalar_tables()
         for k, nx, nz, jx, jz, ax, az, wn, acc0, part in self._tab_from[self._first]:
             y = nx * px + nz * pz
             vn = nx * vx + nz * vz
             if d_pair is not None:
                 q1, q2 = qx[jx], qz[jz]
                 dn = wn + cd * (ax * q1 * q1 + az * q2 * q2)
-                y += 0.5 * dt * dt * dn
+                y += h2 * dn
                 vn += dt * dn
             t = 0.0
             if part is not None:
@@ -423,16 +428,16 @@ class BrakingCertificate:
                 if psi < 0.0 or psi + w * abs(w) / a2 < 0.0:
                     e0 = w * w - a2 * psi
                     e0 = e0 if e0 > 0.0 else 0.0
-                    u = math.sqrt(a2 * (L - psi if L > psi else 0.0))
+                    u = sqrt(a2 * (L - psi if L > psi else 0.0))
                     if psi <= 0.0 and w > u - beta:
-                        t = ((u - u0) + beta * (math.log(max(u - beta, 1e-300)) - lg0)) / a
+                        t = ((u - u0) + beta * (log(max(u - beta, 1e-300)) - lg0)) / a
                     else:
                         r = 2.0 * (e0 + a2 * L) - bb
-                        u_s = 0.5 * (beta + math.sqrt(r if r > 0.0 else 0.0))
+                        u_s = 0.5 * (beta + sqrt(r if r > 0.0 else 0.0))
                         if L - u_s * u_s / a2 >= 0.0:
-                            t = (math.sqrt(e0) - w) / a
+                            t = (sqrt(e0) - w) / a
                         else:
-                            lg = math.log(max(u_s - beta, 1e-300))
+                            lg = log(max(u_s - beta, 1e-300))
                             t = (u_s - beta - w) / a + ((u_s - u0) + beta * (lg - lg0)) / a
             if t == 0.0:  # aligned: braking only
                 wi = y + (tau * vn + vn * vn / ab2 if vn > 0.0 else 0.0)
@@ -473,7 +478,8 @@ class BrakingCertificate:
         margin = self.params.integration_margin
         s0, c0 = math.sin(th), math.cos(th)
         worst = -math.inf
-        for lamf in (1.0, 1.0 - self.lam_max):
+        # Both thrust-loss extremes; the one that exceeded the limit last time first.
+        for lamf in self._lam_orders[self._lam_first]:
             alpha = self.k_rot * moment * lamf
             th1 = th + om * dt + 0.5 * dt * dt * alpha
             om1 = om + alpha * dt
@@ -491,6 +497,7 @@ class BrakingCertificate:
             if w > worst:
                 worst = w
                 if worst + margin > limit:
+                    self._lam_first = 0 if lamf == 1.0 else 1
                     break
         return worst + margin
 
