@@ -330,6 +330,8 @@ def register(sub) -> None:
                    help="also run the gridded validity check of the certificate")  # fmt: skip
     p.add_argument("--grid", choices=("coarse", "fine"), default="fine",
                    help="resolution of --check-barrier")  # fmt: skip
+    p.add_argument("--layer-samples", type=int, default=0,
+                   help="--check-barrier also at this many random layer states")  # fmt: skip
     p.add_argument("--no-sweep", action="store_true", help="only --check-barrier")
     p.add_argument("--merge", action="store_true",
                    help="combine the per-run summaries in --out")  # fmt: skip
@@ -374,6 +376,8 @@ def _main(args) -> int:
         return 0
     if args.samples < 1:
         raise ValueError(f"--samples must be >= 1, got {args.samples}")
+    if args.layer_samples < 0:
+        raise ValueError(f"--layer-samples must be >= 0, got {args.layer_samples}")
     if args.no_sweep and not args.check_barrier:
         raise ValueError("--no-sweep needs --check-barrier")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -381,12 +385,18 @@ def _main(args) -> int:
     if args.check_barrier:
         if args.model != "quadrotor2d":
             raise ValueError("--check-barrier applies to the robust quadrotor certificate only")
-        from dobcbf.validity import check_validity, format_report
+        from dobcbf.validity import check_validity, format_report, random_boundary_layer
 
-        rep = check_validity(DobCbfFilter.for_model(Quadrotor2D(), config="robust"),
-                             progress=True, **GRIDS[args.grid])  # fmt: skip
+        filt = DobCbfFilter.for_model(Quadrotor2D(), config="robust")
+        rep = check_validity(filt, progress=True, **GRIDS[args.grid])
         print(format_report(rep))
         out["validity"] = {"grid": args.grid, **GRIDS[args.grid], **rep.summary()}
+        if args.layer_samples > 0:
+            xs = random_boundary_layer(filt, np.random.default_rng(args.seed), args.layer_samples)
+            rnd = check_validity(filt, states=xs, progress=True)
+            print("random layer: " + format_report(rnd))
+            out["validity"]["random_layer"] = {"drawn": args.layer_samples, "seed": args.seed,
+                                               **rnd.summary()}  # fmt: skip
     if not args.no_sweep:
         configs = CONFIGS if args.config == "all" else (args.config,)
         if args.model == "unicycle":

@@ -62,12 +62,14 @@ def test_cli_writes_summary_figure_and_merges(tmp_path, capsys):
 
 def test_cli_check_barrier_prints_the_worst_point(tmp_path, capsys):
     rc = main(["verify", "--check-barrier", "--no-sweep", "--grid", "coarse",
-               "--out", str(tmp_path)])  # fmt: skip
+               "--layer-samples", "2000", "--out", str(tmp_path)])  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
-    assert "validity check" in text and "worst point" in text
+    assert "validity check" in text and "worst point" in text and "random layer" in text
     rep = json.loads((tmp_path / "summary-quadrotor2d-all-all.json").read_text())["validity"]
-    assert rep["points"] > 3000 and rep["feasible"] >= 0.999 * rep["points"]
+    assert rep["points"] > 3000 and rep["feasible"] == rep["points"] and rep["valid"]
+    rnd = rep["random_layer"]
+    assert rnd["drawn"] == 2000 and rnd["points"] > 1000 and rnd["valid"]
 
 
 def test_cli_errors_are_actionable(tmp_path, capsys):
@@ -75,3 +77,6 @@ def test_cli_errors_are_actionable(tmp_path, capsys):
     assert "--samples must be >= 1" in capsys.readouterr().err
     assert main(["verify", "--model", "unicycle", "--check-barrier", "--out", str(tmp_path)]) == 2
     assert "robust quadrotor certificate only" in capsys.readouterr().err
+    args = ["verify", "--check-barrier", "--no-sweep", "--layer-samples", "-5"]
+    assert main([*args, "--out", str(tmp_path)]) == 2
+    assert "--layer-samples must be >= 0" in capsys.readouterr().err
