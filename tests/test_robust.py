@@ -114,6 +114,26 @@ def test_step_matches_the_batch_decision_and_reports(robust, quad):
         assert info["h"].shape == (2,) and np.all(np.isfinite(u))
 
 
+def test_one_state_path_decides_like_the_batch_bit_for_bit(robust, quad):
+    """``step`` searches in plain floats with early exits; ``filter_inputs`` in numpy. Same
+    inputs out, exactly, inside and outside the certified set and for commands off the box."""
+    rng = np.random.default_rng(8)
+    inside = sample_certified_states(robust.cert, rng, 250, speed=2.0, tilt=0.55, rate=15.0)
+    outside = np.column_stack([rng.uniform(-0.85, 0.85, (150, 2)), rng.uniform(-0.7, 0.7, 150),
+                               rng.uniform(-2, 2, (150, 2)), rng.uniform(-8, 8, 150)])  # fmt: skip
+    xs = np.vstack([inside, outside])
+    us = rng.uniform(-0.3, 2.3, (len(xs), 2))
+    ub, sb, slb = filter_inputs(robust, xs, us)
+    seen = set()
+    for x, u, want, want_status, want_slack in zip(xs, us, ub, sb, slb):
+        robust.reset(x)
+        got, info = robust.step(x, u)
+        assert np.array_equal(got, want) and info["status"] == want_status
+        assert info["slack"] == want_slack
+        seen.add(info["status"])
+    assert seen == {"unchanged", "solved", "infeasible_relaxed"}
+
+
 def test_outside_the_certified_set_it_degrades_gracefully(robust):
     x = np.array([0.8, 0.0, -0.5, 3.0, 0.0, 0.0])  # cannot be saved
     robust.reset(x)
