@@ -563,11 +563,7 @@ class RobustQuadrotorFilter:
         self.P = P
         self.candidates = _candidate_inputs(model, self.cert.t_rot, self.cert.m_env)
         self._cand_t, self._cand_m = self.cert.inputs_to_tm(self.candidates)
-        # Per candidate: the attitude increments of one step at both thrust-loss extremes (the
-        # envelope pre-check) and the inputs as floats (the one-state search).
-        c, dt = self.cert, model.dt
-        alpha = (c.k_rot * self._cand_m)[:, None] * np.array([1.0, 1.0 - c.lam_max])
-        self._cand_dth, self._cand_dom = 0.5 * dt * dt * alpha, alpha * dt
+        # The candidates as floats for the one-state search.
         self._cand_list = [
             (float(u1), float(u2), float(t), float(m))
             for (u1, u2), t, m in zip(self.candidates, self._cand_t, self._cand_m)
@@ -634,18 +630,15 @@ class RobustQuadrotorFilter:
 
     def _fallback_one(self, x, xl, u_rl, in_box):
         """:func:`filter_inputs` for one state whose command is not certified, in plain
-        floats: the candidates in the same order (nearest first among those whose attitude
-        stays in the envelope, stable on ties), stopping at the first certified one -- the
-        batch's choice -- then the same bisection. Nothing certified: the batch function."""
+        floats: the candidates in the batch's order (nearest first, stable on ties; those whose
+        attitude leaves the envelope fail at once, as the batch puts them last), stopping at
+        the first certified one -- the batch's choice -- then the same bisection. Nothing
+        certified: the batch function."""
         cert, model, rho = self.cert, self.model, self.cert.rho
         target = np.minimum(np.maximum(u_rl, model.u_min), model.u_max)
         diff = self.candidates - target
         dist = np.einsum("ci,ij,cj->c", diff, self.P, diff)
-        th1 = (x[2] + x[5] * model.dt) + self._cand_dth
-        om1 = x[5] + self._cand_dom
-        stop = th1 + om1 * np.abs(om1) / (2 * cert.params.alpha_rot)
-        env_ok = np.all(np.maximum(np.abs(th1), np.abs(stop)) <= cert.params.tilt_max, -1)
-        order = np.argsort(np.where(env_ok, dist, np.inf), kind="stable").tolist()
+        order = np.argsort(dist, kind="stable").tolist()
         cands = self._cand_list
         best = None
         for c in order:
