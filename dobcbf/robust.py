@@ -124,6 +124,9 @@ RATE_BAND_FACTOR = 1.5
 # One rotor at this multiple of m_rot decelerates the rotation at least at alpha_rot for every
 # thrust loss of the class (the fallback's envelope-following candidate, the least braking thrust).
 ENVELOPE_MOMENT_FACTOR = 1.02
+# A certified successor keeps the attitude envelope by this much (rad): the plant's own rounding
+# must not carry a successor planned exactly onto the envelope's edge (E = 0) just outside it.
+ENVELOPE_MARGIN = 1e-9
 
 
 class BrakingCertificate:
@@ -328,7 +331,7 @@ class BrakingCertificate:
             [1.0, 1.0 - self.lam_max]
         )
         e = self.envelope(th + om * dt + 0.5 * dt * dt * alpha, om + alpha * dt)
-        return np.all(e <= 0, -1)
+        return np.all(e <= -ENVELOPE_MARGIN, -1)
 
     # ---- worst-case successor --------------------------------------------------------------
     def successor_value(self, x, thrust, moment):
@@ -362,7 +365,7 @@ class BrakingCertificate:
         iz = np.maximum(0.0, np.maximum(-self.sz * vz, -self.sz * vz1e))
         d_n = self.wind_n + self.drag_max * (self.ax * ix * ix + self.az * iz * iz)
         w = np.max(self._facets(px1, pz1, th1, vx1, vz1, om1, d_n), -1)
-        w = np.where(self.envelope(th1, om1) <= 0, w, np.inf)
+        w = np.where(self.envelope(th1, om1) <= -ENVELOPE_MARGIN, w, np.inf)
         return np.max(w, -1) + self.params.integration_margin
 
     # ---- the same two functions for one state in plain floats (the per-step fast path) -----
@@ -483,7 +486,7 @@ class BrakingCertificate:
             alpha = self.k_rot * moment * lamf
             th1 = th + om * dt + 0.5 * dt * dt * alpha
             om1 = om + alpha * dt
-            if abs(th1) > tm or abs(th1 + om1 * abs(om1) / (2.0 * a)) > tm:
+            if max(abs(th1), abs(th1 + om1 * abs(om1) / (2.0 * a))) - tm > -ENVELOPE_MARGIN:
                 return math.inf
             thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha
             sh, ch, s1, c1 = math.sin(thh), math.cos(thh), math.sin(th1), math.cos(th1)

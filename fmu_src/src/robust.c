@@ -56,6 +56,8 @@ static const double candidate_fracs[] = {-1.0, -0.5, 0.0, 0.5, 1.0};
 /* RATE_BAND_FACTOR and ENVELOPE_MOMENT_FACTOR of robust.py. */
 #define RATE_BAND_FACTOR 1.5
 #define ENVELOPE_MOMENT_FACTOR 1.02
+/* ENVELOPE_MARGIN of robust.py: a certified successor keeps the envelope by this much (rad). */
+#define ENVELOPE_MARGIN 1e-9
 
 static double wrap(double a) {
     return remainder_py(a + PI, TWO_PI) - PI;
@@ -329,7 +331,7 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
                 cert->wind_n[i] + prm->drag_max * (fabs(n[0]) * ix * ix + fabs(n[1]) * iz * iz);
             w = max2(w, facet_value(cert, i, p1, th1, v1, om1, 1, d_n));
         }
-        if (envelope(cert, th1, om1) > 0) {
+        if (envelope(cert, th1, om1) > -ENVELOPE_MARGIN) {
             w = HUGE_VAL; /* outside the attitude envelope: never certified */
         }
         worst = max2(worst, w);
