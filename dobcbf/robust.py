@@ -251,6 +251,10 @@ class BrakingCertificate:
         hit = np.where(in_band, ride,
                        np.where(L - u_s * u_s / (2 * a) >= 0, hit_acc,
                                 (u_s - beta - w) / a + ride))  # fmt: skip
+        # In the arc but rotating out of it: the rotation is braked inside the arc first (the
+        # braking phase can run meanwhile), only the excursion outside it counts. Keeps t
+        # continuous across the alignment boundary (it jumped by |omega| / alpha_rot there).
+        hit = np.where(psi >= 0, hit + (w + np.sqrt(e0)) / a, hit)
         t[..., self.partial] = np.where(aligned, 0.0, hit)
         return t
 
@@ -442,6 +446,8 @@ class BrakingCertificate:
                         else:
                             lg = log(max(u_s - beta, 1e-300))
                             t = (u_s - beta - w) / a + ((u_s - u0) + beta * (lg - lg0)) / a
+                    if psi >= 0.0:  # in the arc, rotating out: only the excursion counts
+                        t += (w + sqrt(e0)) / a
             if t == 0.0:  # aligned: braking only
                 wi = y + (tau * vn + vn * vn / ab2 if vn > 0.0 else 0.0)
             else:

@@ -171,6 +171,26 @@ def test_rotation_time_decreases_along_full_acceleration(robust):
         assert t0 > 0 and t1 <= t0 - dt + 1e-9
 
 
+def test_rotation_time_is_continuous_across_the_alignment_boundary(robust):
+    """In the arc but rotating out of it, with the stopping point just past the arc's edge:
+    the time counts only the excursion outside the arc, so it vanishes at the boundary (a jump
+    of |omega| / alpha_rot there made the worst thrust loss an interior one)."""
+    cert = robust.cert
+    a = cert.params.alpha_rot
+    for i in cert.partial:
+        side, edge = cert.side[i], cert.edge[i]
+        psi = 0.05  # inside the arc
+        w_edge = math.sqrt(2 * a * psi)  # rate (away from the arc) that stops exactly at the edge
+        ts = []
+        for w in (w_edge * (1 - 1e-6), w_edge * (1 + 1e-6)):
+            th, om = np.array(edge + side * psi), np.array(-side * w)
+            ts.append(cert.rotation_time(th, om)[i])
+            assert cert.scalar_value([0.0, 0.0, float(th), 0.0, 0.0, float(om)]) == pytest.approx(
+                float(cert.value(np.array([0.0, 0.0, th, 0.0, 0.0, om]))), abs=1e-12
+            )
+        assert ts[0] == 0.0 and 0.0 < ts[1] < 1e-4
+
+
 def test_validity_check_on_a_coarse_grid(robust):
     """Gridded check of the boundary layer: from every grid point (the attitude envelope's
     corners included) the filter's own fallback search finds an input whose worst-case

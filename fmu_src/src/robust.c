@@ -228,7 +228,7 @@ static double ride_time(const RobustCertificate *cert, int i, double u) {
 static double rotation_time(const RobustCertificate *cert, int i, double theta, double omega) {
     const double a = cert->p.alpha_rot, sd = cert->side[i], L = cert->env[i];
     const double beta = cert->rate_band;
-    double psi, w, e0, u, u_s;
+    double psi, w, e0, u, u_s, t;
     if (sd == 0.0) {
         return 0.0;
     }
@@ -240,14 +240,21 @@ static double rotation_time(const RobustCertificate *cert, int i, double theta, 
     e0 = max2(w * w - 2 * a * psi, 0.0);
     u = sqrt(2 * a * max2(L - psi, 0.0));
     if (psi <= 0 && w > u - beta) {
-        return ride_time(cert, i, u);
+        t = ride_time(cert, i, u);
+    } else {
+        /* The acceleration parabola meets the plan curve at envelope rate u_s. */
+        u_s = 0.5 * (beta + sqrt(max2(2 * (e0 + 2 * a * L) - beta * beta, 0.0)));
+        if (L - u_s * u_s / (2 * a) >= 0) {
+            t = (sqrt(e0) - w) / a;
+        } else {
+            t = (u_s - beta - w) / a + ride_time(cert, i, u_s);
+        }
     }
-    /* The acceleration parabola meets the plan curve at envelope rate u_s. */
-    u_s = 0.5 * (beta + sqrt(max2(2 * (e0 + 2 * a * L) - beta * beta, 0.0)));
-    if (L - u_s * u_s / (2 * a) >= 0) {
-        return (sqrt(e0) - w) / a;
+    if (psi >= 0) {
+        /* In the arc, rotating out of it: only the excursion outside the arc counts. */
+        t = t + (w + sqrt(e0)) / a;
     }
-    return (u_s - beta - w) / a + ride_time(cert, i, u_s);
+    return t;
 }
 
 /* Travel along the normal after rotating for s at acc, plus braking from there (_travel). */
