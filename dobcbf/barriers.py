@@ -275,9 +275,7 @@ def paper_barriers(model: ControlAffineModel, **params) -> list[Barrier]:
         look = params.pop("look_ahead", 0.03)
         beta = ClassK(params.pop("gamma", 20.0), "gamma", power=params.pop("power", 3.0))
         _no_extra(params)
-        return [
-            KeepOutDisc(model, row[:2], margin * row[2], look, beta) for row in model.obstacles
-        ]
+        return [KeepOutDisc(model, row[:2], margin * row[2], look, beta) for row in model.obstacles]
     if isinstance(model, Quadrotor2D):
         gamma = params.pop("gamma", 20.0)
         _no_extra(params)
