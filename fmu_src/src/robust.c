@@ -44,6 +44,21 @@ static int compare_rows(const double *a, const double *b) {
     return 0;
 }
 
+/* Insert c into the first *n candidates, kept sorted (compare_rows) and unique. */
+static void insert_candidate(RobustCertificate *cert, int *n, const double c[2]) {
+    int k;
+    for (k = 0; k < *n && compare_rows(cert->candidate[k], c) < 0; k++) {
+    }
+    if (k < *n && compare_rows(cert->candidate[k], c) == 0) {
+        return;
+    }
+    memmove(cert->candidate[k + 1], cert->candidate[k],
+            (size_t)(*n - k) * sizeof(cert->candidate[0]));
+    cert->candidate[k][0] = c[0];
+    cert->candidate[k][1] = c[1];
+    (*n)++;
+}
+
 /* Tilt samples of the rotation-phase bound and the fallback candidates (as robust.py). */
 #define TILT_SAMPLES 121
 static const double candidate_fracs[] = {-1.0, -0.5, 0.0, 0.5, 1.0};
@@ -181,15 +196,7 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
             double c[2];
             c[0] = clip(0.5 * (t - mom), p->u_min[0], p->u_max[0]);
             c[1] = clip(0.5 * (t + mom), p->u_min[1], p->u_max[1]);
-            for (k = 0; k < n && compare_rows(cert->candidate[k], c) < 0; k++) {
-            }
-            if (k < n && compare_rows(cert->candidate[k], c) == 0) {
-                continue;
-            }
-            memmove(cert->candidate[k + 1], cert->candidate[k], (size_t)(n - k) * sizeof(c));
-            cert->candidate[k][0] = c[0];
-            cert->candidate[k][1] = c[1];
-            n++;
+            insert_candidate(cert, &n, c);
         }
     }
     /* One rotor at m_env, just enough to follow the envelope's braking curve. */
@@ -198,15 +205,7 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
         double c[2];
         c[0] = clip(i % 2 == 0 ? 0.0 : m_env, p->u_min[0], p->u_max[0]);
         c[1] = clip(i % 2 == 0 ? m_env : 0.0, p->u_min[1], p->u_max[1]);
-        for (k = 0; k < n && compare_rows(cert->candidate[k], c) < 0; k++) {
-        }
-        if (k < n && compare_rows(cert->candidate[k], c) == 0) {
-            continue;
-        }
-        memmove(cert->candidate[k + 1], cert->candidate[k], (size_t)(n - k) * sizeof(c));
-        cert->candidate[k][0] = c[0];
-        cert->candidate[k][1] = c[1];
-        n++;
+        insert_candidate(cert, &n, c);
     }
     cert->n_candidates = n;
     *why = NULL;
