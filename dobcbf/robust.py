@@ -80,7 +80,9 @@ class RobustParams:
     brake with (the widest braking arc is used); ``drag_speed_margin``: velocity change allowed
     for in the drag bound of the rotation phase (m/s); ``rot_thrust_factor``: the rotation
     phase's thrust over the minimum that gives ``alpha_rot`` (> 1 leaves a strict margin: the
-    fallback set then rotates faster than the certificate assumes)."""
+    fallback set then rotates faster than the certificate assumes); ``loss_intervals``: pieces
+    of the thrust-loss interval the worst successor is bounded on (more: a tighter bound at a
+    proportional cost)."""
 
     facets: int = 16
     alpha_rot: float = 150.0
@@ -94,6 +96,7 @@ class RobustParams:
     refine_rounds: int = 3
     first_pass: int = 12
     integration_margin: float = 1e-4
+    loss_intervals: int = 1
     disturbance: DisturbanceClass = field(default_factory=DisturbanceClass)
 
     def __post_init__(self):
@@ -114,6 +117,9 @@ class RobustParams:
             raise ValueError(f"first_pass must be an integer >= 1, got {self.first_pass!r}")
         if not isinstance(self.refine_rounds, int) or self.refine_rounds < 0:
             raise ValueError(f"refine_rounds must be an integer >= 0, got {self.refine_rounds!r}")
+        if not isinstance(self.loss_intervals, int) or not 1 <= self.loss_intervals <= 8:
+            raise ValueError(f"loss_intervals must be an integer in [1, 8] (the C port's "
+                             f"fixed size), got {self.loss_intervals!r}")  # fmt: skip
         if not isinstance(self.bisection_steps, int) or self.bisection_steps < 0:
             raise ValueError(f"bisection_steps must be an integer >= 0, got {self.bisection_steps}")
 
@@ -149,6 +155,9 @@ class BrakingCertificate:
         self.wind_max = np.asarray(dc.wind_max, float)
         self.mass, self.g, self.dt = model.mass, model.gravity, model.dt
         self.k_rot = model.arm / model.inertia  # omega_dot per newton of u_2 - u_1
+        # Nodes of the thrust-loss interval the successor is bounded on (as 1 - lambda).
+        self._loss_step = self.lam_max / p.loss_intervals
+        self._loss_factors = 1.0 - self._loss_step * np.arange(p.loss_intervals + 1)
         self.rho = model.safe_radius * math.cos(math.pi / p.facets)
         phi = 2.0 * math.pi * np.arange(p.facets) / p.facets
         self.phi = phi
@@ -270,17 +279,19 @@ class BrakingCertificate:
         x = np.asarray(x, float)
         return self._facets(x[..., 0], x[..., 1], x[..., 2], x[..., 3], x[..., 4], x[..., 5])
 
-    def _facets(self, px, pz, theta, vx, vz, omega, d_n=None):
-        prm, dt = self.params, self.dt
+    def _facets(self, px, pz, theta, vx, vz, omega):
         y = px[..., None] * self.nx + pz[..., None] * self.nz  # (..., N)
         vn = vx[..., None] * self.nx + vz[..., None] * self.nz
-        if d_n is not None:  # worst disturbance of the step just taken, along each normal
-            y = y + 0.5 * dt * dt * d_n
-            vn = vn + dt * d_n
-        t = self.rotation_time(theta, omega)
-        mg = prm.drag_speed_margin
-        ix = np.maximum(0.0, -self.sx * vx[..., None]) + mg
-        iz = np.maximum(0.0, -self.sz * vz[..., None]) + mg
+        ix = np.maximum(0.0, -self.sx * vx[..., None])
+        iz = np.maximum(0.0, -self.sz * vz[..., None])
+        return self._facet_bound(y, vn, self.rotation_time(theta, omega), ix, iz)
+
+    def _facet_bound(self, y, vn, t, ix, iz):
+        """``W_i`` from its ingredients, per facet: offset ``y = n.p``, normal speed ``vn``,
+        rotation time ``t`` and the inward speeds ``ix, iz`` that set the drag bound. ``W_i``
+        is non-decreasing in each of them, so upper bounds of them give an upper bound of it."""
+        mg = self.params.drag_speed_margin
+        ix, iz = ix + mg, iz + mg
         acc = self.accel_rot + self.drag_max * (self.ax * ix * ix + self.az * iz * iz)
         d = np.maximum(0.0, self._travel(vn, acc, t))
         j = self._pull_back  # facets whose rotation phase may pull the vehicle back inwards
@@ -339,20 +350,28 @@ class BrakingCertificate:
 
     # ---- worst-case successor --------------------------------------------------------------
     def successor_value(self, x, thrust, moment):
-        """Worst ``W`` one step of ``dt`` after ``x`` with ``(T, M)`` held, over the class: both
-        thrust-loss extremes (axis -1 of the intermediate arrays), wind and drag at their worst
-        along each normal; ``+inf`` where a successor leaves the attitude envelope. Plus
-        ``integration_margin``, which covers the error of Simpson's rule over the step."""
+        """Worst ``W`` one step of ``dt`` after ``x`` with ``(T, M)`` held, over the class: every
+        thrust loss in ``[0, lambda_max]``, wind and drag at their worst along each normal;
+        ``+inf`` where a successor leaves the attitude envelope. Plus ``integration_margin``,
+        which covers the error of Simpson's rule over the step.
+
+        The loss interval is cut into ``loss_intervals`` pieces. On each piece ``W_i`` is bounded
+        by its value at upper bounds of its ingredients (it is non-decreasing in each): the
+        offset and normal speed, by the larger end plus the chord gap of their bounded curvature
+        in ``lambda``; the rotation time, by the larger end (it is monotone in ``lambda``); the
+        inward speeds, by the velocity's range over the piece (see the design note)."""
         dt, g = self.dt, self.g
         x = np.asarray(x, float)
-        lamf = np.array([1.0, 1.0 - self.lam_max])
+        thrust, moment = np.asarray(thrust, float), np.asarray(moment, float)
+        lamf = self._loss_factors  # 1 - lambda at the nodes, (K + 1,)
         th, om = x[..., 2, None], x[..., 5, None]
         vx, vz = x[..., 3, None], x[..., 4, None]
-        alpha = (self.k_rot * np.asarray(moment, float))[..., None] * lamf
+        km = self.k_rot * moment
+        alpha = km[..., None] * lamf
         th1 = th + om * dt + 0.5 * dt * dt * alpha
         om1 = om + alpha * dt
         thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha
-        f = (np.asarray(thrust, float) / self.mass)[..., None] * lamf
+        f = (thrust / self.mass)[..., None] * lamf
         s0, c0 = np.sin(th), np.cos(th)
         sh, ch = np.sin(thh), np.cos(thh)
         s1, c1 = np.sin(th1), np.cos(th1)
@@ -362,15 +381,50 @@ class BrakingCertificate:
         vz1 = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt
         px1 = x[..., 0, None] + vx * dt - k2 * (s0 + 2.0 * sh)
         pz1 = x[..., 1, None] + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt
+        dp, dv = self._chord_gaps(thrust, km)
+        dp, dv = dp[..., None], dv[..., None]
+        # Per piece: the velocity's range and the inward speeds it allows.
+        vx_lo = np.minimum(vx1[..., :-1], vx1[..., 1:]) - dv
+        vx_hi = np.maximum(vx1[..., :-1], vx1[..., 1:]) + dv
+        vz_lo = np.minimum(vz1[..., :-1], vz1[..., 1:]) - dv
+        vz_hi = np.maximum(vz1[..., :-1], vz1[..., 1:]) + dv
+        ix = np.maximum(0.0, np.maximum(-self.sx * vx_lo[..., None], -self.sx * vx_hi[..., None]))
+        iz = np.maximum(0.0, np.maximum(-self.sz * vz_lo[..., None], -self.sz * vz_hi[..., None]))
         # Worst disturbance along each normal: the wind box, plus drag pushing outward only on
         # components moving inward (speed over the step bounded by its two ends).
-        vx, vz, vx1e, vz1e = vx[..., None], vz[..., None], vx1[..., None], vz1[..., None]
-        ix = np.maximum(0.0, np.maximum(-self.sx * vx, -self.sx * vx1e))
-        iz = np.maximum(0.0, np.maximum(-self.sz * vz, -self.sz * vz1e))
-        d_n = self.wind_n + self.drag_max * (self.ax * ix * ix + self.az * iz * iz)
-        w = np.max(self._facets(px1, pz1, th1, vx1, vz1, om1, d_n), -1)
-        w = np.where(self.envelope(th1, om1) <= -ENVELOPE_MARGIN, w, np.inf)
-        return np.max(w, -1) + self.params.integration_margin
+        qx = np.maximum(ix, -self.sx * vx[..., None])
+        qz = np.maximum(iz, -self.sz * vz[..., None])
+        d_n = self.wind_n + self.drag_max * (self.ax * qx * qx + self.az * qz * qz)
+        y = px1[..., None] * self.nx + pz1[..., None] * self.nz  # (..., K + 1, N)
+        vn = vx1[..., None] * self.nx + vz1[..., None] * self.nz
+        t = self.rotation_time(th1, om1)
+        y_up = np.maximum(y[..., :-1, :], y[..., 1:, :]) + dp[..., None] + 0.5 * dt * dt * d_n
+        vn_up = np.maximum(vn[..., :-1, :], vn[..., 1:, :]) + dv[..., None] + dt * d_n
+        t_up = np.maximum(t[..., :-1, :], t[..., 1:, :])
+        w = np.max(self._facet_bound(y_up, vn_up, t_up, ix, iz), (-2, -1))
+        # The attitude successor is monotone in lambda: the envelope holds at both ends iff
+        # it holds on the whole interval.
+        e = np.maximum(self.envelope(th1[..., 0], om1[..., 0]),
+                       self.envelope(th1[..., -1], om1[..., -1]))  # fmt: skip
+        w = np.where(e <= -ENVELOPE_MARGIN, w, np.inf)
+        return w + self.params.integration_margin
+
+    def _chord_gaps(self, thrust, km):
+        """How far the successor's offset (``dp``) and velocity (``dv``) along any unit
+        direction can rise above the chord between two nodes ``d_lambda`` apart: each is
+        ``f (1 - lambda) sin(phi - theta_j(lambda))`` summed with Simpson's weights, whose
+        second derivative in ``lambda`` is at most ``f (2 c_j + c_j^2)``, ``c_j`` the rate at
+        which ``theta_j`` moves with ``lambda`` (``k M dt^2 / 8`` mid-step, ``/ 2`` at the end);
+        the gap is at most that curvature times ``d_lambda^2 / 8``."""
+        dt = self.dt
+        f = np.maximum(thrust, 0.0) / self.mass
+        c_h = np.abs(km) * (0.125 * dt * dt)
+        c_1 = np.abs(km) * (0.5 * dt * dt)
+        curv_h, curv_1 = 2.0 * c_h + c_h * c_h, 2.0 * c_1 + c_1 * c_1
+        w2 = self._loss_step**2 / 8.0
+        dv = f * (dt / 6.0) * (4.0 * curv_h + curv_1) * w2
+        dp = f * (dt * dt / 6.0) * (2.0 * curv_h) * w2
+        return dp, dv
 
     # ---- the same two functions for one state in plain floats (the per-step fast path) -----
     def _scalar_tables(self):
@@ -395,8 +449,7 @@ class BrakingCertificate:
             self._tab_from = [[(k, *self._tab[k]) for k in (*range(i, n), *range(i))]
                               for i in range(n)]  # fmt: skip
             self._first = 0
-            self._lam_orders = ((1.0, 1.0 - self.lam_max), (1.0 - self.lam_max, 1.0))
-            self._lam_first = 0
+            self._loss_factor_list = [float(v) for v in self._loss_factors]
             prm = self.params
             self._scalar_constants = (
                 self.dt, 0.5 * self.dt * self.dt, prm.alpha_rot, 2.0 * prm.alpha_rot, prm.tau,
@@ -405,73 +458,68 @@ class BrakingCertificate:
             )  # fmt: skip
         return self._tab
 
-    def _scalar_w(self, px, pz, th, vx, vz, om, d_pair=None, limit=math.inf, margin=0.0):
-        """``max_i W_i`` of one state (floats); ``d_pair = (vx0, vz0)``: add the worst
-        disturbance of the step that started at velocity ``(vx0, vz0)`` (successor use).
-        Returns as soon as some ``W_i + margin > limit`` (that ``W_i``: the test against
-        ``limit`` fails either way; the value is then a lower bound of the maximum)."""
+    def _scalar_rotation_time(self, part, th, om):
+        """:meth:`rotation_time` of one facet (``part``: its arc constants, None: always
+        aligned) at one attitude, in plain floats."""
+        if part is None:
+            return 0.0
         dt, h2, a, a2, tau, ab, ab2, mg, cd, beta, bb = self._scalar_constants
-        sqrt, log = math.sqrt, math.log
+        e, sd, L, u0, lg0 = part
+        psi, w = sd * (th - e), sd * om
+        if psi >= 0.0 and psi + w * abs(w) / a2 >= 0.0:
+            return 0.0
+        e0 = w * w - a2 * psi
+        e0 = e0 if e0 > 0.0 else 0.0
+        u = math.sqrt(a2 * (L - psi if L > psi else 0.0))
+        if psi <= 0.0 and w > u - beta:
+            t = ((u - u0) + beta * (math.log(max(u - beta, 1e-300)) - lg0)) / a
+        else:
+            r = 2.0 * (e0 + a2 * L) - bb
+            u_s = 0.5 * (beta + math.sqrt(r if r > 0.0 else 0.0))
+            if L - u_s * u_s / a2 >= 0.0:
+                t = (math.sqrt(e0) - w) / a
+            else:
+                lg = math.log(max(u_s - beta, 1e-300))
+                t = (u_s - beta - w) / a + ((u_s - u0) + beta * (lg - lg0)) / a
+        if psi >= 0.0:  # in the arc, rotating out: only the excursion counts
+            t += (w + math.sqrt(e0)) / a
+        return t
+
+    def _scalar_travel_bound(self, vn, t, acc):
+        """``D_i``, the facet's travel bound, from normal speed, rotation time and the outward
+        acceleration while rotating (one facet, plain floats; see :meth:`_facet_bound`)."""
+        dt, h2, a, a2, tau, ab, ab2, mg, cd, beta, bb = self._scalar_constants
+        if t == 0.0:  # aligned: braking only
+            return tau * vn + vn * vn / ab2 if vn > 0.0 else 0.0
+        sv = vn + acc * t
+        kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
+        d = vn * t + 0.5 * acc * t * t + kap
+        d = d if d > 0.0 else 0.0
+        if acc < 0.0:  # travel peaks mid-rotation (see _peak_time)
+            s = 0.0
+            if acc > -ab:
+                s = (vn + acc * tau / (1.0 + acc / ab)) / -acc
+                s = 0.0 if s < 0.0 else (t if s > t else s)
+            sv = vn + acc * s
+            kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
+            dp = vn * s + 0.5 * acc * s * s + kap
+            d = dp if dp > d else d
+        return d
+
+    def _scalar_w(self, px, pz, th, vx, vz, om):
+        """``max_i W_i`` of one state (floats)."""
+        mg, cd = self.params.drag_speed_margin, self.drag_max
         # Inward speeds by the sign of the normal's component (+, -, 0), for the drag terms.
         ix = ((-vx if vx < 0.0 else 0.0) + mg, (vx if vx > 0.0 else 0.0) + mg, mg)
         iz = ((-vz if vz < 0.0 else 0.0) + mg, (vz if vz > 0.0 else 0.0) + mg, mg)
-        if d_pair is not None:
-            vx0, vz0 = d_pair
-            qx = (max(0.0, -vx0, -vx), max(0.0, vx0, vx), 0.0)
-            qz = (max(0.0, -vz0, -vz), max(0.0, vz0, vz), 0.0)
+        rot, tail = self._scalar_rotation_time, self._scalar_travel_bound
         worst = -math.inf
-        for k, nx, nz, jx, jz, ax, az, wn, acc0, part in self._tab_from[self._first]:
-            y = nx * px + nz * pz
-            vn = nx * vx + nz * vz
-            if d_pair is not None:
-                q1, q2 = qx[jx], qz[jz]
-                dn = wn + cd * (ax * q1 * q1 + az * q2 * q2)
-                y += h2 * dn
-                vn += dt * dn
-            t = 0.0
-            if part is not None:
-                e, sd, L, u0, lg0 = part
-                psi, w = sd * (th - e), sd * om
-                if psi < 0.0 or psi + w * abs(w) / a2 < 0.0:
-                    e0 = w * w - a2 * psi
-                    e0 = e0 if e0 > 0.0 else 0.0
-                    u = sqrt(a2 * (L - psi if L > psi else 0.0))
-                    if psi <= 0.0 and w > u - beta:
-                        t = ((u - u0) + beta * (log(max(u - beta, 1e-300)) - lg0)) / a
-                    else:
-                        r = 2.0 * (e0 + a2 * L) - bb
-                        u_s = 0.5 * (beta + sqrt(r if r > 0.0 else 0.0))
-                        if L - u_s * u_s / a2 >= 0.0:
-                            t = (sqrt(e0) - w) / a
-                        else:
-                            lg = log(max(u_s - beta, 1e-300))
-                            t = (u_s - beta - w) / a + ((u_s - u0) + beta * (lg - lg0)) / a
-                    if psi >= 0.0:  # in the arc, rotating out: only the excursion counts
-                        t += (w + sqrt(e0)) / a
-            if t == 0.0:  # aligned: braking only
-                wi = y + (tau * vn + vn * vn / ab2 if vn > 0.0 else 0.0)
-            else:
-                i1, i2 = ix[jx], iz[jz]
-                acc = acc0 + cd * (ax * i1 * i1 + az * i2 * i2)
-                sv = vn + acc * t
-                kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
-                d = vn * t + 0.5 * acc * t * t + kap
-                d = d if d > 0.0 else 0.0
-                if acc < 0.0:  # travel peaks mid-rotation (see _peak_time)
-                    s = 0.0
-                    if acc > -ab:
-                        s = (vn + acc * tau / (1.0 + acc / ab)) / -acc
-                        s = 0.0 if s < 0.0 else (t if s > t else s)
-                    sv = vn + acc * s
-                    kap = tau * sv + sv * sv / ab2 if sv > 0.0 else 0.0
-                    dp = vn * s + 0.5 * acc * s * s + kap
-                    d = dp if dp > d else d
-                wi = y + d
-            if wi > worst:
-                worst = wi
-                if worst + margin > limit:
-                    self._first = k
-                    return worst
+        for nx, nz, jx, jz, ax, az, _wn, acc0, part in self._tab:
+            i1, i2 = ix[jx], iz[jz]
+            acc = acc0 + cd * (ax * i1 * i1 + az * i2 * i2)
+            t = 0.0 if part is None else rot(part, th, om)
+            wi = nx * px + nz * pz + tail(nx * vx + nz * vz, t, acc)
+            worst = wi if wi > worst else worst
         return worst
 
     def scalar_value(self, x) -> float:
@@ -486,14 +534,12 @@ class BrakingCertificate:
         dt, g, tm, a = self.dt, self.g, self.params.tilt_max, self.params.alpha_rot
         margin = self.params.integration_margin
         s0, c0 = math.sin(th), math.cos(th)
-        worst = -math.inf
-        # Both thrust-loss extremes; the one that exceeded the limit last time first.
-        for lamf in self._lam_orders[self._lam_first]:
-            alpha = self.k_rot * moment * lamf
+        km = self.k_rot * moment
+        nodes = []
+        for lamf in self._loss_factor_list:
+            alpha = km * lamf
             th1 = th + om * dt + 0.5 * dt * dt * alpha
             om1 = om + alpha * dt
-            if max(abs(th1), abs(th1 + om1 * abs(om1) / (2.0 * a))) - tm > -ENVELOPE_MARGIN:
-                return math.inf
             thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha
             sh, ch, s1, c1 = math.sin(thh), math.cos(thh), math.sin(th1), math.cos(th1)
             f = thrust / self.mass * lamf
@@ -502,13 +548,62 @@ class BrakingCertificate:
             vz1 = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt
             px1 = px + vx * dt - k2 * (s0 + 2.0 * sh)
             pz1 = pz + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt
-            w = self._scalar_w(px1, pz1, th1, vx1, vz1, om1, (vx, vz), limit, margin)
-            if w > worst:
-                worst = w
-                if worst + margin > limit:
-                    self._lam_first = 0 if lamf == 1.0 else 1
-                    break
-        return worst + margin
+            nodes.append((px1, pz1, th1, vx1, vz1, om1))
+        for _, _, th1, _, _, om1 in (nodes[0], nodes[-1]):  # monotone in lambda: ends suffice
+            if max(abs(th1), abs(th1 + om1 * abs(om1) / (2.0 * a))) - tm > -ENVELOPE_MARGIN:
+                return math.inf
+        return self._scalar_successor_w(nodes, vx, vz, thrust, km, limit, margin) + margin
+
+    def _scalar_successor_w(self, nodes, vx0, vz0, thrust, km, limit, margin):
+        """The bound of :meth:`successor_value` over the loss pieces between ``nodes`` (one
+        state, floats); returns early once some facet's bound plus ``margin`` exceeds
+        ``limit``, starting at the facet that did so last time."""
+        dt, h2 = self.dt, 0.5 * self.dt * self.dt
+        mg, cd = self.params.drag_speed_margin, self.drag_max
+        c_h = abs(km) * (0.125 * dt * dt)
+        c_1 = abs(km) * (0.5 * dt * dt)
+        curv_h, curv_1 = 2.0 * c_h + c_h * c_h, 2.0 * c_1 + c_1 * c_1
+        f = (thrust if thrust > 0.0 else 0.0) / self.mass
+        w2 = self._loss_step**2 / 8.0
+        dv = f * (dt / 6.0) * (4.0 * curv_h + curv_1) * w2
+        dp = f * (dt * dt / 6.0) * (2.0 * curv_h) * w2
+        pieces = []
+        for n0, n1 in zip(nodes[:-1], nodes[1:]):
+            vx_lo, vx_hi = min(n0[3], n1[3]) - dv, max(n0[3], n1[3]) + dv
+            vz_lo, vz_hi = min(n0[4], n1[4]) - dv, max(n0[4], n1[4]) + dv
+            # Inward speeds by the sign of the normal's component (+, -, 0): over the piece
+            # (drag while rotating) and over the whole step (the disturbance of this step).
+            ix = (max(0.0, -vx_lo), max(0.0, vx_hi), 0.0)
+            iz = (max(0.0, -vz_lo), max(0.0, vz_hi), 0.0)
+            qx = (max(ix[0], -vx0), max(ix[1], vx0), 0.0)
+            qz = (max(iz[0], -vz0), max(iz[1], vz0), 0.0)
+            pieces.append((*n1, ix, iz, qx, qz))
+        p0 = nodes[0]
+        rot, tail = self._scalar_rotation_time, self._scalar_travel_bound
+        worst = -math.inf
+        for k, nx, nz, jx, jz, ax, az, wn, acc0, part in self._tab_from[self._first]:
+            # The facet's ingredients at the first node, then piece by piece to the next.
+            y_a = nx * p0[0] + nz * p0[1]
+            v_a = nx * p0[3] + nz * p0[4]
+            t_a = 0.0 if part is None else rot(part, p0[2], p0[5])
+            for px1, pz1, th1, vx1, vz1, om1, ix, iz, qx, qz in pieces:
+                y_b = nx * px1 + nz * pz1
+                v_b = nx * vx1 + nz * vz1
+                t_b = 0.0 if part is None else rot(part, th1, om1)
+                q1, q2 = qx[jx], qz[jz]
+                dn = wn + cd * (ax * q1 * q1 + az * q2 * q2)
+                y = (y_a if y_a > y_b else y_b) + dp + h2 * dn
+                vn = (v_a if v_a > v_b else v_b) + dv + dt * dn
+                i1, i2 = ix[jx] + mg, iz[jz] + mg
+                acc = acc0 + cd * (ax * i1 * i1 + az * i2 * i2)
+                wi = y + tail(vn, t_a if t_a > t_b else t_b, acc)
+                if wi > worst:
+                    worst = wi
+                    if worst + margin > limit:
+                        self._first = k
+                        return worst
+                y_a, v_a, t_a = y_b, v_b, t_b
+        return worst
 
     @staticmethod
     def inputs_to_tm(u):

@@ -242,3 +242,63 @@ def test_scalar_fast_path_equals_the_vectorised_certificate(robust, quad):
     fin = np.isfinite(vec)
     np.testing.assert_allclose(sca[fin], vec[fin], rtol=0, atol=1e-12)
     np.testing.assert_allclose([cert.scalar_value(x) for x in xs], cert.value(xs), atol=1e-12)
+
+
+def _successor_at(cert, lam):
+    """The certificate's successor value for one fixed thrust loss (a zero-width loss interval:
+    the bound collapses to the value itself)."""
+    import copy
+
+    one = copy.copy(cert)
+    one._loss_factors, one._loss_step = np.array([1.0 - lam, 1.0 - lam]), 0.0
+    return one.successor_value
+
+
+def test_successor_bound_covers_every_thrust_loss_in_the_interval(robust, quad):
+    """The loss enters the successor nonlinearly (attitude, thrust direction): the two extremes
+    alone are not a bound, the interval bound is (41 losses, boundary-layer states, random and
+    fallback inputs)."""
+    cert = robust.cert
+    rng = np.random.default_rng(11)
+    xs = random_boundary_layer(robust, rng, 6000)
+    pick = rng.integers(0, len(robust.candidates), len(xs))
+    u = np.vstack([rng.uniform(quad.u_min, quad.u_max, (len(xs), 2)), robust.candidates[pick]])
+    xs = np.vstack([xs, xs])
+    t, m = cert.inputs_to_tm(u)
+    values = np.array([_successor_at(cert, lam)(xs, t, m) for lam in
+                       np.linspace(0.0, cert.lam_max, 41)])  # fmt: skip
+    worst, ends = values.max(0), np.maximum(values[0], values[-1])
+    fin = np.isfinite(worst)
+    assert fin.sum() > 2000
+    assert np.max(worst[fin] - ends[fin]) > 1e-4  # an interior loss is worse than both ends
+    bound = cert.successor_value(xs, t, m)
+    assert np.array_equal(np.isfinite(bound), fin)
+    assert np.all(bound[fin] >= worst[fin])
+    # More pieces: a tighter bound, still a bound.
+    finer = RobustQuadrotorFilter(quad, RobustParams(loss_intervals=3)).cert
+    b3 = finer.successor_value(xs, t, m)
+    assert np.all(b3[fin] >= worst[fin]) and np.all(b3[fin] <= bound[fin] + 1e-12)
+
+
+def test_rotation_time_is_monotone_in_the_thrust_loss(robust):
+    """The interval bound takes the larger end of the rotation time: along the segment a loss
+    moves the successor's attitude on, the time must be monotone (it is non-increasing in
+    the distance into the arc and in the rate towards it)."""
+    cert = robust.cert
+    rng = np.random.default_rng(12)
+    n = 4000
+    th = rng.uniform(-0.55, 0.55, n)
+    om = rng.uniform(-12.0, 12.0, n)
+    km = rng.uniform(-1.0, 1.0, n) * cert.k_rot * 2.0
+    lam = np.linspace(0.0, cert.lam_max, 26)
+    a = km[:, None] * (1.0 - lam)
+    dt = cert.dt
+    t = cert.rotation_time(th[:, None] + om[:, None] * dt + 0.5 * dt * dt * a,
+                           om[:, None] + a * dt)  # fmt: skip
+    inside = np.all(cert.envelope(th[:, None] + om[:, None] * dt + 0.5 * dt * dt * a,
+                                  om[:, None] + a * dt) <= 0, -1)  # fmt: skip
+    d = np.diff(t[inside], axis=1)  # (states, steps, facets)
+    tol = 1e-9
+    monotone = np.all(d <= tol, 1) | np.all(d >= -tol, 1)
+    assert inside.sum() > 1000
+    assert np.all(monotone)

@@ -95,6 +95,10 @@ int robust_setup(RobustCertificate *cert, const RobustParams *p, const char **wh
         *why = "robust.facets must be in [6, 64]";
         return -1;
     }
+    if (p->loss_intervals < 1 || p->loss_intervals > ROBUST_MAX_LOSS_INTERVALS) {
+        *why = "robust.loss_intervals must be in [1, 8]";
+        return -1;
+    }
     cert->rho = p->safe_radius * cos(PI / N);
     for (i = 0; i < N; i++) {
         double phi = TWO_PI * i / N;
@@ -262,22 +266,16 @@ static double travel(const RobustParams *prm, double vn, double acc, double s) {
     return vn * s + 0.5 * acc * s * s + prm->tau * sp + sp * sp / (2 * prm->a_brake);
 }
 
-/* W_i for facet i; d_n: the worst disturbance of the step just taken along the normal (_facets). */
-static double facet_value(const RobustCertificate *cert, int i, const double *p, double theta,
-                          const double *v, double omega, int with_d, double d_n) {
+/* W_i for facet i from its ingredients (_facet_bound): offset y = n.p, normal speed vn, rotation
+ * time t and the inward speeds ix, iz that set the drag bound; non-decreasing in each. */
+static double facet_bound(const RobustCertificate *cert, int i, double y, double vn, double t,
+                          double ix, double iz) {
     const RobustParams *prm = &cert->p;
     const double *n = cert->normal[i];
-    const double dt = prm->dt, mg = prm->drag_speed_margin;
-    double y = (p[0] - prm->center[0]) * n[0] + (p[1] - prm->center[1]) * n[1];
-    double vn = v[0] * n[0] + v[1] * n[1];
-    double t, ix, iz, acc, d;
-    if (with_d) {
-        y = y + 0.5 * dt * dt * d_n;
-        vn = vn + dt * d_n;
-    }
-    t = rotation_time(cert, i, theta, omega);
-    ix = max2(0.0, -sign_of(n[0]) * v[0]) + mg;
-    iz = max2(0.0, -sign_of(n[1]) * v[1]) + mg;
+    const double mg = prm->drag_speed_margin;
+    double acc, d;
+    ix = ix + mg;
+    iz = iz + mg;
     acc = cert->accel_rot[i] + prm->drag_max * (fabs(n[0]) * ix * ix + fabs(n[1]) * iz * iz);
     d = max2(0.0, travel(prm, vn, acc, t));
     if (acc < 0.0 && t > 0.0) {
@@ -291,11 +289,20 @@ static double facet_value(const RobustCertificate *cert, int i, const double *p,
     return y + d;
 }
 
+static double offset(const RobustCertificate *cert, int i, double px, double pz) {
+    const double *n = cert->normal[i];
+    return (px - cert->p.center[0]) * n[0] + (pz - cert->p.center[1]) * n[1];
+}
+
 double robust_value(const RobustCertificate *cert, const double *x) {
     double w = -HUGE_VAL;
     int i;
     for (i = 0; i < cert->p.facets; i++) {
-        w = max2(w, facet_value(cert, i, x, x[2], x + 3, x[5], 0, 0.0));
+        const double *n = cert->normal[i];
+        const double ix = max2(0.0, -sign_of(n[0]) * x[3]);
+        const double iz = max2(0.0, -sign_of(n[1]) * x[4]);
+        w = max2(w, facet_bound(cert, i, offset(cert, i, x[0], x[1]), x[3] * n[0] + x[4] * n[1],
+                                rotation_time(cert, i, x[2], x[5]), ix, iz));
     }
     return w;
 }
@@ -305,42 +312,73 @@ static double envelope(const RobustCertificate *cert, double theta, double omega
     return max2(fabs(theta), fabs(stop)) - cert->p.tilt_max;
 }
 
+/* The successor bound over the pieces of [0, thrust_loss_max] (successor_value): at each node
+ * the one-step successor; per piece and facet, W_i at the larger end of offset, normal speed
+ * (plus the chord gap of their curvature in lambda) and rotation time, and at the inward speeds
+ * of the velocity's range over the piece. */
 double robust_successor_value(const RobustCertificate *cert, const double *x, double T, double M) {
     const RobustParams *prm = &cert->p;
     const double dt = prm->dt, g = prm->gravity;
     const double th = x[2], om = x[5], vx = x[3], vz = x[4];
-    double worst = -HUGE_VAL;
-    int l, i;
-    for (l = 0; l < 2; l++) {
-        const double lamf = l == 0 ? 1.0 : 1.0 - prm->thrust_loss_max;
-        const double alpha = (prm->k_rot * M) * lamf;
+    const int K = prm->loss_intervals;
+    const double step = prm->thrust_loss_max / K;
+    const double km = prm->k_rot * M;
+    const double s0 = sin(th), c0 = cos(th);
+    double node[ROBUST_MAX_LOSS_INTERVALS + 1][6]; /* p_x, p_z, theta, v_x, v_z, omega */
+    double c_h, c_1, curv_h, curv_1, f0, w2, dp, dv, worst = -HUGE_VAL;
+    int k, i;
+    for (k = 0; k <= K; k++) {
+        const double lamf = 1.0 - step * k;
+        const double alpha = km * lamf;
         const double th1 = th + om * dt + 0.5 * dt * dt * alpha;
-        const double om1 = om + alpha * dt;
         const double thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha;
         const double f = (T / prm->mass) * lamf;
-        const double s0 = sin(th), c0 = cos(th), sh = sin(thh), ch = cos(thh);
-        const double s1 = sin(th1), c1 = cos(th1);
+        const double sh = sin(thh), ch = cos(thh), s1 = sin(th1), c1 = cos(th1);
         /* Simpson's rule for the thrust direction (-sin, cos) over the step. */
         const double k1 = f * (dt / 6.0), k2 = f * (dt * dt / 6.0);
-        double v1[2], p1[2], w = -HUGE_VAL;
-        v1[0] = vx - k1 * (s0 + 4.0 * sh + s1);
-        v1[1] = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt;
-        p1[0] = x[0] + vx * dt - k2 * (s0 + 2.0 * sh);
-        p1[1] = x[1] + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt;
+        node[k][0] = x[0] + vx * dt - k2 * (s0 + 2.0 * sh);
+        node[k][1] = x[1] + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt;
+        node[k][2] = th1;
+        node[k][3] = vx - k1 * (s0 + 4.0 * sh + s1);
+        node[k][4] = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt;
+        node[k][5] = om + alpha * dt;
+    }
+    /* The attitude successor is monotone in lambda: the envelope at both ends covers all. */
+    if (envelope(cert, node[0][2], node[0][5]) > -ENVELOPE_MARGIN ||
+        envelope(cert, node[K][2], node[K][5]) > -ENVELOPE_MARGIN) {
+        return HUGE_VAL + prm->integration_margin; /* never certified */
+    }
+    /* Chord gaps of the offset (dp) and velocity (dv) along any direction (_chord_gaps). */
+    c_h = fabs(km) * (0.125 * dt * dt);
+    c_1 = fabs(km) * (0.5 * dt * dt);
+    curv_h = 2.0 * c_h + c_h * c_h;
+    curv_1 = 2.0 * c_1 + c_1 * c_1;
+    f0 = max2(T, 0.0) / prm->mass;
+    w2 = step * step / 8.0;
+    dv = f0 * (dt / 6.0) * (4.0 * curv_h + curv_1) * w2;
+    dp = f0 * (dt * dt / 6.0) * (2.0 * curv_h) * w2;
+    for (k = 0; k < K; k++) {
+        const double *a = node[k], *b = node[k + 1];
+        const double vx_lo = min2(a[3], b[3]) - dv, vx_hi = max2(a[3], b[3]) + dv;
+        const double vz_lo = min2(a[4], b[4]) - dv, vz_hi = max2(a[4], b[4]) + dv;
         for (i = 0; i < prm->facets; i++) {
-            /* Worst disturbance along the normal: wind box plus drag on inward components. */
             const double *n = cert->normal[i];
             const double sx = sign_of(n[0]), sz = sign_of(n[1]);
-            const double ix = max2(0.0, max2(-sx * vx, -sx * v1[0]));
-            const double iz = max2(0.0, max2(-sz * vz, -sz * v1[1]));
+            /* Inward speeds over the piece (drag while rotating) and over the step (the
+             * disturbance of this step: wind box plus drag on inward components). */
+            const double ix = max2(0.0, max2(-sx * vx_lo, -sx * vx_hi));
+            const double iz = max2(0.0, max2(-sz * vz_lo, -sz * vz_hi));
+            const double qx = max2(ix, -sx * vx), qz = max2(iz, -sz * vz);
             const double d_n =
-                cert->wind_n[i] + prm->drag_max * (fabs(n[0]) * ix * ix + fabs(n[1]) * iz * iz);
-            w = max2(w, facet_value(cert, i, p1, th1, v1, om1, 1, d_n));
+                cert->wind_n[i] + prm->drag_max * (fabs(n[0]) * qx * qx + fabs(n[1]) * qz * qz);
+            const double y = max2(offset(cert, i, a[0], a[1]), offset(cert, i, b[0], b[1])) + dp +
+                             0.5 * dt * dt * d_n;
+            const double vn =
+                max2(a[3] * n[0] + a[4] * n[1], b[3] * n[0] + b[4] * n[1]) + dv + dt * d_n;
+            const double t =
+                max2(rotation_time(cert, i, a[2], a[5]), rotation_time(cert, i, b[2], b[5]));
+            worst = max2(worst, facet_bound(cert, i, y, vn, t, ix, iz));
         }
-        if (envelope(cert, th1, om1) > -ENVELOPE_MARGIN) {
-            w = HUGE_VAL; /* outside the attitude envelope: never certified */
-        }
-        worst = max2(worst, w);
     }
     return worst + prm->integration_margin;
 }

@@ -11,6 +11,7 @@
 #define ROBUST_MAX_FACETS 64
 #define ROBUST_MAX_CANDIDATES 49
 #define ROBUST_BRAKE_THRUSTS 2
+#define ROBUST_MAX_LOSS_INTERVALS 8
 
 /* Design parameters (RobustParams, DisturbanceClass) and the model they certify. */
 typedef struct {
@@ -21,6 +22,7 @@ typedef struct {
     int bisection_steps;
     int refine_rounds;
     double integration_margin; /* added to every worst successor (Simpson's rule error) */
+    int loss_intervals;        /* pieces of [0, thrust_loss_max] the successor is bounded on */
     double thrust_loss_max, drag_max, wind_max[2];
     /* model */
     double mass, gravity, k_rot, dt, safe_radius, center[2];

@@ -398,6 +398,7 @@ def test_filter_defaults_are_those_of_for_model(fmu_build, model):
         "bisection_steps",
         "refine_rounds",
         "integration_margin",
+        "loss_intervals",
     ):
         assert starts[f"robust.{name}"] == getattr(p, name), name
     assert [starts["robust.brake_thrust[1]"], starts["robust.brake_thrust[2]"]] == list(

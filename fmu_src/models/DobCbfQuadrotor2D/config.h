@@ -159,6 +159,8 @@
       "Robust: rounds of local grid refinement when no fixed candidate is certified")             \
     X(VR_R_IMARGIN, "robust.integration_margin", T_REAL, C_PARAMETER, V_TUNABLE, 1e-4, 0, 1e6, "m",\
       "Robust: margin added to the worst successor for the one-step integration error")          \
+    X(VR_R_LINT, "robust.loss_intervals", T_INTEGER, C_PARAMETER, V_TUNABLE, 1, 1, 8, "",          \
+      "Robust: pieces of the thrust-loss interval the worst successor is bounded on")             \
     X(VR_R_LOSS, "robust.thrust_loss_max", T_REAL, C_PARAMETER, V_TUNABLE, 0.25, 0, 0.999999, "",  \
       "Robust disturbance class: largest rotor thrust loss")                                       \
     X(VR_R_DRAG, "robust.drag_max", T_REAL, C_PARAMETER, V_TUNABLE, 0.3, 0, 1e6, "",               \

@@ -36,6 +36,7 @@ int filter_model_robust(const ModelInstance *inst, RobustParams *p) {
     p->bisection_steps = (int)V(VR_R_BIS);
     p->refine_rounds = (int)V(VR_R_REFINE);
     p->integration_margin = V(VR_R_IMARGIN);
+    p->loss_intervals = (int)V(VR_R_LINT);
     p->thrust_loss_max = V(VR_R_LOSS);
     p->drag_max = V(VR_R_DRAG);
     p->wind_max[0] = V(VR_R_WX);
