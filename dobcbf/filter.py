@@ -78,6 +78,7 @@ class DobCbfFilter:
             raise ValueError(f"P must be symmetric positive definite, got {P.tolist()}")
         self.P = P
         self.qp = CbfQp(P, model.u_min, model.u_max, len(self.barriers))
+        self._check_qp: CbfQp | None = None  # certified_set's feasibility test
         self._mask = np.zeros(model.n)
         self._mask[list(model.disturbance_channels)] = 1.0
         self._u_prev: np.ndarray | None = None
@@ -123,9 +124,43 @@ class DobCbfFilter:
         return cls(model, barriers, observer, P)
 
     def certified_set(self, x) -> bool:
-        """The set this configuration's guarantee assumes: every barrier ``h(x) >= 0``."""
+        """Start states the guarantee's premise holds at: every barrier ``h(x) >= 0`` *and* the
+        first step's QP is feasible (:meth:`first_step_feasible`).
+
+        The DOB-CBF argument (rows hold at every step, so no ``h`` crosses zero) needs a
+        feasible QP; at ``reset`` the observer has no estimate yet (``d_hat = 0``) and the rows
+        carry its largest bound (the first period's ``theta``), so a state with ``h >= 0`` can
+        still have no input in the box satisfying every row (the unicycle: a heading tangent to a
+        margin disc, or the cusp between two overlapping ones). This is the premise at the first
+        step only: it does not prove the QP stays feasible later (not an invariance proof).
+        """
         x = check_finite_array("x", x, (self.model.n,))
-        return bool(all(bar.h(x) >= 0 for bar in self.barriers))
+        if not all(bar.h(x) >= 0 for bar in self.barriers):
+            return False
+        return self.first_step_feasible(x)
+
+    def first_step_rows(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """The rows ``A u + b >= 0`` the first ``step`` after ``reset(x)`` solves: ``d_hat = 0``
+        and the observer's bound at ``t = 0``."""
+        x = check_finite_array("x", x, (self.model.n,))
+        if self.observer is None:
+            delta, delta_vec = 0.0, None
+        else:
+            delta, delta_vec = self.observer.bound(0.0), self.observer.bound_vector(0.0)
+        zero = np.zeros(self.model.n)
+        A, b, _ = self._rows(x, self.model.f(x), self.model.g(x), zero, delta, delta_vec)
+        return A, b
+
+    def first_step_feasible(self, x) -> bool:
+        """Whether some input in the box satisfies every first-step row (:meth:`first_step_rows`),
+        decided by the filter's own QP (its own QP object, so ``step``'s solver is untouched): the
+        same feasibility test ``step`` applies, to ~1e-9 of the rows' scale. A solver failure
+        counts as infeasible."""
+        A, b = self.first_step_rows(x)
+        if self._check_qp is None:
+            self._check_qp = CbfQp(self.P, self.model.u_min, self.model.u_max, len(self.barriers))
+        centre = 0.5 * (self.model.u_min + self.model.u_max)
+        return self._check_qp.solve(centre, A, b).status in ("unchanged", "solved")
 
     def reset(self, x0) -> None:
         """Start a run at ``x0`` (resets the observer)."""

@@ -37,6 +37,7 @@ MODELS = ("quadrotor2d", "unicycle")
 POLICIES = ("random", "outward", "tracking")
 CONFIGS = ("robust", "paper")
 UNICYCLE_SLIP_MAX = 0.4  # loss-of-traction class of the unicycle: slip in [0, 0.4]
+UNICYCLE_CERT_EVERY = 10  # steps between checks of whether a unicycle rollout left its start set
 
 
 # ---- disturbance class members, batched --------------------------------------------------------
@@ -72,14 +73,18 @@ def unicycle_disturbance(slip: np.ndarray):
 def initial_states(model, rng: np.random.Generator, size: int, robust=None) -> np.ndarray:
     """Random certified initial states: for the quadrotor inside the robust certified set
     (which lies inside the paper's ``h >= 0``, so both configurations start from the same
-    states); for the unicycle poses in the arena with every barrier ``h >= 0.05``."""
+    states); for the unicycle poses in the arena inside the filter's
+    :meth:`~dobcbf.filter.DobCbfFilter.certified_set` (the first step's QP is feasible) with
+    every barrier ``h >= 0.05`` (a 0.05 buffer for the 0.2 s sampling: the rows constrain the
+    continuous-time derivative only). The unicycle's robust configuration is its paper one, so
+    both start from the same states."""
     if isinstance(model, Quadrotor2D):
         from dobcbf.robust import sample_certified_states
 
         cert = robust.cert if robust is not None else RobustQuadrotorFilter(model).cert
         return sample_certified_states(cert, rng, size)
-    bars = paper_barriers(model)
-    out = np.empty((0, 3))
+    filt = DobCbfFilter.for_model(model, config="paper")
+    out: list[np.ndarray] = []
     while len(out) < size:
         n = 4 * (size - len(out)) + 16
         xs = np.column_stack(
@@ -87,9 +92,11 @@ def initial_states(model, rng: np.random.Generator, size: int, robust=None) -> n
              rng.uniform(model.x_min[1], model.x_max[1], n) * 0.9,
              rng.uniform(-math.pi, math.pi, n)]
         )  # fmt: skip
-        h = np.min(np.stack([b.h(xs) for b in bars], -1), -1)
-        out = np.vstack([out, xs[h >= 0.05]])
-    return out[:size]
+        h = np.min(np.stack([b.h(xs) for b in filt.barriers], -1), -1)
+        for x in xs[h >= 0.05]:  # the cheap test first, the QP only on what passes it
+            if len(out) < size and filt.certified_set(x):
+                out.append(x)
+    return np.array(out)
 
 
 # ---- policies ----------------------------------------------------------------------------------
@@ -171,8 +178,11 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
     active_steps = np.zeros(B)
     modification = np.zeros(B)
     infeasible = np.zeros(B, int)
+    first_infeasible = 0
+    infeasible_h, infeasible_slack = math.inf, 0.0  # where relaxed steps happened, how badly
     track_err = np.zeros(B)
     certified_left = np.zeros(B, bool)
+    checker = None if quad else DobCbfFilter.for_model(model, config="paper")
     active = np.ones(B, bool)
     paths = np.zeros((steps + 1, B, 2), np.float32)
     paths[0] = X[:, :2]
@@ -188,6 +198,7 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
         U_rl = pol(t, X)
         U = U_rl.copy()
         status = np.full(B, "unchanged", dtype=object)
+        slack = np.zeros(B)  # the relaxation each per-instance step needed (0: feasible)
         if robust is not None:
             idx = np.nonzero(active)[0]
             for s in range(0, len(idx), chunk):
@@ -200,10 +211,16 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
             step_us.append(info["step_us"])
             if robust is not None:
                 mismatch = max(mismatch, float(np.max(np.abs(u_i - U[i]))))
-            U[i], status[i] = u_i, info["status"]
+            U[i], status[i], slack[i] = u_i, info["status"], info["slack"]
         active_steps += active
         interventions += (status != "unchanged") & active
-        infeasible += (status == "infeasible_relaxed") & active
+        relaxed = (status == "infeasible_relaxed") & active
+        infeasible += relaxed
+        if k == 0:
+            first_infeasible = int(np.sum(relaxed))
+        if np.any(relaxed):
+            infeasible_h = min(infeasible_h, float(np.min(safe_values(model, X[relaxed]))))
+            infeasible_slack = max(infeasible_slack, float(np.max(slack[relaxed])))
         modification += np.linalg.norm(U - U_rl, axis=1) * active
         Xn = simulate_step(model, X, U, disturbance=dist)
         X = np.where(active[:, None], Xn, X)
@@ -214,6 +231,11 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
             track_err += np.hypot(X[:, 0] - p_ref[0], X[:, 1] - p_ref[1]) * active
             if robust is not None:
                 certified_left |= ~robust.cert.contains(X)
+        elif (k + 1) % UNICYCLE_CERT_EVERY == 0:
+            # The unicycle's certified set is a start condition, not an invariant: record how
+            # many rollouts are found outside it (checked every few steps: one QP per state).
+            for i in np.nonzero(active & ~certified_left)[0]:
+                certified_left[i] = not checker.certified_set(X[i])
         # A rollout that has left the safe set counts as violated: stop integrating it (saves
         # time and avoids overflow); its worst h is the value at its first violating step.
         active &= np.all(np.isfinite(X), 1) & (min_h >= 0.0)
@@ -237,6 +259,12 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
         "intervention_rate": float(np.sum(interventions) / np.sum(active_steps)),
         "mean_modification": float(np.sum(modification) / np.sum(active_steps)),
         "infeasible_steps": int(np.sum(infeasible)),
+        # relaxed QPs: how many rollouts, how many at their first step (the certified set's
+        # premise), the lowest safe value and the largest relaxation seen at one
+        "infeasible_rollouts": int(np.sum(infeasible > 0)),
+        "first_step_infeasible": first_infeasible,
+        "infeasible_min_h": infeasible_h if math.isfinite(infeasible_h) else None,
+        "infeasible_max_slack": infeasible_slack if per_instance else None,
         "filter_step_us_median": float(np.median(su)),
         "filter_step_us_p99": float(np.percentile(su, 99)),
         "timed_steps": int(len(step_us)),
@@ -247,6 +275,9 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
         if robust is not None:
             summary["left_certified_set"] = int(np.sum(certified_left))
             summary["step_vs_batch_max_diff"] = mismatch
+    else:
+        summary["left_certified_set"] = int(np.sum(certified_left))
+        summary["certified_checked_every_steps"] = UNICYCLE_CERT_EVERY
     summary["worst_paths"] = paths[:, order, :].transpose(1, 0, 2).tolist()
     summary["worst_h_of_paths"] = min_h[order].tolist()
     return summary

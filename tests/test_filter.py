@@ -185,3 +185,96 @@ def test_unicycle_outer_route_to_the_goal_passes_the_filter():
             reached = True
             break
     assert reached, x
+
+
+# The start the 10,000-rollout sweep of the old rule (h >= 0.05 only) drew at seed 0: in the cusp
+# of the central disc's margin and the (1.5, -1.5) one's, heading between them.
+CUSP_START = np.array([1.1926606216405706, -0.27223409952424255, -0.6562636992771096])
+
+
+def _first_step(filt, x):
+    """``(u_safe, info)`` of the first step after ``reset(x)`` (a zero command)."""
+    filt.reset(x)
+    return filt.step(x, np.zeros(filt.model.m))
+
+
+def test_unicycle_certified_set_rejects_the_cusp_start_that_left_the_margin():
+    uni = Unicycle()
+    filt = DobCbfFilter.for_model(uni)
+    assert min(bar.h(CUSP_START) for bar in filt.barriers) >= 0.05  # the old rule accepted it
+    assert not filt.certified_set(CUSP_START)
+    _, info = _first_step(filt, CUSP_START)
+    assert info["status"] == "infeasible_relaxed" and info["slack"] > 0.5
+    # Why it matters: from there the filtered closed loop leaves the margin (slip of the sweep).
+    x, worst = CUSP_START.copy(), np.inf
+    slip = Unicycle(slip=0.284)
+    filt.reset(x)
+    for _ in range(5):
+        u, _ = filt.step(x, np.zeros(2))
+        x = simulate_step(slip, x, u)
+        worst = min(worst, min(bar.h(x) for bar in filt.barriers))
+    assert worst < 0
+
+
+@pytest.mark.parametrize(
+    "x, certified",
+    [
+        ([-2.5, -0.2, 0.0], True),  # open floor
+        ([0.0, 1.25, np.pi / 2], True),  # 5 cm outside the central margin, facing away
+        ([0.0, 1.25, -np.pi / 2], True),  # facing it: reversing is the way out
+        ([0.0, 1.25, 0.0], False),  # tangent: neither v nor omega can satisfy the DOB-CBF row
+        ([0.0, 1.6, 0.0], True),  # tangent but far enough out that the class-K term covers it
+        ([0.0, 0.0, 0.0], False),  # inside the obstacle
+    ],
+)
+def test_unicycle_certified_set_poses(x, certified):
+    filt = DobCbfFilter.for_model(Unicycle())
+    assert filt.certified_set(x) is certified
+    if min(bar.h(np.array(x)) for bar in filt.barriers) >= 0:
+        _, info = _first_step(filt, np.array(x))
+        assert (info["status"] != "infeasible_relaxed") is certified
+
+
+def test_certified_set_decides_first_step_feasibility_exactly():
+    """Against the filter's own first step and an independent grid over the input box: a
+    certified pose's first QP has a solution satisfying every row; for a rejected one no input
+    on a fine grid of the box does."""
+    uni = Unicycle()
+    filt = DobCbfFilter.for_model(uni)
+    rng = np.random.default_rng(5)
+    xs = np.column_stack([rng.uniform(-2.7, 2.7, 600), rng.uniform(-2.7, 2.7, 600),
+                          rng.uniform(-np.pi, np.pi, 600)])  # fmt: skip
+    xs = xs[[min(bar.h(x) for bar in filt.barriers) >= 0 for x in xs]]
+    grid = np.stack(np.meshgrid(np.linspace(-1.5, 1.5, 121), np.linspace(-1.5, 1.5, 121)), -1)
+    grid = grid.reshape(-1, 2)
+    verdicts = []
+    for x in xs:
+        ok = filt.certified_set(x)
+        u, info = _first_step(filt, x)
+        A, b = info["rows"]
+        if ok:
+            assert info["status"] in ("unchanged", "solved")
+            assert (A @ u + b).min() >= -1e-8
+        else:
+            assert info["status"] == "infeasible_relaxed"
+            assert (grid @ A.T + b).min(axis=1).max() < 0
+        verdicts.append(ok)
+    assert 0.5 < np.mean(verdicts) < 0.95  # both verdicts are exercised
+
+
+def test_certified_set_of_the_paper_quadrotor_and_without_observer():
+    quad = Quadrotor2D()
+    paper = DobCbfFilter.for_model(quad, config="paper")
+    assert paper.certified_set(np.zeros(6))
+    assert paper.certified_set([0.5, 0.0, 0.0, 1.0, 0.0, 0.0])
+    # inside the disc but flying out at 2 m/s level: no thrust pair brakes a horizontal velocity
+    fast = np.array([0.7, 0.0, 0.0, 2.0, 0.0, 0.0])
+    assert paper.barriers[0].h(fast) > 0 and not paper.certified_set(fast)
+    assert _first_step(paper, fast)[1]["status"] == "infeasible_relaxed"
+    # the nominal configuration (no observer, no tightening) certifies the tangent unicycle pose
+    nominal = DobCbfFilter.for_model(Unicycle(), config="nominal")
+    assert nominal.certified_set([0.0, 1.25, 0.0])
+    with pytest.raises(ValueError, match="x must have shape"):
+        paper.certified_set(np.zeros(3))
+    with pytest.raises(ValueError, match="x must be finite"):
+        paper.certified_set([0.0, np.nan, 0.0, 0.0, 0.0, 0.0])

@@ -2,10 +2,17 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from dobcbf.cli import main
-from dobcbf.verify import run_sweep
+from dobcbf.filter import DobCbfFilter
+from dobcbf.models import Unicycle
+from dobcbf.verify import initial_states, run_sweep
+
+# The pose the old start rule (h >= 0.05 only) drew at seed 0 that left the margin in all three
+# 10,000-rollout sweeps (see tests/test_filter.py).
+CUSP_START = np.array([1.1926606216405706, -0.27223409952424255, -0.6562636992771096])
 
 
 @pytest.mark.parametrize("policy", ["random", "outward", "tracking"])
@@ -28,11 +35,31 @@ def test_paper_quadrotor_configuration_is_not_enough(policy):
     assert s["violations"] >= 10
 
 
-def test_unicycle_sweep_has_no_violation():
-    for policy in ("random", "outward"):
-        s = run_sweep("unicycle", "paper", policy, samples=60, steps=60, seed=3,
-                      timing_rollouts=2, progress=False)  # fmt: skip
-        assert s["violations"] == 0, policy
+@pytest.mark.parametrize("policy", ["random", "outward", "tracking"])
+def test_unicycle_sweep_has_no_violation(policy):
+    s = run_sweep("unicycle", "paper", policy, samples=150, steps=60, seed=3,
+                  timing_rollouts=2, progress=False)  # fmt: skip
+    assert s["violations"] == 0 and s["worst_h"] >= 0
+    assert s["first_step_infeasible"] == 0  # every start is in the certified set
+    assert s["infeasible_rollouts"] <= s["rollouts"] and s["infeasible_max_slack"] >= 0
+    if policy == "random":
+        # The certified set is a start condition, not an invariant: random commands drive many
+        # rollouts out of it (tangent to a margin disc, close in) without any violation.
+        assert s["left_certified_set"] >= 10
+
+
+def test_unicycle_starts_are_certified_and_shared_by_both_configurations():
+    uni = Unicycle()
+    xs = initial_states(uni, np.random.default_rng(0), 400)
+    assert xs.shape == (400, 3)
+    paper = DobCbfFilter.for_model(uni, config="paper")
+    robust = DobCbfFilter.for_model(uni, config="robust")
+    assert all(paper.certified_set(x) and robust.certified_set(x) for x in xs)
+    assert np.min([[bar.h(x) for bar in paper.barriers] for x in xs]) >= 0.05
+    # the rule is not vacuous: h >= 0.05 alone admits poses whose first QP is infeasible, e.g.
+    # the cusp start the old rule drew at seed 0
+    assert not paper.certified_set(CUSP_START)
+    assert np.array_equal(initial_states(uni, np.random.default_rng(0), 400), xs)
 
 
 def test_sweep_rejects_bad_arguments():
