@@ -533,13 +533,19 @@ class BrakingCertificate:
         px, pz, th, vx, vz, om = x
         dt, g, tm, a = self.dt, self.g, self.params.tilt_max, self.params.alpha_rot
         margin = self.params.integration_margin
-        s0, c0 = math.sin(th), math.cos(th)
         km = self.k_rot * moment
-        nodes = []
+        # The attitude first: it is monotone in lambda, so the envelope at the interval's two
+        # ends decides, and a successor leaving it costs no trigonometry.
+        att = []
         for lamf in self._loss_factor_list:
             alpha = km * lamf
-            th1 = th + om * dt + 0.5 * dt * dt * alpha
-            om1 = om + alpha * dt
+            att.append((lamf, alpha, th + om * dt + 0.5 * dt * dt * alpha, om + alpha * dt))
+        for _, _, th1, om1 in (att[0], att[-1]):
+            if max(abs(th1), abs(th1 + om1 * abs(om1) / (2.0 * a))) - tm > -ENVELOPE_MARGIN:
+                return math.inf
+        s0, c0 = math.sin(th), math.cos(th)
+        nodes = []
+        for lamf, alpha, th1, om1 in att:
             thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha
             sh, ch, s1, c1 = math.sin(thh), math.cos(thh), math.sin(th1), math.cos(th1)
             f = thrust / self.mass * lamf
@@ -549,9 +555,6 @@ class BrakingCertificate:
             px1 = px + vx * dt - k2 * (s0 + 2.0 * sh)
             pz1 = pz + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt
             nodes.append((px1, pz1, th1, vx1, vz1, om1))
-        for _, _, th1, _, _, om1 in (nodes[0], nodes[-1]):  # monotone in lambda: ends suffice
-            if max(abs(th1), abs(th1 + om1 * abs(om1) / (2.0 * a))) - tm > -ENVELOPE_MARGIN:
-                return math.inf
         return self._scalar_successor_w(nodes, vx, vz, thrust, km, limit, margin) + margin
 
     def _scalar_successor_w(self, nodes, vx0, vz0, thrust, km, limit, margin):

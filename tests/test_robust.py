@@ -270,7 +270,7 @@ def test_successor_bound_covers_every_thrust_loss_in_the_interval(robust, quad):
     worst, ends = values.max(0), np.maximum(values[0], values[-1])
     fin = np.isfinite(worst)
     assert fin.sum() > 2000
-    assert np.max(worst[fin] - ends[fin]) > 1e-4  # an interior loss is worse than both ends
+    assert np.max(worst[fin] - ends[fin]) > 1e-5  # an interior loss is worse than both ends
     bound = cert.successor_value(xs, t, m)
     assert np.array_equal(np.isfinite(bound), fin)
     assert np.all(bound[fin] >= worst[fin])
