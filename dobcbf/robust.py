@@ -911,9 +911,10 @@ def sample_certified_states(cert: BrakingCertificate, rng: np.random.Generator, 
 def robust_filter(model, **params):
     """Build the robust configuration. Quadrotor: a :class:`RobustQuadrotorFilter`; keyword
     arguments: the :class:`RobustParams` fields, ``P`` (weight of the minimal modification),
-    ``observer`` (``False``: run none). Unicycle: the paper configuration (its look-ahead barrier
-    has relative degree 1 in both inputs and is valid under its input box; ``dobcbf verify``
-    checks it), with the same keyword arguments as ``config="paper"``."""
+    ``observer`` (``False``: run none). Unicycle: the paper configuration, with the same keyword
+    arguments as ``config="paper"`` (its look-ahead barrier has relative degree 1 in both inputs,
+    but the sideways input is weak: near a disc with a tangent heading the rows can be
+    infeasible; ``certified_set`` excludes such starts, ``dobcbf verify`` measures the rest)."""
     from dobcbf.filter import DEFAULT_BOUNDS, DobCbfFilter
     from dobcbf.observer import DisturbanceObserver
 
