@@ -4,7 +4,8 @@ Thousands of rollouts from random certified initial states, each under its own r
 the disturbance class, driven by a policy (``random``, ``outward``, ``tracking``). The plant is
 integrated for the whole batch at once (RK4, numpy); the robust quadrotor filter decides for the
 whole batch at once too (:func:`dobcbf.robust.filter_inputs`, the function its ``step`` calls),
-the paper configuration steps one :class:`~dobcbf.filter.DobCbfFilter` per rollout. A few rollouts
+the paper and nominal configurations step one :class:`~dobcbf.filter.DobCbfFilter` per rollout
+(nominal: the same barriers without any disturbance estimate, for contrast). A few rollouts
 (``--timing-rollouts``) always go through the per-instance ``step`` to time it (and, for the robust
 filter, to check that ``step`` and the batch agree). Prints and writes (JSON + PNG) violations,
 the worst barrier value, the intervention rate, the filter time per step and, for the tracking
@@ -35,7 +36,7 @@ from dobcbf.robust import DisturbanceClass, RobustQuadrotorFilter, filter_inputs
 
 MODELS = ("quadrotor2d", "unicycle")
 POLICIES = ("random", "outward", "tracking")
-CONFIGS = ("robust", "paper")
+CONFIGS = ("robust", "paper", "nominal")  # nominal: the same CBF without any estimate
 UNICYCLE_SLIP_MAX = 0.4  # loss-of-traction class of the unicycle: slip in [0, 0.4]
 UNICYCLE_CERT_EVERY = 10  # steps between checks of whether a unicycle rollout left its start set
 
@@ -161,13 +162,11 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
         dist_desc = {"slip": [0.0, UNICYCLE_SLIP_MAX]}
     pol = batch_policy(model, policy, B, rng)
     K = min(int(timing_rollouts), B)
-    per_instance = robust is None  # the paper configuration: one filter object per rollout
+    per_instance = robust is None  # paper, nominal: one filter object per rollout
     n_inst = B if per_instance else K
 
     def make():
-        if robust is not None:
-            return DobCbfFilter.for_model(model, config="robust")
-        return DobCbfFilter.for_model(model, config="paper")
+        return DobCbfFilter.for_model(model, config=config)
 
     filters = [make() for _ in range(n_inst)]
     for i, f in enumerate(filters):

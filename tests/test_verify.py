@@ -35,6 +35,14 @@ def test_paper_quadrotor_configuration_is_not_enough(policy):
     assert s["violations"] >= 10
 
 
+def test_unicycle_nominal_cbf_is_not_enough():
+    """The contrast for the unicycle: the same barriers without the disturbance estimate let the
+    slip carry random commands across the margin."""
+    s = run_sweep("unicycle", "nominal", "random", samples=40, steps=100, seed=3,
+                  timing_rollouts=2, progress=False)  # fmt: skip
+    assert s["violations"] >= 5 and s["worst_h"] < 0
+
+
 @pytest.mark.parametrize("policy", ["random", "outward", "tracking"])
 def test_unicycle_sweep_has_no_violation(policy):
     s = run_sweep("unicycle", "paper", policy, samples=150, steps=60, seed=3,
@@ -78,11 +86,11 @@ def test_cli_writes_summary_figure_and_merges(tmp_path, capsys):
     assert rc == 0
     data = json.loads((out / "summary-quadrotor2d-all-outward.json").read_text())
     configs = {r["config"]: r for r in data["results"]}
-    assert set(configs) == {"robust", "paper"} and configs["robust"]["violations"] == 0
+    assert set(configs) == {"robust", "paper", "nominal"} and configs["robust"]["violations"] == 0
     assert (out / "worst-quadrotor2d-all-outward.png").stat().st_size > 10_000
     assert main(["verify", "--model", "quadrotor2d", "--merge", "--out", str(out)]) == 0
     merged = json.loads((out / "summary-quadrotor2d.json").read_text())
-    assert len(merged["results"]) == 2
+    assert len(merged["results"]) == 3
     text = capsys.readouterr().out
     assert "violations" in text and "worst h" in text
 
