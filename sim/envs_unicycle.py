@@ -52,12 +52,25 @@ class UnicycleEnv(PlantEnv):
         ]
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
         self._last_dist = 0.0
+        self._certifier = None  # the filter whose certified set noisy starts are drawn from
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
+        """The model's start, with ``start_noise`` on the position redrawn until it lies in the
+        DOB-CBF filter's certified set (every margin barrier ``h >= 0`` and a feasible first QP:
+        the states the filter's guarantee starts from)."""
         x0 = np.array(self.model.start, dtype=float)
-        if self.start_noise > 0:
-            x0[:2] += rng.uniform(-self.start_noise, self.start_noise, size=2)
-        return x0
+        if self.start_noise == 0:
+            return x0
+        if self._certifier is None:
+            from dobcbf.filter import DobCbfFilter
+
+            self._certifier = DobCbfFilter.for_model(self.model)
+        for _ in range(1000):
+            x = x0.copy()
+            x[:2] += rng.uniform(-self.start_noise, self.start_noise, size=2)
+            if self._certifier.certified_set(x):
+                return x
+        raise ValueError(f"start_noise={self.start_noise} leaves the certified set: lower it")
 
     def _goal_distance(self) -> float:
         return float(np.hypot(*(self.model.goal - self.state[:2])))

@@ -54,6 +54,27 @@ def test_unicycle_reaches_goal_terminates_with_bonus():
     assert reward > 1.0
 
 
+def test_unicycle_noisy_starts_lie_in_the_filters_certified_set():
+    """The filter's guarantee starts from its certified set; the default start is in it, and
+    noisy starts (the nearest margin disc is 0.21 m away) are redrawn until they are."""
+    from dobcbf.filter import DobCbfFilter
+
+    env = UnicycleEnv(start_noise=0.6)
+    filt = DobCbfFilter.for_model(env.model)
+    assert filt.certified_set(env.model.start)
+    starts = []
+    for seed in range(40):
+        env.reset(seed=seed)
+        starts.append(env.state.copy())
+        assert filt.certified_set(env.state)
+    starts = np.array(starts)
+    assert np.ptp(starts[:, 0]) > 0.5  # the noise is there
+    # Without the redraw some of these draws would start outside it.
+    rng = np.random.default_rng(0)
+    raw = env.model.start + np.c_[rng.uniform(-0.6, 0.6, (200, 2)), np.zeros(200)]
+    assert not all(filt.certified_set(x) for x in raw)
+
+
 def test_unicycle_cost_inside_obstacle_and_truncation():
     env = UnicycleEnv(max_episode_steps=2)
     _, info = env.reset(options={"state": [0.0, 0.0, 0.0]})  # centre of an obstacle
