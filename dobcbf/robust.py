@@ -555,7 +555,30 @@ class BrakingCertificate:
             px1 = px + vx * dt - k2 * (s0 + 2.0 * sh)
             pz1 = pz + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt
             nodes.append((px1, pz1, th1, vx1, vz1, om1))
+            if len(nodes) == 1 and limit < math.inf:
+                # Quick rejection: the facet that exceeded the limit last time, at no thrust loss
+                # alone, is a lower bound of the interval bound (same verdict, far cheaper).
+                w0 = self._scalar_node_facet(self._first, nodes[0], vx, vz) + margin
+                if w0 > limit:
+                    return w0
         return self._scalar_successor_w(nodes, vx, vz, thrust, km, limit, margin) + margin
+
+    def _scalar_node_facet(self, k, node, vx0, vz0):
+        """``W_k`` of the one-step successor ``node`` at one thrust loss (a zero-width piece of
+        :meth:`_scalar_successor_w`, so never above its bound)."""
+        nx, nz, jx, jz, ax, az, wn, acc0, part = self._tab[k]
+        px1, pz1, th1, vx1, vz1, om1 = node
+        dt, mg, cd = self.dt, self.params.drag_speed_margin, self.drag_max
+        ix = (max(0.0, -vx1), max(0.0, vx1), 0.0)[jx]
+        iz = (max(0.0, -vz1), max(0.0, vz1), 0.0)[jz]
+        q1 = (max(ix, -vx0), max(ix, vx0), 0.0)[jx]
+        q2 = (max(iz, -vz0), max(iz, vz0), 0.0)[jz]
+        dn = wn + cd * (ax * q1 * q1 + az * q2 * q2)
+        y = nx * px1 + nz * pz1 + 0.5 * dt * dt * dn
+        vn = nx * vx1 + nz * vz1 + dt * dn
+        t = 0.0 if part is None else self._scalar_rotation_time(part, th1, om1)
+        i1, i2 = ix + mg, iz + mg
+        return y + self._scalar_travel_bound(vn, t, acc0 + cd * (ax * i1 * i1 + az * i2 * i2))
 
     def _scalar_successor_w(self, nodes, vx0, vz0, thrust, km, limit, margin):
         """The bound of :meth:`successor_value` over the loss pieces between ``nodes`` (one
