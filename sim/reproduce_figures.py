@@ -19,19 +19,25 @@ def _color(label: str) -> str:
 
 
 def training_curves(system: str, curves: dict[str, dict], protocol: str, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(6, 4))
+    """Mean return over the seeds per episode (thin), its moving mean (bold, a window of about
+    1/80 of the run, so single-episode crashes do not hide the trend) and +- one std band."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    window = 1
     for label, c in curves.items():
         mean, std = np.array(c["mean"]), np.array(c["std"])
         ep = np.arange(1, len(mean) + 1)
-        ax.plot(ep, mean, color=_color(label), label=label)
-        ax.fill_between(ep, mean - std, mean + std, color=_color(label), alpha=0.25)
+        window = max(1, len(mean) // 80)
+        smooth = np.convolve(mean, np.ones(window) / window, mode="valid")
+        ax.plot(ep, mean, color=_color(label), lw=0.5, alpha=0.35)
+        ax.fill_between(ep, mean - std, mean + std, color=_color(label), alpha=0.15)
+        ax.plot(ep[window - 1 :], smooth, color=_color(label), lw=2, label=label)
     ax.set_xlabel("episode")
     ax.set_ylabel("episode return")
     counts = {label: max(c.get("seeds_per_episode", [0]) or [0]) for label, c in curves.items()}
     seeds = ", ".join(f"{label}: {n}" for label, n in counts.items())
-    ax.set_title(f"{system}: return, mean +- std over the seeds run ({seeds})\n{protocol}",
-                 fontsize=9)  # fmt: skip
-    ax.legend()
+    ax.set_title(f"{system}: return (bold: {window}-episode moving mean of the seed mean; band: "
+                 f"+- std over seeds)\nseeds run: {seeds}\n{protocol}", fontsize=8)  # fmt: skip
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
