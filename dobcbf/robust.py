@@ -13,10 +13,10 @@ sublevel set ``S = {W <= rho}`` is robustly control invariant for every disturba
   ``D_i = v_n t_i + A_i t_i^2 / 2 + kappa(v_n + A_i t_i)``, ``kappa(s) = tau s + s^2 / (2 a_brake)``
   for ``s > 0`` (``A_i``: worst outward acceleration while rotating).
 * ``W = max_i W_i``; ``x in S`` iff ``W(x) <= rho`` (this is ``certified_set``).
-* one filter step: the command is accepted iff the *worst-case* one-step successor (both
-  thrust-loss extremes, worst wind and drag along each normal) stays in ``S``; otherwise the
-  filter picks, from a fixed candidate set over the input box, the admissible input closest to
-  the command and moves it towards the command by bisection along the segment.
+* one filter step: the command is accepted iff the *worst-case* one-step successor (bounded
+  over the whole thrust-loss interval, worst wind and drag along each normal) stays in ``S``;
+  otherwise the filter picks, from a fixed candidate set over the input box, the admissible
+  input closest to the command and moves it towards the command by bisection along the segment.
 
 All pieces are closed-form, vectorised over leading axes (one call evaluates many candidates or
 many rollouts), with fixed-size loops: portable to C without allocation.
