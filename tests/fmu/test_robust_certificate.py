@@ -12,9 +12,9 @@ from dobcbf.models import Quadrotor2D
 from dobcbf.robust import filter_inputs, robust_filter
 
 
-@pytest.fixture(scope="module")
-def pair(fmu_build):
-    filt = robust_filter(Quadrotor2D())
+@pytest.fixture(scope="module", params=[1, 3], ids=["loss_intervals=1", "loss_intervals=3"])
+def pair(fmu_build, request):
+    filt = robust_filter(Quadrotor2D(), loss_intervals=request.param)
     return filt, CRobust(fmu_build.qp_library, filt)
 
 
