@@ -416,10 +416,10 @@ class BrakingCertificate:
         second derivative in ``lambda`` is at most ``f (2 c_j + c_j^2)``, ``c_j`` the rate at
         which ``theta_j`` moves with ``lambda`` (``k M dt^2 / 8`` mid-step, ``/ 2`` at the end);
         the gap is at most that curvature times ``d_lambda^2 / 8``."""
-        dt = self.dt
-        f = np.maximum(thrust, 0.0) / self.mass
-        c_h = np.abs(km) * (0.125 * dt * dt)
-        c_1 = np.abs(km) * (0.5 * dt * dt)
+        dt = self.dt  # plain arithmetic: arrays (the batch) and floats (one state) alike
+        f = 0.5 * (thrust + abs(thrust)) / self.mass  # thrust clipped at 0
+        c_h = abs(km) * (0.125 * dt * dt)
+        c_1 = abs(km) * (0.5 * dt * dt)
         curv_h, curv_1 = 2.0 * c_h + c_h * c_h, 2.0 * c_1 + c_1 * c_1
         w2 = self._loss_step**2 / 8.0
         dv = f * (dt / 6.0) * (4.0 * curv_h + curv_1) * w2
@@ -586,13 +586,7 @@ class BrakingCertificate:
         ``limit``, starting at the facet that did so last time."""
         dt, h2 = self.dt, 0.5 * self.dt * self.dt
         mg, cd = self.params.drag_speed_margin, self.drag_max
-        c_h = abs(km) * (0.125 * dt * dt)
-        c_1 = abs(km) * (0.5 * dt * dt)
-        curv_h, curv_1 = 2.0 * c_h + c_h * c_h, 2.0 * c_1 + c_1 * c_1
-        f = (thrust if thrust > 0.0 else 0.0) / self.mass
-        w2 = self._loss_step**2 / 8.0
-        dv = f * (dt / 6.0) * (4.0 * curv_h + curv_1) * w2
-        dp = f * (dt * dt / 6.0) * (2.0 * curv_h) * w2
+        dp, dv = self._chord_gaps(thrust, km)
         pieces = []
         for n0, n1 in zip(nodes[:-1], nodes[1:]):
             vx_lo, vx_hi = min(n0[3], n1[3]) - dv, max(n0[3], n1[3]) + dv

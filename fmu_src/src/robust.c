@@ -323,14 +323,25 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
     const int K = prm->loss_intervals;
     const double step = prm->thrust_loss_max / K;
     const double km = prm->k_rot * M;
-    const double s0 = sin(th), c0 = cos(th);
     double node[ROBUST_MAX_LOSS_INTERVALS + 1][6]; /* p_x, p_z, theta, v_x, v_z, omega */
-    double c_h, c_1, curv_h, curv_1, f0, w2, dp, dv, worst = -HUGE_VAL;
+    double s0, c0, c_h, c_1, curv_h, curv_1, f0, w2, dp, dv, worst = -HUGE_VAL;
     int k, i;
+    /* The attitude first: it is monotone in lambda, so the envelope at the two ends decides for
+     * the whole interval, and a successor leaving it costs no trigonometry. */
+    for (k = 0; k <= K; k++) {
+        const double alpha = km * (1.0 - step * k);
+        node[k][2] = th + om * dt + 0.5 * dt * dt * alpha;
+        node[k][5] = om + alpha * dt;
+    }
+    if (envelope(cert, node[0][2], node[0][5]) > -ENVELOPE_MARGIN ||
+        envelope(cert, node[K][2], node[K][5]) > -ENVELOPE_MARGIN) {
+        return HUGE_VAL + prm->integration_margin; /* never certified */
+    }
+    s0 = sin(th);
+    c0 = cos(th);
     for (k = 0; k <= K; k++) {
         const double lamf = 1.0 - step * k;
-        const double alpha = km * lamf;
-        const double th1 = th + om * dt + 0.5 * dt * dt * alpha;
+        const double alpha = km * lamf, th1 = node[k][2];
         const double thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha;
         const double f = (T / prm->mass) * lamf;
         const double sh = sin(thh), ch = cos(thh), s1 = sin(th1), c1 = cos(th1);
@@ -338,15 +349,8 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
         const double k1 = f * (dt / 6.0), k2 = f * (dt * dt / 6.0);
         node[k][0] = x[0] + vx * dt - k2 * (s0 + 2.0 * sh);
         node[k][1] = x[1] + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt;
-        node[k][2] = th1;
         node[k][3] = vx - k1 * (s0 + 4.0 * sh + s1);
         node[k][4] = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt;
-        node[k][5] = om + alpha * dt;
-    }
-    /* The attitude successor is monotone in lambda: the envelope at both ends covers all. */
-    if (envelope(cert, node[0][2], node[0][5]) > -ENVELOPE_MARGIN ||
-        envelope(cert, node[K][2], node[K][5]) > -ENVELOPE_MARGIN) {
-        return HUGE_VAL + prm->integration_margin; /* never certified */
     }
     /* Chord gaps of the offset (dp) and velocity (dv) along any direction (_chord_gaps). */
     c_h = fabs(km) * (0.125 * dt * dt);
@@ -357,13 +361,20 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
     w2 = step * step / 8.0;
     dv = f0 * (dt / 6.0) * (4.0 * curv_h + curv_1) * w2;
     dp = f0 * (dt * dt / 6.0) * (2.0 * curv_h) * w2;
-    for (k = 0; k < K; k++) {
-        const double *a = node[k], *b = node[k + 1];
-        const double vx_lo = min2(a[3], b[3]) - dv, vx_hi = max2(a[3], b[3]) + dv;
-        const double vz_lo = min2(a[4], b[4]) - dv, vz_hi = max2(a[4], b[4]) + dv;
-        for (i = 0; i < prm->facets; i++) {
-            const double *n = cert->normal[i];
-            const double sx = sign_of(n[0]), sz = sign_of(n[1]);
+    for (i = 0; i < prm->facets; i++) {
+        const double *n = cert->normal[i];
+        const double sx = sign_of(n[0]), sz = sign_of(n[1]);
+        /* The facet's ingredients at the first node, then piece by piece to the next. */
+        double y_a = offset(cert, i, node[0][0], node[0][1]);
+        double v_a = node[0][3] * n[0] + node[0][4] * n[1];
+        double t_a = rotation_time(cert, i, node[0][2], node[0][5]);
+        for (k = 0; k < K; k++) {
+            const double *a = node[k], *b = node[k + 1];
+            const double y_b = offset(cert, i, b[0], b[1]);
+            const double v_b = b[3] * n[0] + b[4] * n[1];
+            const double t_b = rotation_time(cert, i, b[2], b[5]);
+            const double vx_lo = min2(a[3], b[3]) - dv, vx_hi = max2(a[3], b[3]) + dv;
+            const double vz_lo = min2(a[4], b[4]) - dv, vz_hi = max2(a[4], b[4]) + dv;
             /* Inward speeds over the piece (drag while rotating) and over the step (the
              * disturbance of this step: wind box plus drag on inward components). */
             const double ix = max2(0.0, max2(-sx * vx_lo, -sx * vx_hi));
@@ -371,13 +382,12 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
             const double qx = max2(ix, -sx * vx), qz = max2(iz, -sz * vz);
             const double d_n =
                 cert->wind_n[i] + prm->drag_max * (fabs(n[0]) * qx * qx + fabs(n[1]) * qz * qz);
-            const double y = max2(offset(cert, i, a[0], a[1]), offset(cert, i, b[0], b[1])) + dp +
-                             0.5 * dt * dt * d_n;
-            const double vn =
-                max2(a[3] * n[0] + a[4] * n[1], b[3] * n[0] + b[4] * n[1]) + dv + dt * d_n;
-            const double t =
-                max2(rotation_time(cert, i, a[2], a[5]), rotation_time(cert, i, b[2], b[5]));
-            worst = max2(worst, facet_bound(cert, i, y, vn, t, ix, iz));
+            const double y = max2(y_a, y_b) + dp + 0.5 * dt * dt * d_n;
+            const double vn = max2(v_a, v_b) + dv + dt * d_n;
+            worst = max2(worst, facet_bound(cert, i, y, vn, max2(t_a, t_b), ix, iz));
+            y_a = y_b;
+            v_a = v_b;
+            t_a = t_b;
         }
     }
     return worst + prm->integration_margin;
