@@ -64,6 +64,7 @@ def run(args) -> int:
         "batch_size": args.batch_size,
         "n_envs": args.n_envs,
         "torch_threads": args.threads,
+        "intervention_penalty": args.intervention_penalty,
         "tensorboard": False,
     }
     results = reproduce(args.out, protocols, base, args.workers, args.backend, args.address,

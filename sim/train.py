@@ -52,6 +52,7 @@ class TrainConfig:
     learning_rate: float = 3e-4
     gamma: float = 0.99
     tau: float = 0.005
+    intervention_penalty: float = 0.0
     buffer_size: int = 1_000_000
     n_envs: int = 1
     checkpoint_every: int = 25
@@ -78,6 +79,12 @@ class TrainConfig:
             raise ValueError(f"gradient_steps must be an integer >= 0, got {self.gradient_steps!r}")
         if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
             raise ValueError(f"learning_starts must be an integer >= 0, got {self.learning_starts}")
+        penalty = self.intervention_penalty
+        if isinstance(penalty, bool) or not isinstance(penalty, (int, float)) or not (
+            np.isfinite(penalty) and penalty >= 0
+        ):
+            raise ValueError(f"intervention_penalty must be a finite number >= 0, got {penalty!r}")
+        self.intervention_penalty = float(penalty)
         if not self.net_arch or any(not isinstance(w, int) or w < 1 for w in self.net_arch):
             raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch!r}")
         if self.init_policy is not None and not Path(self.init_policy).exists():
@@ -148,6 +155,7 @@ def _new_model(cfg: TrainConfig, venv, out: Path) -> SafeSAC:
         train_freq=cfg.train_freq,
         gradient_steps=cfg.gradient_steps,
         ent_coef="auto",
+        intervention_penalty=cfg.intervention_penalty,
         policy_kwargs={"net_arch": list(cfg.net_arch)},
         tensorboard_log=tb,
         seed=cfg.seed,
@@ -234,7 +242,9 @@ def train(cfg: TrainConfig) -> TrainResult:
             "learning_starts",
             "n_envs",
             "filter_params",
+            "intervention_penalty",
         )
+        old.setdefault("intervention_penalty", 0.0)  # runs from before the option
         diff = [k for k in keys if old.get(k) != cfg.to_json()[k]]
         if diff:
             raise ValueError(

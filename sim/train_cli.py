@@ -31,6 +31,14 @@ def add_sac_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--batch-size", type=int, default=256)
     g.add_argument("--n-envs", type=int, default=1, help="vectorized envs (1)")
     g.add_argument("--threads", type=int, default=1, help="torch threads per run (1)")
+    g.add_argument(
+        "--intervention-penalty",
+        type=float,
+        default=0.0,
+        metavar="BETA",
+        help="also store each proposal the filter replaced, its reward lowered by "
+        "BETA * ||a_rl - a_safe||^2 (0: the paper's Algorithm 1, applied actions only)",
+    )
 
 
 def register(subparsers) -> None:
@@ -85,6 +93,7 @@ def config_from_args(args, out: str, **overrides):
         batch_size=args.batch_size,
         n_envs=args.n_envs,
         torch_threads=args.threads,
+        intervention_penalty=args.intervention_penalty,
         env_params=env_params,
     )
     config = getattr(args, "config", None)

@@ -8,18 +8,42 @@ way SB3 rescales its own actions. Everything else is stock stable-baselines3 SAC
 ``u_safe`` may lie outside the policy's box (the filter can use the plant's wider input box), so
 its rescaled value may lie outside ``[-1, 1]``: it is stored as is (the critic is trained on the
 action really taken; clipping it would store an action that was never applied).
+
+Storing only ``u_safe`` leaves the critic blind to the proposals the filter replaced: it is never
+trained on them, so the actor follows the critic's extrapolation there and its proposals can drift
+far from anything the filter lets through (measured on the quadrotor with the robust filter: the
+proposals drift to the box corners while the applied thrust stays near hover). With
+``intervention_penalty = beta > 0`` every step where the filter acted also stores the proposal,
+with the step's real outcome and the reward lowered by ``beta * ||a_rl - a_safe||^2`` (scaled
+actions): the post-posed shield of Alshiekh et al. (AAAI 2018), which teaches the critic that a
+replaced proposal is worth less than the action that replaced it. ``beta = 0`` (the default) is
+Algorithm 1 exactly.
 """
 
 from __future__ import annotations
+
+from copy import deepcopy
 
 import numpy as np
 from stable_baselines3 import SAC
 
 APPLIED_ACTION_KEY = "u_safe"
+# Scaled actions closer than this (squared distance) count as "the filter let it through".
+_SAME_ACTION_SQ = 1e-12
 
 
 class SafeSAC(SAC):
-    """``stable_baselines3.SAC`` whose replay buffer holds the applied action."""
+    """``stable_baselines3.SAC`` whose replay buffer holds the applied action (and, with
+    ``intervention_penalty > 0``, also each replaced proposal with a penalised reward)."""
+
+    def __init__(self, *args, intervention_penalty: float = 0.0, **kwargs):
+        penalty = float(intervention_penalty)
+        if not np.isfinite(penalty) or penalty < 0:
+            raise ValueError(
+                f"intervention_penalty must be a finite number >= 0, got {intervention_penalty!r}"
+            )
+        self.intervention_penalty = penalty
+        super().__init__(*args, **kwargs)
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos):
         applied = [info.get(APPLIED_ACTION_KEY) for info in infos]
@@ -29,4 +53,24 @@ class SafeSAC(SAC):
                 "in dobcbf.sim.SafetyFilterWrapper (filter='none' for no filter)"
             )
         scaled = self.policy.scale_action(np.asarray(applied, dtype=np.float32))
+        obs = self._last_obs
         super()._store_transition(replay_buffer, scaled, new_obs, reward, dones, infos)
+        if self.intervention_penalty > 0:
+            self._store_replaced_proposals(
+                replay_buffer, obs, buffer_action, scaled, new_obs, reward, dones, infos
+            )
+
+    def _store_replaced_proposals(self, buffer, obs, proposed, applied, new_obs, reward, dones,
+                                  infos):  # fmt: skip
+        gap = np.sum((np.asarray(proposed) - applied) ** 2, axis=1)
+        if not np.any(gap > _SAME_ACTION_SQ):
+            return
+        if self._vec_normalize_env is not None:
+            raise ValueError("intervention_penalty does not support VecNormalize")
+        next_obs = deepcopy(new_obs)
+        for i, done in enumerate(dones):  # the VecEnv already reset: take the real next obs
+            if done and infos[i].get("terminal_observation") is not None:
+                next_obs[i] = infos[i]["terminal_observation"]
+        # One row per env: an env whose proposal passed unchanged stores its transition twice.
+        penalised = np.asarray(reward) - self.intervention_penalty * gap
+        buffer.add(obs, next_obs, proposed, penalised, dones, infos)

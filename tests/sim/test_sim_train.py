@@ -65,6 +65,68 @@ def test_buffer_stores_applied_actions_outside_the_policy_box_unclipped():
                                np.tile([1.5, -0.7], (120, 1)), atol=1e-6)  # fmt: skip
 
 
+class _RecordRewards(_Record):
+    def __init__(self):
+        super().__init__()
+        self.rewards = []
+
+    def _on_step(self):
+        self.rewards.append(float(self.locals["rewards"][0]))
+        return super()._on_step()
+
+
+def _learn_with_penalty(env, steps, beta):
+    model = SafeSAC("MlpPolicy", DummyVecEnv([lambda: env]), learning_starts=steps + 1,
+                    batch_size=16, policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu",
+                    buffer_size=5000, intervention_penalty=beta)  # fmt: skip
+    rec = _RecordRewards()
+    model.learn(steps, callback=rec)
+    return model, rec
+
+
+def test_intervention_penalty_also_stores_each_replaced_proposal_with_a_lower_reward():
+    env = SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), _ConstantFilter())
+    model, rec = _learn_with_penalty(env, 50, beta=0.5)
+    buf = model.replay_buffer
+    assert buf.pos == 100  # every step replaced: the applied row, then the proposal's
+    u_rl = np.array([i["u_rl"] for i in rec.infos])  # the unicycle's policy box is [-1, 1]^2
+    np.testing.assert_allclose(buf.actions[0:100:2, 0], np.tile([1.5, -0.7], (50, 1)), atol=1e-6)
+    np.testing.assert_allclose(buf.actions[1:100:2, 0], u_rl, atol=1e-6)
+    gap = np.sum((u_rl - [1.5, -0.7]) ** 2, axis=1)
+    np.testing.assert_allclose(buf.rewards[0:100:2, 0], rec.rewards, rtol=1e-6)
+    np.testing.assert_allclose(buf.rewards[1:100:2, 0], np.array(rec.rewards) - 0.5 * gap,
+                               rtol=1e-5, atol=1e-6)  # fmt: skip
+    # Both rows share the observation, the real next observation and the done flag.
+    for field in ("observations", "next_observations", "dones"):
+        arr = getattr(buf, field)
+        np.testing.assert_array_equal(arr[0:100:2], arr[1:100:2])
+
+
+def test_intervention_penalty_adds_nothing_where_the_filter_let_the_proposal_through():
+    env = SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), "none")
+    model, rec = _learn_with_penalty(env, 60, beta=1.0)
+    assert model.replay_buffer.pos == 60
+
+
+@pytest.mark.parametrize("beta", [-0.1, float("nan"), float("inf")])
+def test_bad_intervention_penalty_is_rejected(tmp_path, beta):
+    with pytest.raises(ValueError, match="intervention_penalty"):
+        TrainConfig(out=str(tmp_path), intervention_penalty=beta).validate()
+    with pytest.raises(ValueError, match="intervention_penalty"):
+        SafeSAC("MlpPolicy", gym.make("dobcbf/Unicycle-v0"), intervention_penalty=beta,
+                policy_kwargs={"net_arch": [8]}, device="cpu", buffer_size=100)  # fmt: skip
+
+
+def test_a_resumed_run_keeps_its_intervention_penalty(tmp_path):
+    base = dict(env="unicycle", filter="dob-cbf", seed=0, out=str(tmp_path), checkpoint_every=1,
+                env_params={"max_episode_steps": 30}, **TINY)  # fmt: skip
+    train(TrainConfig(episodes=1, intervention_penalty=0.3, **base))
+    assert SafeSAC.load(tmp_path / "checkpoint" / "model.zip").intervention_penalty == 0.3
+    with pytest.raises(ValueError, match="different intervention_penalty"):
+        train(TrainConfig(episodes=2, intervention_penalty=0.0, **base))
+    assert train(TrainConfig(episodes=2, intervention_penalty=0.3, **base)).episodes == 2
+
+
 def test_safe_sac_refuses_an_env_without_u_safe():
     model = SafeSAC("MlpPolicy", gym.make("dobcbf/Unicycle-v0"), learning_starts=10,
                     policy_kwargs={"net_arch": [8]}, device="cpu", buffer_size=100)  # fmt: skip
