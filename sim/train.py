@@ -80,8 +80,10 @@ class TrainConfig:
         if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
             raise ValueError(f"learning_starts must be an integer >= 0, got {self.learning_starts}")
         penalty = self.intervention_penalty
-        if isinstance(penalty, bool) or not isinstance(penalty, (int, float)) or not (
-            np.isfinite(penalty) and penalty >= 0
+        if (
+            isinstance(penalty, bool)
+            or not isinstance(penalty, (int, float))
+            or not (np.isfinite(penalty) and penalty >= 0)
         ):
             raise ValueError(f"intervention_penalty must be a finite number >= 0, got {penalty!r}")
         self.intervention_penalty = float(penalty)
