@@ -40,6 +40,33 @@ def _runs(root: Path, protocol: Protocol, method) -> dict[int, list[dict]]:
     return runs
 
 
+SAC_SETTING_KEYS = ("net_arch", "train_freq", "gradient_steps", "learning_starts",
+                    "intervention_penalty")  # fmt: skip
+
+
+def _sac_settings(root: Path, protocol: Protocol, method, seeds) -> list[dict]:
+    """The distinct SAC settings of a method's runs (from each run's config.json), so that a
+    table made of runs trained differently says so."""
+    found = []
+    for seed in seeds:
+        path = method_dir(root, protocol, method) / f"seed{seed}" / "config.json"
+        if not path.exists():
+            continue
+        cfg = json.loads(path.read_text())
+        cfg.setdefault("intervention_penalty", 0.0)  # runs from before the option
+        setting = {k: cfg.get(k) for k in SAC_SETTING_KEYS}
+        if setting not in found:
+            found.append(setting)
+    return found
+
+
+def _settings_text(setting: dict) -> str:
+    net = "x".join(str(w) for w in setting.get("net_arch") or [])
+    return (f"{net} networks, train_freq {setting.get('train_freq')}, gradient_steps "
+            f"{setting.get('gradient_steps')}, intervention penalty "
+            f"{setting.get('intervention_penalty')}")  # fmt: skip
+
+
 def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> dict:
     """The results of ``protocol``'s runs under ``root`` (figures written there too)."""
     from dobcbf.sim.evaluate import evaluate, learned_filter_state
@@ -58,6 +85,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
             "filter": method.filter,
             "filter_params": method.filter_params(protocol),
             "pretrained": method.pretrain,
+            "sac": _sac_settings(root, protocol, method, sorted(runs)),
             "seeds_found": sorted(runs),
             "episodes_found": {s: len(r) for s, r in runs.items()},
             "violations": an.violation_table(runs, protocol.block),
@@ -191,6 +219,10 @@ def report_markdown(results: dict, notes: list[str]) -> str:
                        f"{err} | "
                        f"{m['time']['overall_mean']:.2f} | "
                        f"{m['time']['filter_share_s_per_1000']:.3f} |")  # fmt: skip
+        out.append("")
+        for label, m in res["methods"].items():
+            if m.get("sac"):
+                out.append(f"- {label}, SAC: " + "; ".join(_settings_text(x) for x in m["sac"]))
         for label, m in res["methods"].items():
             ev = m.get("eval_seed0")
             if not ev:

@@ -86,7 +86,8 @@ def test_cli_help_runs_in_a_fresh_process():
 
 def test_reproduce_quick_end_to_end(tmp_path):
     out = tmp_path / "rep"
-    rc = main(["reproduce", "--quick", "--out", str(out), "--workers", "2", "--no-progress"])
+    rc = main(["reproduce", "--quick", "--out", str(out), "--workers", "2", "--no-progress",
+               "--intervention-penalty", "0.5"])  # fmt: skip
     assert rc == 0
     res = json.loads((out / "results.json").read_text())
     for system, methods in (("unicycle", {"DOB-CBF", "GP-CBF"}),
@@ -99,6 +100,7 @@ def test_reproduce_quick_end_to_end(tmp_path):
             assert len(m["violations"]["mean_pct"]) == 2
             assert m["violations"]["episodes"] == 8
             assert m["time"]["overall_mean"] > 0
+            assert [x["intervention_penalty"] for x in m["sac"]] == [0.5]  # every run had it
         for fig in r["figures"].values():
             assert (out / fig).stat().st_size > 1000
         table = (out / f"table_{system}.md").read_text()
@@ -109,6 +111,10 @@ def test_reproduce_quick_end_to_end(tmp_path):
     assert configs == ["paper", "robust"]
     report = (out / "report.md").read_text()
     assert "2 seeds x 4 episodes" in report and "fig_quadrotor2d_training.png" in report
+    assert (
+        "DOB-CBF (robust), SAC: 32x32 networks, train_freq 1, gradient_steps 1, "
+        "intervention penalty 0.5" in report
+    )
     # a second call finds every run finished and only rebuilds the outputs
     rc = main(["reproduce", "--quick", "--out", str(out), "--no-progress", "--analyse-only"])
     assert rc == 0
