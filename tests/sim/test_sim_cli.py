@@ -22,6 +22,8 @@ def _run(*args):
     (["train", "--env", "unicycle", "--filter", "cbf", "--out", "x"], "invalid choice: 'cbf'"),
     (["train", "--env", "unicycle", "--net", "big", "--out", "x"], "--net must look like"),
     (["reproduce", "--out", "x", "--systems", "pendulum"], "unknown system"),
+    (["train", "--env", "unicycle", "--intervention-penalty", "-1", "--out", "x"],
+     "intervention_penalty must be a finite number >= 0"),
 ])  # fmt: skip
 def test_cli_rejects_unknown_env_filter_and_bad_options(args, needle, capsys):
     try:
