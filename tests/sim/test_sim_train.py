@@ -108,6 +108,23 @@ def test_intervention_penalty_adds_nothing_where_the_filter_let_the_proposal_thr
     assert model.replay_buffer.pos == 60
 
 
+def test_intervention_penalty_with_vectorized_envs_duplicates_the_unfiltered_env_row():
+    envs = [lambda: SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), _ConstantFilter()),
+            lambda: SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), "none")]  # fmt: skip
+    model = SafeSAC("MlpPolicy", DummyVecEnv(envs), learning_starts=100, batch_size=16,
+                    policy_kwargs={"net_arch": [16]}, seed=0, device="cpu", buffer_size=500,
+                    intervention_penalty=2.0)  # fmt: skip
+    model.learn(40)  # 20 vector steps, each with a filtered env: 2 rows per vector step
+    buf = model.replay_buffer
+    assert buf.pos == 40
+    applied, extra = slice(0, 40, 2), slice(1, 40, 2)
+    # env 1 (no filter): the extra row is its own transition again, reward unchanged
+    np.testing.assert_array_equal(buf.actions[applied, 1], buf.actions[extra, 1])
+    np.testing.assert_array_equal(buf.rewards[applied, 1], buf.rewards[extra, 1])
+    # env 0 (always replaced): the extra row is the proposal, with a lower reward
+    assert np.all(buf.rewards[extra, 0] < buf.rewards[applied, 0])
+
+
 @pytest.mark.parametrize("beta", [-0.1, float("nan"), float("inf")])
 def test_bad_intervention_penalty_is_rejected(tmp_path, beta):
     with pytest.raises(ValueError, match="intervention_penalty"):
