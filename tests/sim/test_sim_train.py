@@ -20,10 +20,11 @@ TINY = dict(net_arch=(16, 16), learning_starts=50, batch_size=16, tensorboard=Fa
 class _Record(BaseCallback):
     def __init__(self):
         super().__init__()
-        self.infos = []
+        self.infos, self.rewards = [], []
 
     def _on_step(self):
         self.infos.append(dict(self.locals["infos"][0]))
+        self.rewards.append(float(self.locals["rewards"][0]))
         return True
 
 
@@ -65,21 +66,11 @@ def test_buffer_stores_applied_actions_outside_the_policy_box_unclipped():
                                np.tile([1.5, -0.7], (120, 1)), atol=1e-6)  # fmt: skip
 
 
-class _RecordRewards(_Record):
-    def __init__(self):
-        super().__init__()
-        self.rewards = []
-
-    def _on_step(self):
-        self.rewards.append(float(self.locals["rewards"][0]))
-        return super()._on_step()
-
-
 def _learn_with_penalty(env, steps, beta):
     model = SafeSAC("MlpPolicy", DummyVecEnv([lambda: env]), learning_starts=steps + 1,
                     batch_size=16, policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu",
                     buffer_size=5000, intervention_penalty=beta)  # fmt: skip
-    rec = _RecordRewards()
+    rec = _Record()
     model.learn(steps, callback=rec)
     return model, rec
 
