@@ -32,6 +32,7 @@ from dobcbf.sim.train_sac import SafeSAC
 from dobcbf.sim.wrappers import FILTER_CHOICES, SafetyFilterWrapper
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from dobcbf._validate import check_nonnegative
 from dobcbf.filter import GpCbfFilter
 
 CHECKPOINT_STATE = "state.json"
@@ -79,14 +80,9 @@ class TrainConfig:
             raise ValueError(f"gradient_steps must be an integer >= 0, got {self.gradient_steps!r}")
         if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
             raise ValueError(f"learning_starts must be an integer >= 0, got {self.learning_starts}")
-        penalty = self.intervention_penalty
-        if (
-            isinstance(penalty, bool)
-            or not isinstance(penalty, (int, float))
-            or not (np.isfinite(penalty) and penalty >= 0)
-        ):
-            raise ValueError(f"intervention_penalty must be a finite number >= 0, got {penalty!r}")
-        self.intervention_penalty = float(penalty)
+        self.intervention_penalty = check_nonnegative(
+            "intervention_penalty", self.intervention_penalty
+        )
         if not self.net_arch or any(not isinstance(w, int) or w < 1 for w in self.net_arch):
             raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch!r}")
         if self.init_policy is not None and not Path(self.init_policy).exists():

@@ -22,10 +22,10 @@ Algorithm 1 exactly.
 
 from __future__ import annotations
 
-from copy import deepcopy
-
 import numpy as np
 from stable_baselines3 import SAC
+
+from dobcbf._validate import check_nonnegative
 
 APPLIED_ACTION_KEY = "u_safe"
 # Scaled actions closer than this (squared distance) count as "the filter let it through".
@@ -37,12 +37,7 @@ class SafeSAC(SAC):
     ``intervention_penalty > 0``, also each replaced proposal with a penalised reward)."""
 
     def __init__(self, *args, intervention_penalty: float = 0.0, **kwargs):
-        penalty = float(intervention_penalty)
-        if not np.isfinite(penalty) or penalty < 0:
-            raise ValueError(
-                f"intervention_penalty must be a finite number >= 0, got {intervention_penalty!r}"
-            )
-        self.intervention_penalty = penalty
+        self.intervention_penalty = check_nonnegative("intervention_penalty", intervention_penalty)
         super().__init__(*args, **kwargs)
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos):
@@ -55,22 +50,16 @@ class SafeSAC(SAC):
         scaled = self.policy.scale_action(np.asarray(applied, dtype=np.float32))
         obs = self._last_obs
         super()._store_transition(replay_buffer, scaled, new_obs, reward, dones, infos)
-        if self.intervention_penalty > 0:
-            self._store_replaced_proposals(
-                replay_buffer, obs, buffer_action, scaled, new_obs, reward, dones, infos
-            )
-
-    def _store_replaced_proposals(self, buffer, obs, proposed, applied, new_obs, reward, dones,
-                                  infos):  # fmt: skip
-        gap = np.sum((np.asarray(proposed) - applied) ** 2, axis=1)
+        if self.intervention_penalty == 0:
+            return
+        gap = np.sum((np.asarray(buffer_action) - scaled) ** 2, axis=1)
         if not np.any(gap > _SAME_ACTION_SQ):
             return
-        if self._vec_normalize_env is not None:
+        if self._vec_normalize_env is not None:  # it would store its own, unpenalised reward
             raise ValueError("intervention_penalty does not support VecNormalize")
-        next_obs = deepcopy(new_obs)
-        for i, done in enumerate(dones):  # the VecEnv already reset: take the real next obs
-            if done and infos[i].get("terminal_observation") is not None:
-                next_obs[i] = infos[i]["terminal_observation"]
-        # One row per env: an env whose proposal passed unchanged stores its transition twice.
+        # The proposal's row, through SB3's own path (terminal observations included), from the
+        # same observation. One row per env: an env whose proposal passed unchanged stores its
+        # transition twice.
+        self._last_obs = obs
         penalised = np.asarray(reward) - self.intervention_penalty * gap
-        buffer.add(obs, next_obs, proposed, penalised, dones, infos)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, penalised, dones, infos)
