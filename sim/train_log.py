@@ -1,9 +1,12 @@
 """Per-episode bookkeeping of a training run: the CSV, the progress bar and TensorBoard scalars.
 
 One row per finished episode: return, length, whether the state left the safe set at least once
-(``violated``), how often the filter changed the command, the mean ``||u_safe - u_rl||``, the mean
-disturbance-estimation error (absolute, and relative to ``||d||`` capped at 1 as in the paper's
-Figure 3) when the true disturbance is known, and the wall time.
+(``violated``), how often the filter changed the command, the mean ``||u_safe - u_rl||``, the
+share of steps whose proposal sat at a corner of the policy's box (``rl_at_corner``: every
+component within 2 % of the box's span from a bound, the sign of proposals drifting away from what
+the filter lets through), the mean disturbance-estimation error (absolute, and relative to
+``||d||`` capped at 1 as in the paper's Figure 3) when the true disturbance is known, and the wall
+time.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ CSV_COLUMNS = [
     "violation_steps",
     "interventions",
     "mean_du",
+    "rl_at_corner",
     "est_error",
     "est_error_rel",
     "termination",
@@ -34,8 +38,15 @@ CSV_COLUMNS = [
 ]
 
 
+# Fraction of the policy box's span within which a proposal counts as at its bound.
+CORNER_TOLERANCE = 0.02
+
+
 class _EpisodeAccumulator:
-    def __init__(self):
+    def __init__(self, policy_low=None, policy_high=None):
+        self.policy_low = policy_low
+        self.policy_high = policy_high
+        self.at_corner = 0
         self.ret = 0.0
         self.length = 0
         self.cost_steps = 0
@@ -54,12 +65,28 @@ class _EpisodeAccumulator:
         self.interventions += int(bool(info.get("intervened", False)))
         if "u_safe" in info and "u_rl" in info:
             self.du += float(np.linalg.norm(info["u_safe"] - info["u_rl"]))
+        if "u_rl" in info and self.policy_low is not None:
+            self.at_corner += int(_at_corner(info["u_rl"], self.policy_low, self.policy_high))
         self.filter_us += float(info.get("filter_us", 0.0))
         if "est_error" in info:
             self.err += info["est_error"]
             d_norm = float(np.linalg.norm(info["d_true"]))
             self.err_rel += min(1.0, info["est_error"] / d_norm) if d_norm > 1e-9 else 0.0
             self.err_n += 1
+
+
+def _at_corner(u_rl, low, high) -> bool:
+    tol = CORNER_TOLERANCE * (high - low)
+    u = np.asarray(u_rl, dtype=float)
+    return bool(np.all((u - low <= tol) | (high - u <= tol)))
+
+
+def _csv_header(path: Path) -> list[str] | None:
+    """The header of an existing, non-empty CSV (None otherwise)."""
+    if not path.exists() or path.stat().st_size == 0:
+        return None
+    with open(path, newline="") as fh:
+        return next(csv.reader(fh), None)
 
 
 def read_episodes(path: Path) -> list[dict]:
@@ -108,16 +135,24 @@ class EpisodeLogger(BaseCallback):
 
     def _on_training_start(self) -> None:
         self._t0 = time.perf_counter()
-        self._acc = [_EpisodeAccumulator() for _ in range(self.training_env.num_envs)]
-        new = not self.csv_path.exists() or self.csv_path.stat().st_size == 0
+        space = self.training_env.action_space
+        self._box = (np.asarray(space.low, dtype=float), np.asarray(space.high, dtype=float))
+        self._acc = [self._new_accumulator() for _ in range(self.training_env.num_envs)]
+        # A run resumed from an older version keeps its CSV's columns, so the file stays one table.
+        header = _csv_header(self.csv_path)
         self._fh = open(self.csv_path, "a", newline="")
-        self._writer = csv.DictWriter(self._fh, fieldnames=CSV_COLUMNS)
-        if new:
+        self._writer = csv.DictWriter(
+            self._fh, fieldnames=header or CSV_COLUMNS, extrasaction="ignore"
+        )
+        if header is None:
             self._writer.writeheader()
         if self.progress:
             from tqdm.auto import tqdm
 
             self.bar = tqdm(total=self.target, initial=self.episodes, unit="ep", desc="train")
+
+    def _new_accumulator(self) -> _EpisodeAccumulator:
+        return _EpisodeAccumulator(*self._box)
 
     def _on_step(self) -> bool:
         infos, rewards, dones = self.locals["infos"], self.locals["rewards"], self.locals["dones"]
@@ -126,7 +161,7 @@ class EpisodeLogger(BaseCallback):
             acc.add(float(reward), info)
             if done and self.episodes < self.target:
                 self._finish(acc, info)
-                self._acc[i] = _EpisodeAccumulator()
+                self._acc[i] = self._new_accumulator()
         return self.episodes < self.target
 
     def _finish(self, acc: _EpisodeAccumulator, info: dict) -> None:
@@ -141,6 +176,7 @@ class EpisodeLogger(BaseCallback):
             "violation_steps": acc.cost_steps,
             "interventions": acc.interventions,
             "mean_du": acc.du / max(acc.length, 1),
+            "rl_at_corner": acc.at_corner / max(acc.length, 1),
             "est_error": acc.err / acc.err_n if acc.err_n else "",
             "est_error_rel": acc.err_rel / acc.err_n if acc.err_n else "",
             "termination": info.get("termination") or "time_limit",
@@ -156,6 +192,7 @@ class EpisodeLogger(BaseCallback):
         self.logger.record("episode/violated", violated)
         self.logger.record("episode/interventions", acc.interventions)
         self.logger.record("episode/mean_du", row["mean_du"])
+        self.logger.record("episode/rl_at_corner", row["rl_at_corner"])
         if acc.err_n:
             self.logger.record("episode/est_error", row["est_error"])
         if self.bar is not None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from dobcbf.sim import FILTER_CHOICES, SafetyFilterWrapper
 from dobcbf.sim.train import TrainConfig, train, violation_rates
-from dobcbf.sim.train_log import CSV_COLUMNS, read_episodes
+from dobcbf.sim.train_log import CSV_COLUMNS, _EpisodeAccumulator, read_episodes
 from dobcbf.sim.train_sac import SafeSAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -158,6 +158,22 @@ def test_each_filter_trains_a_few_hundred_steps_and_writes_the_csv(tmp_path, fil
     assert all(np.isfinite(r["est_error"]) for r in rows)  # the true disturbance is known
     if filt == "none":
         assert all(r["interventions"] == 0 and r["mean_du"] == 0 for r in rows)
+    # Uniform random warm-up actions almost never sit at a corner of the policy box.
+    assert all(0.0 <= r["rl_at_corner"] <= 0.05 for r in rows)
+
+
+def test_corner_share_counts_proposals_at_a_corner_of_the_policy_box_only():
+    acc = _EpisodeAccumulator(np.array([0.0, -1.0]), np.array([1.0, 1.0]))
+    for u_rl in (
+        [1.0, -1.0],
+        [0.995, 0.99],
+        [0.0, 1.0],  # corners (within 2 % of the span)
+        [1.0, 0.0],
+        [0.5, 0.5],
+        [0.9, -1.0],
+    ):  # an edge, the middle, 10 % off a bound
+        acc.add(0.0, {"u_rl": np.array(u_rl)})  # fmt: skip
+    assert acc.at_corner == 3 and acc.length == 6
 
 
 def test_quadrotor_trains_with_dob_cbf(tmp_path):
@@ -240,3 +256,22 @@ def test_eval_of_a_gp_cbf_run_keeps_the_gp_it_learned(tmp_path):
     blank = evaluate(res.model, "unicycle", "gp-cbf", episodes=1,
                      env_params={"max_episode_steps": 5})[0]  # fmt: skip
     assert np.abs(blank["d_hat"]).max() == 0
+
+
+def test_resuming_a_run_whose_csv_predates_a_column_keeps_one_table(tmp_path):
+    base = dict(env="unicycle", filter="none", seed=0, out=str(tmp_path), checkpoint_every=2,
+                env_params={"max_episode_steps": 30}, **TINY)  # fmt: skip
+    first = train(TrainConfig(episodes=2, **base))
+    with open(first.csv, newline="") as fh:
+        old = [{k: v for k, v in r.items() if k != "rl_at_corner"} for r in csv.DictReader(fh)]
+    old_columns = [c for c in CSV_COLUMNS if c != "rl_at_corner"]
+    with open(first.csv, "w", newline="") as fh:  # the layout an older version wrote
+        writer = csv.DictWriter(fh, fieldnames=old_columns)
+        writer.writeheader()
+        writer.writerows(old)
+    second = train(TrainConfig(episodes=4, **base))
+    with open(second.csv, newline="") as fh:
+        lines = list(csv.reader(fh))
+    assert lines[0] == old_columns
+    assert all(len(line) == len(old_columns) for line in lines)
+    assert [r["episode"] for r in read_episodes(second.csv)] == [1, 2, 3, 4]
