@@ -1,12 +1,13 @@
 """Per-episode bookkeeping of a training run: the CSV, the progress bar and TensorBoard scalars.
 
 One row per finished episode: return, length, whether the state left the safe set at least once
-(``violated``), how often the filter changed the command, the mean ``||u_safe - u_rl||``, the
-share of steps whose proposal sat at a corner of the policy's box (``rl_at_corner``: every
-component within 2 % of the box's span from a bound, the sign of proposals drifting away from what
-the filter lets through), the mean disturbance-estimation error (absolute, and relative to
-``||d||`` capped at 1 as in the paper's Figure 3) when the true disturbance is known, and the wall
-time.
+(``violated``), how often the filter changed the command, in how many steps its QP could not meet
+every barrier row and the least-violation input was applied (``infeasible_steps``), the mean
+``||u_safe - u_rl||``, the share of steps whose proposal sat at a corner of the policy's box
+(``rl_at_corner``: every component within 2 % of the box's span from a bound, the sign of
+proposals drifting away from what the filter lets through), the mean disturbance-estimation error
+(absolute, and relative to ``||d||`` capped at 1 as in the paper's Figure 3) when the true
+disturbance is known, and the wall time.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ CSV_COLUMNS = [
     "violated",
     "violation_steps",
     "interventions",
+    "infeasible_steps",
     "mean_du",
     "rl_at_corner",
     "est_error",
@@ -38,6 +40,9 @@ CSV_COLUMNS = [
 ]
 
 
+# Filter statuses of a step whose barrier rows could not all be met (see dobcbf.qp.QpResult).
+UNMET_STATUSES = ("infeasible_relaxed", "solver_failed")
+
 # Fraction of the policy box's span within which a proposal counts as at its bound.
 CORNER_TOLERANCE = 0.02
 
@@ -47,6 +52,7 @@ class _EpisodeAccumulator:
         self.policy_low = policy_low
         self.policy_high = policy_high
         self.at_corner = 0
+        self.infeasible = 0
         self.ret = 0.0
         self.length = 0
         self.cost_steps = 0
@@ -63,6 +69,7 @@ class _EpisodeAccumulator:
         self.length += 1
         self.cost_steps += int(info.get("cost", 0.0) > 0)
         self.interventions += int(bool(info.get("intervened", False)))
+        self.infeasible += int(info.get("filter_status") in UNMET_STATUSES)
         if "u_safe" in info and "u_rl" in info:
             self.du += float(np.linalg.norm(info["u_safe"] - info["u_rl"]))
         if "u_rl" in info and self.policy_low is not None:
@@ -175,6 +182,7 @@ class EpisodeLogger(BaseCallback):
             "violated": violated,
             "violation_steps": acc.cost_steps,
             "interventions": acc.interventions,
+            "infeasible_steps": acc.infeasible,
             "mean_du": acc.du / max(acc.length, 1),
             "rl_at_corner": acc.at_corner / max(acc.length, 1),
             "est_error": acc.err / acc.err_n if acc.err_n else "",

@@ -158,6 +158,7 @@ def test_each_filter_trains_a_few_hundred_steps_and_writes_the_csv(tmp_path, fil
     assert all(np.isfinite(r["est_error"]) for r in rows)  # the true disturbance is known
     if filt == "none":
         assert all(r["interventions"] == 0 and r["mean_du"] == 0 for r in rows)
+        assert all(r["infeasible_steps"] == 0 for r in rows)
     # Uniform random warm-up actions almost never sit at a corner of the policy box.
     assert all(0.0 <= r["rl_at_corner"] <= 0.05 for r in rows)
 
@@ -176,11 +177,19 @@ def test_corner_share_counts_proposals_at_a_corner_of_the_policy_box_only():
     assert acc.at_corner == 3 and acc.length == 6
 
 
+def test_infeasible_steps_count_the_steps_whose_barrier_rows_were_not_all_met():
+    acc = _EpisodeAccumulator()
+    for status in ("unchanged", "solved", "infeasible_relaxed", "solver_failed", "solved"):
+        acc.add(0.0, {"filter_status": status})
+    assert acc.infeasible == 2
+
+
 def test_quadrotor_trains_with_dob_cbf(tmp_path):
     cfg = TrainConfig(env="quadrotor2d", filter="dob-cbf", episodes=3, out=str(tmp_path),
                       env_params={"max_episode_steps": 80}, **TINY)  # fmt: skip
     rows = read_episodes(train(cfg).csv)
     assert len(rows) == 3
+    assert all(0 <= r["infeasible_steps"] <= r["length"] for r in rows)
 
 
 def test_run_resumes_from_its_checkpoint_and_skips_when_done(tmp_path):
