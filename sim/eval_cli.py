@@ -63,8 +63,9 @@ def run(args) -> int:
         path = save_trajectories(records, Path(args.out) / f"trajectories_{filt}")
         rets = [r["return"] for r in records]
         viol = sum(r["violated"] for r in records)
+        unmet = sum(r["infeasible_steps"] for r in records)
         print(
             f"{filt:11s}: return {sum(rets) / len(rets):.2f} (mean of {len(rets)}), "
-            f"{viol}/{len(records)} episodes violated; {path}"
+            f"{viol}/{len(records)} episodes violated, {unmet} infeasible QP steps; {path}"
         )
     return 0

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from dobcbf.sim.train import TrainConfig, _restore_filter, make_env
+from dobcbf.sim.train_log import UNMET_STATUSES
 from dobcbf.sim.train_sac import SafeSAC
 
 
@@ -71,13 +72,15 @@ def evaluate(policy, env: str, filter: str, episodes: int = 5, seed: int = 0,
     for ep in range(episodes):
         obs, info = wenv.reset(seed=seed + ep)
         states, u_rl, u_safe, hs, d_hat, d_true = [info["state"]], [], [], [info["h"]], [], []
-        ret, interventions, violated, done = 0.0, 0, bool(info["cost"]), False
+        ret, interventions, infeasible = 0.0, 0, 0
+        violated, done = bool(info["cost"]), False
         while not done:
             action, _ = model.predict(obs, deterministic=deterministic)
             obs, reward, term, trunc, info = wenv.step(action)
             done = term or trunc
             ret += reward
             interventions += info["intervened"]
+            infeasible += info["filter_status"] in UNMET_STATUSES
             violated |= bool(info["cost"])
             states.append(info["state"])
             u_rl.append(info["u_rl"])
@@ -92,6 +95,7 @@ def evaluate(policy, env: str, filter: str, episodes: int = 5, seed: int = 0,
                 "length": len(u_rl),
                 "violated": bool(violated),
                 "interventions": int(interventions),
+                "infeasible_steps": int(infeasible),
                 "termination": info.get("termination") or "time_limit",
                 "states": np.array(states),
                 "u_rl": np.array(u_rl),

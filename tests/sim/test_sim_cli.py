@@ -48,8 +48,12 @@ def test_train_then_eval_with_and_without_filter(tmp_path, capsys):
     for filt in ("dob-cbf", "none"):
         summary = json.loads((tmp_path / "eval" / f"trajectories_{filt}.json").read_text())
         assert summary[0]["length"] == 400  # eval uses the env's own episode length
+        assert 0 <= summary[0]["infeasible_steps"] <= 400
+        if filt == "none":
+            assert summary[0]["infeasible_steps"] == 0
         assert (tmp_path / "eval" / f"trajectories_{filt}.npz").exists()
-    assert "episodes violated" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "episodes violated" in printed and "infeasible QP steps" in printed
 
 
 def test_train_and_eval_take_the_filter_configuration(tmp_path, capsys):
