@@ -67,6 +67,30 @@ def _settings_text(setting: dict) -> str:
             f"{setting.get('intervention_penalty')}")  # fmt: skip
 
 
+ACTIVITY_KEYS = ("interventions_pct", "infeasible_pct", "rl_at_corner_pct")
+
+
+def _activity_markdown(res: dict) -> list[str]:
+    """The filter-activity table: per block, % of steps modified / QP infeasible / proposal at a
+    corner of the policy box (n/a where a run's CSV predates the column)."""
+
+    def cells(values):
+        return " / ".join("n/a" if v is None else f"{v:.1f}" for v in values)
+
+    rows = [(label, m["filter_activity"]) for label, m in res["methods"].items()
+            if m.get("filter_activity")]  # fmt: skip
+    if not rows:
+        return []
+    block = rows[0][1]["block"]
+    out = [f"Filter activity per block of {block} episodes, % of steps (all seeds pooled):", "",
+           "| method | commands modified | QP infeasible | proposal at a box corner |",
+           "|---|---|---|---|"]  # fmt: skip
+    for label, act in rows:
+        shares = [cells(act[k]) for k in ACTIVITY_KEYS]
+        out.append(f"| {label} | " + " | ".join(shares) + " |")
+    return out + [""]
+
+
 def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> dict:
     """The results of ``protocol``'s runs under ``root`` (figures written there too)."""
     from dobcbf.sim.evaluate import evaluate, learned_filter_state
@@ -92,6 +116,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
             "returns": an.return_curves(runs),
             "convergence": an.convergence(runs),
             "final": an.final_behaviour(runs),
+            "filter_activity": an.filter_activity(runs, protocol.block),
             "estimation_error_rel": an.at_step_marks(runs, "est_error_rel"),
             "estimation_error_abs": an.at_step_marks(runs, "est_error"),
             "time": an.time_per_1000(runs),
@@ -220,6 +245,7 @@ def report_markdown(results: dict, notes: list[str]) -> str:
                        f"{m['time']['overall_mean']:.2f} | "
                        f"{m['time']['filter_share_s_per_1000']:.3f} |")  # fmt: skip
         out.append("")
+        out += _activity_markdown(res)
         for label, m in res["methods"].items():
             if m.get("sac"):
                 out.append(f"- {label}, SAC: " + "; ".join(_settings_text(x) for x in m["sac"]))

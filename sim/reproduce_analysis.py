@@ -47,6 +47,28 @@ def violation_table(runs: dict[int, list[dict]], block: int) -> dict:
             "episodes": int(sum(len(rows) for rows in runs.values()))}  # fmt: skip
 
 
+def filter_activity(runs: dict[int, list[dict]], block: int) -> dict:
+    """Per block, pooled over seeds and weighted by steps: the share of steps the filter changed
+    the command, the share whose QP could not meet every barrier row, and the share whose
+    proposal sat at a corner of the policy box. A CSV written before a column existed gives
+    None for it."""
+    keys = {"interventions_pct": "interventions", "infeasible_pct": "infeasible_steps",
+            "rl_at_corner_pct": "rl_at_corner"}  # fmt: skip
+    n_blocks = max((math.ceil(len(rows) / block) for rows in runs.values()), default=0)
+    out = {name: [] for name in keys}
+    for b in range(n_blocks):
+        rows = [r for rs in runs.values() for r in rs[b * block : (b + 1) * block]]
+        steps = sum(r["length"] for r in rows)
+        for name, col in keys.items():
+            if steps == 0 or any(not np.isfinite(r.get(col, math.nan)) for r in rows):
+                out[name].append(None)
+                continue
+            # rl_at_corner is a share of the episode's steps, the others are step counts
+            total = sum(r[col] * (r["length"] if col == "rl_at_corner" else 1) for r in rows)
+            out[name].append(float(100 * total / steps))
+    return {"block": block, **out}
+
+
 def final_behaviour(runs: dict[int, list[dict]], last: int = 20) -> dict:
     """Mean return and how episodes ended over each seed's last ``last`` episodes (a converged
     return says nothing about *what* was learned: e.g. the unicycle may learn to stand still)."""

@@ -77,3 +77,20 @@ def test_final_behaviour_reports_how_episodes_ended():
         r["termination"] = "goal"
     fin = an.final_behaviour({0: rows}, last=20)
     assert fin["mean_return"] == 1.0 and fin["endings"] == {"goal": 20}
+
+
+def test_filter_activity_pools_steps_per_block_and_marks_missing_columns():
+    a, b = _rows([0] * 4, length=100), _rows([0] * 2, length=300)
+    for r, (modified, unmet, corner) in zip(a, [(50, 10, 0.5), (0, 0, 0.0), (100, 0, 1.0),
+                                                (20, 20, 0.0)]):  # fmt: skip
+        r.update(interventions=modified, infeasible_steps=unmet, rl_at_corner=corner)
+    for r in b:  # a CSV from before the two columns: read as nan
+        r.update(interventions=30, infeasible_steps=np.nan, rl_at_corner=np.nan)
+    act = an.filter_activity({0: a}, block=2)
+    assert act["interventions_pct"] == [25.0, 60.0]  # (50 + 0) / 200, (100 + 20) / 200 steps
+    assert act["infeasible_pct"] == [5.0, 10.0]
+    assert act["rl_at_corner_pct"] == [25.0, 50.0]  # step-weighted mean of the shares
+    both = an.filter_activity({0: a, 1: b}, block=2)
+    assert both["interventions_pct"][0] == pytest.approx(100 * (50 + 60) / 800)
+    # the old run only reaches the first block: the second is the new run's alone
+    assert both["infeasible_pct"] == [None, 10.0] and both["rl_at_corner_pct"] == [None, 50.0]

@@ -107,6 +107,9 @@ def test_reproduce_quick_end_to_end(tmp_path):
             assert m["violations"]["episodes"] == 8
             assert m["time"]["overall_mean"] > 0
             assert [x["intervention_penalty"] for x in m["sac"]] == [0.5]  # every run had it
+            act = m["filter_activity"]
+            assert all(len(act[k]) == 2 for k in ("interventions_pct", "infeasible_pct"))
+            assert all(0.0 <= v <= 100.0 for v in act["infeasible_pct"] + act["rl_at_corner_pct"])
         for fig in r["figures"].values():
             assert (out / fig).stat().st_size > 1000
         table = (out / f"table_{system}.md").read_text()
@@ -117,6 +120,7 @@ def test_reproduce_quick_end_to_end(tmp_path):
     assert configs == ["paper", "robust"]
     report = (out / "report.md").read_text()
     assert "2 seeds x 4 episodes" in report and "fig_quadrotor2d_training.png" in report
+    assert "Filter activity per block of 2 episodes" in report
     assert (
         "DOB-CBF (robust), SAC: 32x32 networks, train_freq 1, gradient_steps 1, "
         "intervention penalty 0.5" in report
