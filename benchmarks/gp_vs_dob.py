@@ -92,18 +92,14 @@ def rollout(env, filt, rng, steps: int, stop=None):
 
 def measure_sac_ms(env_name: str, steps: int, windows: int, threads: int) -> dict:
     """Plain SAC (filter none) wall time per env step, as ``benchmarks/sac_overhead.py``."""
-    from dobcbf.sim.train import TrainConfig, _new_model, _vec_env
+    from dobcbf.sim.sac_timing import time_steps, warm_model
+    from dobcbf.sim.train import TrainConfig
 
     cfg = TrainConfig(env=env_name, filter="none", net_arch=(64, 64), train_freq=4,
                       gradient_steps=2, learning_starts=300, tensorboard=False, progress=False,
-                      buffer_size=100_000, torch_threads=threads).validate()  # fmt: skip
-    model = _new_model(cfg, _vec_env(cfg), out=None)
-    model.learn(total_timesteps=600, progress_bar=False)  # past learning_starts
-    per_step = []
-    for _ in range(windows):
-        t0 = time.perf_counter()
-        model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
-        per_step.append((time.perf_counter() - t0) / steps * 1e3)
+                      buffer_size=100_000, torch_threads=threads)  # fmt: skip
+    model = warm_model(cfg, warmup_steps=600)  # past learning_starts
+    per_step = [time_steps(model, steps) / steps * 1e3 for _ in range(windows)]
     return {"ms_per_step": statistics.median(per_step), "windows_ms_per_step": per_step,
             "source": "measured", "window_steps": steps}  # fmt: skip
 

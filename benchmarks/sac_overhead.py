@@ -16,25 +16,11 @@ import itertools
 import json
 import statistics
 import sys
-import time
 
 import numpy as np
 import torch
-from dobcbf.sim.train import TrainConfig, _new_model, _vec_env
-
-
-def build(cfg: TrainConfig, warmup: int):
-    """A SAC model on the env of ``cfg``, past its warm-up so windows include gradient steps."""
-    venv = _vec_env(cfg)
-    model = _new_model(cfg, venv, out=None)
-    model.learn(total_timesteps=warmup, progress_bar=False)
-    return model
-
-
-def time_window(model, steps: int) -> float:
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
-    return time.perf_counter() - t0
+from dobcbf.sim.sac_timing import time_steps, warm_model
+from dobcbf.sim.train import TrainConfig
 
 
 def main(argv=None) -> int:
@@ -62,12 +48,12 @@ def main(argv=None) -> int:
                               gradient_steps=gs, n_envs=ne, learning_starts=300,
                               tensorboard=False, progress=False, buffer_size=100_000,
                               torch_threads=args.threads).validate()  # fmt: skip
-            models[filt] = build(cfg, warmup=600)
+            models[filt] = warm_model(cfg, warmup_steps=600)
         # Windows interleaved across filters, so load from other processes hits all alike.
         windows = {filt: [] for filt in filters}
         for _ in range(args.repeats):
             for filt in filters:
-                windows[filt].append(time_window(models[filt], args.steps))
+                windows[filt].append(time_steps(models[filt], args.steps))
         base = None
         for filt in filters:
             per_k = [w / args.steps * 1000 for w in windows[filt]]
