@@ -47,7 +47,7 @@ def main(argv=None) -> int:
             cfg = TrainConfig(env=args.env, filter=filt, net_arch=net, train_freq=tf,
                               gradient_steps=gs, n_envs=ne, learning_starts=300,
                               tensorboard=False, progress=False, buffer_size=100_000,
-                              torch_threads=args.threads).validate()  # fmt: skip
+                              torch_threads=args.threads)  # fmt: skip
             models[filt] = warm_model(cfg, warmup_steps=600)
         # Windows interleaved across filters, so load from other processes hits all alike.
         windows = {filt: [] for filt in filters}

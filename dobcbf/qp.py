@@ -26,10 +26,14 @@ _RELAX_TOL = 1e-9
 FEASIBLE_TOL = 1e-12
 
 
+# Statuses of a result that could not meet every constraint row (the least-violation input).
+UNMET_STATUSES = ("infeasible_relaxed", "solver_failed")
+
+
 @dataclass
 class QpResult:
     u: np.ndarray
-    status: str  # "unchanged" | "solved" | "infeasible_relaxed" | "solver_failed"
+    status: str  # "unchanged" | "solved" | one of UNMET_STATUSES
     slack: float
     solve_us: float
 

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 from dobcbf.sim.train import TrainConfig, _restore_filter, make_env
-from dobcbf.sim.train_log import UNMET_STATUSES
 from dobcbf.sim.train_sac import SafeSAC
+
+from dobcbf.qp import UNMET_STATUSES
 
 
 def load_policy(path) -> SafeSAC:

@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from dobcbf.qp import UNMET_STATUSES
+
 CSV_COLUMNS = [
     "episode",
     "return",
@@ -39,9 +41,6 @@ CSV_COLUMNS = [
     "wall_time_s",
 ]
 
-
-# Filter statuses of a step whose barrier rows could not all be met (see dobcbf.qp.QpResult).
-UNMET_STATUSES = ("infeasible_relaxed", "solver_failed")
 
 # Fraction of the policy box's span within which a proposal counts as at its bound.
 CORNER_TOLERANCE = 0.02

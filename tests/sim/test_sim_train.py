@@ -165,15 +165,10 @@ def test_each_filter_trains_a_few_hundred_steps_and_writes_the_csv(tmp_path, fil
 
 def test_corner_share_counts_proposals_at_a_corner_of_the_policy_box_only():
     acc = _EpisodeAccumulator(np.array([0.0, -1.0]), np.array([1.0, 1.0]))
-    for u_rl in (
-        [1.0, -1.0],
-        [0.995, 0.99],
-        [0.0, 1.0],  # corners (within 2 % of the span)
-        [1.0, 0.0],
-        [0.5, 0.5],
-        [0.9, -1.0],
-    ):  # an edge, the middle, 10 % off a bound
-        acc.add(0.0, {"u_rl": np.array(u_rl)})  # fmt: skip
+    corners = ([1.0, -1.0], [0.995, 0.99], [0.0, 1.0])  # within 2 % of the span of a bound
+    others = ([1.0, 0.0], [0.5, 0.5], [0.9, -1.0])  # an edge, the middle, 10 % off a bound
+    for u_rl in corners + others:
+        acc.add(0.0, {"u_rl": np.array(u_rl)})
     assert acc.at_corner == 3 and acc.length == 6
 
 
