@@ -1,9 +1,10 @@
 """``dobcbf reproduce``: the paper's experiments, trained, analysed and written up.
 
 For each system: train every (method, seed) of the protocol (resuming finished or checkpointed
-runs), then write into the output folder ``table_<system>.md``, the figures, ``results.json``
-(every number behind them, merged with the other system's if it is already there) and
-``report.md`` (side by side with the paper's figures). Every number carries its protocol label.
+runs), then write into the output folder the paper-layout tables (``TABLE_FILES``), the
+figures, ``results.json`` (every number behind them, merged with the other system's if it is
+already there) and ``report.md`` (side by side with the paper's figures). Every number
+carries its protocol label.
 """
 
 from __future__ import annotations
@@ -173,6 +174,10 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
     return res
 
 
+# Named after the paper's systems (Table 1 unicycle, Table 2 quadrotor), not the env keys.
+TABLE_FILES = {"unicycle": "table_unicycle.md", "quadrotor2d": "table_quadrotor.md"}
+
+
 def table_markdown(system: str, res: dict) -> str:
     n_blocks = max((len(m["violations"]["mean_pct"]) for m in res["methods"].values()), default=0)
     b = res["block"]
@@ -293,7 +298,7 @@ def write_outputs(root: Path, results: dict, notes: list[str]) -> None:
     path.write_text(json.dumps(merged, indent=2, default=_jsonable))
     for system, res in merged.items():
         if isinstance(res, dict) and "methods" in res:
-            (root / f"table_{system}.md").write_text(table_markdown(system, res))
+            (root / TABLE_FILES[system]).write_text(table_markdown(system, res))
     (root / "report.md").write_text(report_markdown(merged, notes))
 
 

@@ -16,7 +16,8 @@ def register(subparsers) -> None:
         description="Train every (method, seed) of the paper's protocol for each system "
         "(unicycle: 5 seeds x 200 episodes, DOB-CBF and GP-CBF; quadrotor: 5 seeds x 2000 "
         "episodes, DOB-CBF, GP-CBF and GP-CBF with a policy pre-trained on the nominal model), "
-        "then write table_<system>.md, PNG figures, results.json and report.md to --out. "
+        "then write table_unicycle.md / table_quadrotor.md, PNG figures, results.json and "
+        "report.md to --out. "
         "Runs resume from their checkpoints; --analyse-only rebuilds the outputs from them.",
     )
     p.add_argument("--out", required=True, help="output folder (runs and results)")

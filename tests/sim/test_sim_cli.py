@@ -112,7 +112,9 @@ def test_reproduce_quick_end_to_end(tmp_path):
             assert all(0.0 <= v <= 100.0 for v in act["infeasible_pct"] + act["rl_at_corner_pct"])
         for fig in r["figures"].values():
             assert (out / fig).stat().st_size > 1000
-        table = (out / f"table_{system}.md").read_text()
+        table = (
+            out / {"unicycle": "table_unicycle.md", "quadrotor2d": "table_quadrotor.md"}[system]
+        ).read_text()
         assert "DOB-CBF" in table and "Paper" in table
     assert (out / "quadrotor2d" / "pretrain" / "seed0" / "model.zip").exists()
     configs = [json.loads((out / "quadrotor2d" / d / "seed0" / "config.json").read_text())
