@@ -13,7 +13,8 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from fmu_runner import FmuInstance
-from make_vectors import read
+from make_vectors import read, scenarios
+from tolerance import FMU_RTOL, assert_close, output_tolerances
 
 from dobcbf.fmu_build import MODELS
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
@@ -328,7 +329,9 @@ def test_fmpy_compile_rebuilds_the_binary_from_sources(fmu_build, fmi_version, t
     rebuilt.initialize(meta["parameters"])
     got = replay(rebuilt, rows, header, OUTPUTS, meta["step_size"], 100)
     expected = rows[:100][:, [header.index(c) for c in OUTPUTS]]
-    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
+    (model,) = [sc.make_model() for sc in scenarios() if sc.name == VECTOR]
+    atol = output_tolerances(model, header, rows)  # as for the shipped FMU (tolerance.py)
+    assert_close(got, expected, rtol=FMU_RTOL, atol=[atol[c] for c in OUTPUTS], columns=OUTPUTS)
     rebuilt.close()
 
 

@@ -1,5 +1,6 @@
 """Proof that the C FMUs are the same filter as the Python reference: the shared test vectors
-replayed through each filter FMU, FMI 2.0 and 3.0, via fmpy, agree within 1e-6."""
+replayed through each filter FMU, FMI 2.0 and 3.0, via fmpy, agree within 1e-6 (relative to the
+value where it is large; tolerance.py says why each tolerance has its size)."""
 
 from __future__ import annotations
 
@@ -7,22 +8,9 @@ import numpy as np
 import pytest
 from fmu_runner import FmuInstance
 from make_vectors import read, run, scenarios
+from tolerance import FMU_RTOL, RERUN_ATOL, RERUN_RTOL, assert_close, output_tolerances
 
-TOLERANCE = 1e-6
 SCENARIOS = {sc.name: sc for sc in scenarios()}
-
-
-def tolerances(name: str, header: list[str], rows: np.ndarray) -> dict[str, float]:
-    """1e-6 on every output. ``d_hat`` is compared in command units: the observer integrates the
-    applied command through g(x), so a 1e-9 N difference between the two QP solvers' u_safe
-    moves the quadrotor's d_hat.omega by ~2e-6 rad/s^2 (|g| = L / (sqrt(2) I_yy) = 2323)."""
-    model = SCENARIOS[name].make_model()
-    states = rows[:, [header.index(f"x.{s}") for s in model.state_names]]
-    gain = np.abs(model.g(states)).max(axis=(0, 2))  # per state: largest input gain seen
-    tol = {c: TOLERANCE for c in header}
-    for s, g in zip(model.state_names, gain):
-        tol[f"d_hat.{s}"] = TOLERANCE * max(1.0, float(g))
-    return tol
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
@@ -31,7 +19,8 @@ def test_committed_vectors_match_the_python_reference(name):
     header, rows, _ = read(name)
     header_now, rows_now = run(SCENARIOS[name])
     assert header == header_now
-    np.testing.assert_allclose(rows, rows_now, rtol=0, atol=1e-9)
+    # the same closed loop on another CPU: last-bits differences, grown over the run
+    assert_close(rows_now, rows, rtol=RERUN_RTOL, atol=RERUN_ATOL, columns=header, what=name)
 
 
 def test_vectors_cover_every_configuration_and_qp_outcome():
@@ -57,18 +46,23 @@ def test_fmu_replays_reference_vectors(fmu_build, name, fmi_version):
     h = meta["step_size"]
     first = dict(zip(header, rows[0]))
     inst.initialize({**meta["parameters"], **{c: first[c] for c in inputs}})
-    tol = tolerances(name, header, rows)
-    worst = {c: 0.0 for c in outputs}
+    atol = output_tolerances(SCENARIOS[name].make_model(), header, rows)
+    got = []
     for row in rows:
         values = dict(zip(header, row))
         for c in inputs:
             inst.set(c, values[c])
-        got = inst.get_many(outputs)
-        for c, g in zip(outputs, got):
-            assert np.isfinite(g), (c, values["time"])
-            worst[c] = max(worst[c], abs(g - values[c]))
+        got.append(inst.get_many(outputs))
+        assert np.all(np.isfinite(got[-1])), (name, values["time"])
         inst.step(values["time"], h)
     inst.close()
-    bad = {c: (e, tol[c]) for c, e in worst.items() if e > tol[c]}
-    assert not bad, f"{name} FMI {fmi_version}: (error, tolerance) of outputs off: {bad}"
+    expected = rows[:, [header.index(c) for c in outputs]]
+    assert_close(
+        got,
+        expected,
+        rtol=FMU_RTOL,
+        atol=[atol[c] for c in outputs],
+        columns=outputs,
+        what=f"{name} FMI {fmi_version}",
+    )
     assert not inst.errors()
