@@ -1,6 +1,7 @@
 """dobcbf.sim: gymnasium environments, safe-RL training, experiments and the plant stub.
 
-Importing it registers ``dobcbf/Unicycle-v0`` and ``dobcbf/Quadrotor2D-v0`` with gymnasium.
+Importing it registers ``dobcbf/Unicycle-v0``, ``dobcbf/UnicycleDraft-v0`` and
+``dobcbf/Quadrotor2D-v0`` with gymnasium.
 """
 
 from dobcbf.sim.envs import ENV_IDS, Quadrotor2DEnv, UnicycleEnv, env_id, register_envs

@@ -3,6 +3,9 @@
 The task of the paper's section 4.1 with the authors' draft-code settings (paper-parameters):
 ``dt = 0.2`` s, 400 steps, start ``(-2.5, -2.5, 0)``, goal ``(2.5, 2.5)`` of radius 0.3, policy
 commands in ``[-1, 1]^2`` (the filter may use the model's wider ``[-1.5, 1.5]^2``).
+Arena (``arena=``, :mod:`dobcbf.sim.unicycle_arena`): ``three`` (default, the paper's three
+obstacles at our positions) or ``draft`` (the draft code's five discs,
+``dobcbf/UnicycleDraft-v0``).
 
 Reward: progress toward the goal each step (``last_dist - dist``), plus 1.0 and the end of the
 episode when the goal is reached. With ``terminate_outside_arena=True`` the episode also ends
@@ -17,6 +20,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from dobcbf.sim.envs_common import PlantEnv
+from dobcbf.sim.unicycle_arena import arena_obstacles
 
 from dobcbf.barriers import KeepOutDisc
 from dobcbf.models import Unicycle
@@ -31,12 +35,19 @@ class UnicycleEnv(PlantEnv):
         start_noise: float = 0.0,
         terminate_outside_arena: bool = False,
         render_mode: str | None = None,
+        arena: str | None = None,
         **model_params,
     ):
         if model is None:
+            if "obstacles" in model_params and arena is not None:
+                raise ValueError("pass either arena= or obstacles=, not both")
+            obstacles = arena_obstacles("three" if arena is None else arena)
+            if obstacles is not None and "obstacles" not in model_params:
+                model_params["obstacles"] = obstacles
             model = Unicycle(disturbance=disturbance, **model_params)
-        elif model_params:
-            raise ValueError(f"pass either model= or model parameters, not both: {model_params}")
+        elif model_params or arena is not None:
+            extra = {**model_params, **({"arena": arena} if arena is not None else {})}
+            raise ValueError(f"pass either model= or model parameters, not both: {extra}")
         if not isinstance(model, Unicycle):
             raise ValueError(f"model must be a dobcbf.models.Unicycle, got {type(model).__name__}")
         super().__init__(model, max_episode_steps, render_mode)

@@ -7,7 +7,7 @@ import pytest
 from dobcbf.sim import Quadrotor2DEnv, UnicycleEnv
 from gymnasium.utils.env_checker import check_env
 
-IDS = ["dobcbf/Unicycle-v0", "dobcbf/Quadrotor2D-v0"]
+IDS = ["dobcbf/Unicycle-v0", "dobcbf/UnicycleDraft-v0", "dobcbf/Quadrotor2D-v0"]
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -56,10 +56,11 @@ def test_unicycle_reaches_goal_terminates_with_bonus():
 
 def test_unicycle_noisy_starts_lie_in_the_filters_certified_set():
     """The filter's guarantee starts from its certified set; the default start is in it, and
-    noisy starts (the nearest margin disc is 0.21 m away) are redrawn until they are."""
+    noisy starts (draft arena: the nearest margin disc is 0.21 m away) are redrawn until they
+    are."""
     from dobcbf.filter import DobCbfFilter
 
-    env = UnicycleEnv(start_noise=0.6)
+    env = UnicycleEnv(start_noise=0.6, arena="draft")
     filt = DobCbfFilter.for_model(env.model)
     assert filt.certified_set(env.model.start)
     starts = []
@@ -73,6 +74,60 @@ def test_unicycle_noisy_starts_lie_in_the_filters_certified_set():
     rng = np.random.default_rng(0)
     raw = env.model.start + np.c_[rng.uniform(-0.6, 0.6, (200, 2)), np.zeros(200)]
     assert not all(filt.certified_set(x) for x in raw)
+
+
+def test_unicycle_arenas_three_discs_by_default_and_the_draft_kept_under_its_own_id():
+    from dobcbf.models import Unicycle
+
+    three = gym.make("dobcbf/Unicycle-v0").unwrapped.model
+    draft = gym.make("dobcbf/UnicycleDraft-v0").unwrapped.model
+    assert three.obstacles.shape == (3, 3)
+    np.testing.assert_array_equal(draft.obstacles, Unicycle().obstacles)  # the draft's five
+    assert UnicycleEnv(arena="draft").model.obstacles.shape == (5, 3)
+    # one disc's margin cuts the straight route start -> goal, the other two do not
+    a, b = three.start[:2], three.goal
+    t = np.clip([(c[:2] - a) @ (b - a) / ((b - a) @ (b - a)) for c in three.obstacles], 0, 1)
+    dist = [np.hypot(*(a + ti * (b - a) - c[:2])) for ti, c in zip(t, three.obstacles)]
+    blocked = [d < 1.2 * c[2] for d, c in zip(dist, three.obstacles)]
+    assert blocked == [True, False, False]
+    # room to pass between every two margins (and beyond the filter's stand-off of ~0.3 m each)
+    for i in range(3):
+        for j in range(i + 1, 3):
+            ci, cj = three.obstacles[i], three.obstacles[j]
+            assert np.hypot(*(ci[:2] - cj[:2])) - 1.2 * (ci[2] + cj[2]) > 0.9
+
+
+def test_unicycle_bad_arena_is_rejected():
+    from dobcbf.models import Unicycle
+
+    with pytest.raises(ValueError, match="unknown unicycle arena 'four'"):
+        UnicycleEnv(arena="four")
+    with pytest.raises(ValueError, match="arena= or obstacles="):
+        UnicycleEnv(arena="draft", obstacles=[(0.0, 0.0, 1.0)])
+    with pytest.raises(ValueError, match="not both"):
+        UnicycleEnv(model=Unicycle(), arena="three")
+
+
+def test_unicycle_goal_is_reachable_through_the_dob_cbf_filter_and_pays_best():
+    """A scripted follower through either gap reaches the goal behind the DOB-CBF filter with
+    every margin barrier >= 0; heading straight at the goal stops in front of the central disc.
+    The progress reward telescopes, so the goal's return (distance + 1) beats stopping."""
+    from dobcbf.sim.unicycle_arena import GAP_ROUTES, follow_waypoints
+
+    from dobcbf.filter import DobCbfFilter
+
+    env = UnicycleEnv()
+    filt = DobCbfFilter.for_model(env.model)
+    start_dist = np.hypot(*(env.model.goal - env.model.start[:2]))
+    for route in GAP_ROUTES.values():
+        res = follow_waypoints(env.model, filt, route)
+        assert res["goal_step"] is not None and res["goal_step"] < 80
+        assert res["h_min"] >= 0
+    stuck = follow_waypoints(env.model, filt, [tuple(env.model.goal)])
+    assert stuck["goal_step"] is None and stuck["h_min"] >= 0
+    stuck_return = start_dist - np.hypot(*(env.model.goal - stuck["path"][-1, :2]))
+    goal_return = start_dist - env.model.goal_radius + 1.0  # at least this
+    assert goal_return > stuck_return + 4.0
 
 
 def test_unicycle_cost_inside_obstacle_and_truncation():

@@ -1,0 +1,122 @@
+"""The unicycle arenas (obstacle layouts of ``dobcbf/Unicycle-v0`` and the draft one) and the
+figure that documents them (``python -m dobcbf.sim.unicycle_arena docs/fig_unicycle_arenas.png``).
+
+``three``: the paper's three obstacles (section 4.1; their positions are ours): one disc on the
+straight route from start ``(-2.5, -2.5)`` to goal ``(2.5, 2.5)``, two beside it on the
+anti-diagonal. Each gap between 1.2x margins is 0.96 m, so the route passes through one with room
+to spare for the DOB-CBF filter's stand-off (the robust term holds the look-ahead point at about
+``h = 0.26`` outside a margin, 0.27-0.34 m here). Along a circle round the central disc the
+distance to the goal falls monotonically either way from the point facing the start, so the
+progress reward leads round it; heading straight at the goal stops in front of it (the filter's
+dead point on the diagonal), which the policy has to learn to avoid.
+
+``draft``: the authors' draft code, five unit discs whose margins overlap and close the diagonal
+(``dobcbf.models.Unicycle``'s default, kept for comparison as ``dobcbf/UnicycleDraft-v0``).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+# Obstacle discs (x, y, radius) in metres; None: the model's default (the draft code's five discs).
+ARENAS: dict[str, tuple | None] = {
+    "three": ((0.0, 0.0, 0.7), (-1.7, 1.7, 0.5), (1.7, -1.7, 0.5)),
+    "draft": None,
+}
+
+# Waypoints through each gap of the ``three`` arena (the centre of the gap, then the goal):
+# what a scripted follower takes through the DOB-CBF filter (tested in tests/sim).
+GAP_ROUTES = {
+    "upper gap": ((-1.18, 0.68), (-0.93, 0.93), (0.0, 1.4), (2.5, 2.5)),
+    "lower gap": ((0.68, -1.18), (0.93, -0.93), (1.4, 0.0), (2.5, 2.5)),
+}
+
+
+def arena_obstacles(name: str):
+    """The obstacle rows of arena ``name`` (None: the model's default); ValueError naming the
+    choices for an unknown name."""
+    if name not in ARENAS:
+        raise ValueError(f"unknown unicycle arena {name!r}; choose one of {', '.join(ARENAS)}")
+    return ARENAS[name]
+
+
+def follow_waypoints(model, filt, waypoints, steps: int = 400, reach: float = 0.25) -> dict:
+    """Drive ``model`` from its start through ``waypoints`` (heading controller, speed
+    ``cos(heading error)``) with every command passed through ``filt``. Returns the path, the
+    step the goal was reached (None if not), the smallest barrier value and the interventions."""
+    from dobcbf.models import simulate_step
+
+    x = np.array(model.start, dtype=float)
+    filt.reset(x)
+    points = [np.asarray(w, dtype=float) for w in waypoints]
+    i, path, h_min, interventions = 0, [x.copy()], np.inf, 0
+    for k in range(steps):
+        if i < len(points) - 1 and np.hypot(*(points[i] - x[:2])) < reach:
+            i += 1
+        e = points[i] - x[:2]
+        err = (np.arctan2(e[1], e[0]) - x[2] + np.pi) % (2 * np.pi) - np.pi
+        u_rl = np.array([max(0.0, np.cos(err)), np.clip(3.0 * err, -1.0, 1.0)])
+        u, info = filt.step(x, u_rl)
+        interventions += bool(info.get("intervened", False))
+        x = simulate_step(model, x, u)
+        path.append(x.copy())
+        h_min = min(h_min, min(float(b.h(x)) for b in filt.barriers))
+        if np.hypot(*(model.goal - x[:2])) <= model.goal_radius:
+            return {"path": np.array(path), "goal_step": k + 1, "h_min": h_min,
+                    "interventions": interventions}  # fmt: skip
+    return {"path": np.array(path), "goal_step": None, "h_min": h_min,
+            "interventions": interventions}  # fmt: skip
+
+
+def arena_figure(path) -> Path:
+    """Both arenas side by side: discs, their 1.2x CBF margins, start, goal and the straight
+    route; on ``three`` also the scripted follower's paths through the DOB-CBF filter."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.patches as mpatches
+    import matplotlib.pyplot as plt
+    from dobcbf.sim.envs_unicycle import UnicycleEnv
+
+    from dobcbf.filter import DobCbfFilter
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 6))
+    titles = {"three": "dobcbf/Unicycle-v0 (three discs, ours)",
+              "draft": "dobcbf/UnicycleDraft-v0 (draft code, five discs)"}  # fmt: skip
+    for ax, name in zip(axes, ("three", "draft")):
+        env = UnicycleEnv(arena=name)
+        env._draw(ax)
+        for cx, cy, r in env.model.obstacles:
+            ax.add_patch(mpatches.Circle((cx, cy), 1.2 * r, fill=False, ls="--", color="k", lw=0.8))
+        (sx, sy), (gx, gy) = env.model.start[:2], env.model.goal
+        ax.plot([sx, gx], [sy, gy], ":", color="tab:red", lw=1, label="straight route")
+        ax.plot([], [], "--", color="k", lw=0.8, label="1.2x CBF margin")
+        if name == "three":
+            filt = DobCbfFilter.for_model(env.model)
+            for (label, route), style in zip(GAP_ROUTES.items(), ("-", "-.")):
+                res = follow_waypoints(env.model, filt, route)
+                p = res["path"]
+                tag = f"{res['goal_step']} steps" if res["goal_step"] else "goal not reached"
+                ax.plot(p[:, 0], p[:, 1], style, color="tab:blue", lw=1.5,
+                        label=f"waypoints, {label}, DOB-CBF ({tag})")  # fmt: skip
+            res = follow_waypoints(env.model, filt, [tuple(env.model.goal)])
+            p = res["path"]
+            tag = f"{res['goal_step']} steps" if res["goal_step"] else "stops"
+            ax.plot(p[:, 0], p[:, 1], color="tab:purple", lw=2.5,
+                    label=f"straight at the goal, DOB-CBF ({tag})")  # fmt: skip
+        ax.set_aspect("equal")
+        ax.set_title(titles[name], fontsize=9)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=2)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+if __name__ == "__main__":
+    print(arena_figure(sys.argv[1] if len(sys.argv) > 1 else "docs/fig_unicycle_arenas.png"))
