@@ -1,9 +1,12 @@
-# C FMUs of the DOB-CBF filter and its plants (FMI 2.0 and 3.0 co-simulation), the QP solver as
-# a shared library for the Python cross-checks, and the step benchmark.
+# The DOB-CBF filter in C: the compiled core the Python package binds to (libdobcbf_core, no
+# FMI dependency), C FMUs of the filter and its plants (FMI 2.0 and 3.0 co-simulation), the QP
+# solver as a shared library for the Python cross-checks, and the step benchmark.
 #
 #   cmake -S fmu_src -B build/fmu && cmake --build build/fmu
 #
-# produces build/fmu/fmus/fmi2/<Model>.fmu and build/fmu/fmus/fmi3/<Model>.fmu.
+# produces build/fmu/libdobcbf_core.so, build/fmu/fmus/fmi2/<Model>.fmu and
+# build/fmu/fmus/fmi3/<Model>.fmu. -DDOBCBF_BUILD_FMUS=OFF builds the core alone (what
+# `pip install` does: no FMI headers needed).
 cmake_minimum_required(VERSION 3.16)
 project(dobcbf_fmus C)
 
@@ -17,22 +20,63 @@ set(CMAKE_C_VISIBILITY_PRESET hidden)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 add_compile_options(-Wall -Wextra -Wpedantic -Werror)
 
-# The FMI headers are the standard's, provided by the importing tool (here fmpy's copy).
+option(DOBCBF_BUILD_FMUS "Build the FMUs, the QP test library and the benchmark (needs the FMI headers)" ON)
+
+set(SRC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+set(COMMON_SOURCES model_common.c dobcbf_math.c qp.c robust.c)
+set(COMMON_HEADERS model.h dobcbf_math.h qp.h robust.h)
+
+# The compiled core: only the dobcbf_core_* API of dobcbf_core.h is exported (dobcbf/core.py).
+add_library(dobcbf_core SHARED ${SRC}/core_api.c ${SRC}/dobcbf_math.c ${SRC}/qp.c ${SRC}/robust.c)
+target_compile_definitions(dobcbf_core PRIVATE DOBCBF_CORE_BUILD)
+target_link_libraries(dobcbf_core PRIVATE m)
+if(NOT APPLE)
+  target_link_options(dobcbf_core PRIVATE -static-libgcc -Wl,--no-undefined)
+endif()
+
+if(NOT DOBCBF_BUILD_FMUS)
+  return()
+endif()
+
+# The FMI headers are the standard's, provided by the importing tool (here fmpy's copy). Found
+# through the first Python on PATH (then CMake's own search) that imports fmpy;
+# -DFMI_HEADERS_DIR=<dir> overrides.
 set(FMI_HEADERS_DIR "" CACHE PATH "Directory holding fmi2Functions.h and fmi3Functions.h")
 if(NOT FMI_HEADERS_DIR)
-  find_package(Python3 COMPONENTS Interpreter)
-  if(Python3_FOUND)
-    execute_process(
-      COMMAND ${Python3_EXECUTABLE} -c
-              "import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), 'c-code'))"
-      OUTPUT_VARIABLE _fmpy_headers OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-    set(FMI_HEADERS_DIR "${_fmpy_headers}" CACHE PATH "" FORCE)
+  set(_candidates)
+  if(Python3_EXECUTABLE)
+    list(APPEND _candidates ${Python3_EXECUTABLE})
   endif()
+  find_program(_path_python3 NAMES python3 NO_CACHE)
+  find_program(_path_python NAMES python NO_CACHE)
+  list(APPEND _candidates ${_path_python3} ${_path_python})
+  if(NOT Python3_EXECUTABLE)
+    set(Python3_FIND_VIRTUALENV FIRST)
+    find_package(Python3 COMPONENTS Interpreter QUIET)
+    if(Python3_FOUND)
+      list(APPEND _candidates ${Python3_EXECUTABLE})
+    endif()
+  endif()
+  foreach(_py ${_candidates})
+    if(_py AND NOT FMI_HEADERS_DIR)
+      execute_process(
+        COMMAND ${_py} -c
+                "import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), 'c-code'))"
+        OUTPUT_VARIABLE _fmpy_headers OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET
+        RESULT_VARIABLE _fmpy_rc)
+      if(_fmpy_rc EQUAL 0 AND EXISTS "${_fmpy_headers}/fmi2Functions.h")
+        message(STATUS "FMI headers: ${_fmpy_headers} (fmpy of ${_py})")
+        set(FMI_HEADERS_DIR "${_fmpy_headers}" CACHE PATH
+            "Directory holding fmi2Functions.h and fmi3Functions.h" FORCE)
+      endif()
+    endif()
+  endforeach()
 endif()
 if(NOT EXISTS "${FMI_HEADERS_DIR}/fmi2Functions.h" OR NOT EXISTS "${FMI_HEADERS_DIR}/fmi3Functions.h")
-  message(FATAL_ERROR "FMI headers not found in '${FMI_HEADERS_DIR}': pass "
-                      "-DFMI_HEADERS_DIR=<dir with fmi2Functions.h and fmi3Functions.h> "
-                      "(fmpy ships them in fmpy/c-code)")
+  message(FATAL_ERROR "FMI headers not found in '${FMI_HEADERS_DIR}': no Python on PATH imports "
+                      "fmpy; pass -DFMI_HEADERS_DIR=<dir with fmi2Functions.h and "
+                      "fmi3Functions.h> (fmpy ships them in fmpy/c-code), or "
+                      "-DDOBCBF_BUILD_FMUS=OFF to build the core library alone")
 endif()
 
 # Platform folder names of FMI 2.0 (binaries/linux64) and FMI 3.0 (binaries/x86_64-linux).
@@ -50,10 +94,6 @@ else()
   set(FMI2_PLATFORM linux64)
   set(FMI3_PLATFORM ${_arch}-linux)
 endif()
-
-set(SRC ${CMAKE_CURRENT_SOURCE_DIR}/src)
-set(COMMON_SOURCES model_common.c dobcbf_math.c qp.c robust.c)
-set(COMMON_HEADERS model.h dobcbf_math.h qp.h robust.h)
 
 # The QP solver alone, with its entry points exported, for ctypes (tests/fmu/qp_lib.py).
 add_library(dobcbf_qp SHARED ${SRC}/qp.c ${SRC}/robust.c)

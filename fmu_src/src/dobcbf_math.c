@@ -295,6 +295,7 @@ int filter_step(const FilterConfig *cfg, const Dyn *dyn, ObsState *obs, const do
         out->bound = bound;
         out->slack = slack;
         out->status = status;
+        out->n_rows = 0;
         return status;
     }
     dyn_f(dyn, x, fx);
@@ -348,5 +349,8 @@ int filter_step(const FilterConfig *cfg, const Dyn *dyn, ObsState *obs, const do
     out->bound = bound;
     out->slack = slack;
     out->status = status;
+    out->n_rows = cfg->n_barriers;
+    memcpy(out->A, A, (size_t)(cfg->n_barriers * m) * sizeof(double));
+    memcpy(out->b, b, (size_t)cfg->n_barriers * sizeof(double));
     return status;
 }

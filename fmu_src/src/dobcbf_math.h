@@ -100,6 +100,11 @@ typedef struct {
     double bound;
     double slack;
     int status; /* DOBCBF_STATUS_* (qp.h) */
+    /* The rows A u + b >= 0 the QP met (A row-major n_rows x m); n_rows = 0 for the robust
+     * configuration, whose certificate decides without rows. */
+    int n_rows;
+    double A[DOBCBF_MAX_BARRIERS * DOBCBF_MAX_INPUTS];
+    double b[DOBCBF_MAX_BARRIERS];
 } FilterOutput;
 
 /* One step of DobCbfFilter.step: `obs` holds the observer before the measurement and is

@@ -1,0 +1,123 @@
+/* The public C API of the compiled filter core (libdobcbf_core): the same filter as the FMUs
+ * and as dobcbf.filter / dobcbf.robust, without any FMI dependency.
+ *
+ *   DobcbfCoreParams p;            fill every field (dobcbf/core.py does, from the Python
+ *                                  reference's parameters), p.abi = DOBCBF_CORE_ABI
+ *   DobcbfCore *c = dobcbf_core_create(&p, err, sizeof err);   NULL + message on bad params
+ *   dobcbf_core_reset(c, x0);
+ *   dobcbf_core_step(c, x, u_rl, &out);                       once per sampling period
+ *   dobcbf_core_destroy(c);
+ *
+ * Shipped models and configurations: unicycle paper / nominal (robust = paper, as in Python),
+ * quadrotor paper / nominal / robust. Only the functions declared here are exported; the
+ * library needs libc and libm only. Instances share nothing: several may run in one process.
+ */
+#ifndef DOBCBF_CORE_H
+#define DOBCBF_CORE_H
+
+#include <stddef.h>
+
+#if defined(DOBCBF_CORE_BUILD)
+#define DOBCBF_CORE_API __attribute__((visibility("default")))
+#else
+#define DOBCBF_CORE_API
+#endif
+
+/* Bumped whenever a struct below changes layout; create refuses a mismatch. */
+#define DOBCBF_CORE_ABI 1
+
+enum { DOBCBF_CORE_UNICYCLE = 1, DOBCBF_CORE_QUADROTOR = 2 };
+/* The same codes as the FMUs' FilterConfiguration enumeration. */
+enum { DOBCBF_CORE_PAPER = 1, DOBCBF_CORE_NOMINAL = 2, DOBCBF_CORE_ROBUST = 3 };
+enum { DOBCBF_CORE_KEEP_OUT_DISC = 0, DOBCBF_CORE_KEEP_IN_DISC = 1 };
+
+#define DOBCBF_CORE_MAX_STATES 6
+#define DOBCBF_CORE_MAX_INPUTS 2
+#define DOBCBF_CORE_MAX_BARRIERS 8
+
+/* One barrier (dobcbf.barriers.KeepOutDisc / KeepInDisc with power-law class-K functions). */
+typedef struct {
+    int kind;
+    double center[2];
+    double radius;     /* already times the unicycle's margin */
+    double look_ahead; /* keep-out only */
+    double gain1;      /* keep-in: linear class-K gain of phi_1 */
+    double gain_last;  /* class-K of the last order: gain_last sign(s) |s|^power_last */
+    double power_last;
+} DobcbfCoreBarrier;
+
+/* dobcbf.robust.RobustParams and its DisturbanceClass (quadrotor robust configuration). */
+typedef struct {
+    int facets;
+    double alpha_rot, tilt_max, a_brake, tau;
+    double brake_thrusts[2];
+    double drag_speed_margin, rot_thrust_factor;
+    int bisection_steps, refine_rounds;
+    double integration_margin;
+    int loss_intervals;
+    double thrust_loss_max, drag_max, wind_max[2];
+} DobcbfCoreRobust;
+
+typedef struct {
+    int abi; /* DOBCBF_CORE_ABI */
+    int model, config;
+    /* Quadrotor2D's nominal model and keep-in radius (ignored for the unicycle). */
+    double mass, inertia, arm_length, gravity, safe_radius;
+    double dt; /* the model's sampling time (the robust certificate's step) */
+    /* Observer (paper configuration; the robust one runs it alongside unless off). */
+    int observer;
+    double obs_a, obs_T;
+    int obs_substeps;
+    double theta[DOBCBF_CORE_MAX_STATES], gamma[DOBCBF_CORE_MAX_STATES]; /* per channel */
+    /* Barriers and QP (paper / nominal). */
+    int n_barriers;
+    DobcbfCoreBarrier barriers[DOBCBF_CORE_MAX_BARRIERS];
+    double P[4]; /* row-major, symmetric positive definite */
+    double u_min[2], u_max[2];
+    DobcbfCoreRobust robust;
+} DobcbfCoreParams;
+
+typedef struct {
+    double u_safe[DOBCBF_CORE_MAX_INPUTS];
+    double d_hat[DOBCBF_CORE_MAX_STATES];
+    double h[DOBCBF_CORE_MAX_BARRIERS]; /* n_h values */
+    int n_h;
+    double bound;  /* norm of the observer error bound in force */
+    double slack;  /* 1e300 where the robust configuration finds no input in the envelope */
+    double margin; /* robust: rho - W(x); 0 otherwise */
+    double solve_us;
+    int status; /* 0 unchanged, 1 solved, 2 infeasible_relaxed, 3 solver_failed */
+    int n_rows; /* paper / nominal: the rows A u + b >= 0 of the step */
+    double A[DOBCBF_CORE_MAX_BARRIERS * DOBCBF_CORE_MAX_INPUTS];
+    double b[DOBCBF_CORE_MAX_BARRIERS];
+} DobcbfCoreOutput;
+
+typedef struct DobcbfCore DobcbfCore;
+
+/* Return codes of step / reset. */
+enum {
+    DOBCBF_CORE_OK = 0,
+    DOBCBF_CORE_NOT_RESET = -1,  /* step before reset */
+    DOBCBF_CORE_NON_FINITE = -2, /* x or u_rl not finite */
+    DOBCBF_CORE_OVERFLOW = -3    /* the state is so large that the rows overflow */
+};
+
+DOBCBF_CORE_API int dobcbf_core_abi(void);
+DOBCBF_CORE_API size_t dobcbf_core_params_size(void);
+DOBCBF_CORE_API size_t dobcbf_core_output_size(void);
+/* The dimensions of a model: n states, m inputs (0 for an unknown model). */
+DOBCBF_CORE_API int dobcbf_core_dims(int model, int *n, int *m);
+
+/* NULL on bad parameters, with a message naming the parameter in err (if not NULL). */
+DOBCBF_CORE_API DobcbfCore *dobcbf_core_create(const DobcbfCoreParams *params, char *err,
+                                               size_t err_len);
+DOBCBF_CORE_API void dobcbf_core_destroy(DobcbfCore *core);
+/* Start a run at x0: fresh observer, no command applied yet. */
+DOBCBF_CORE_API int dobcbf_core_reset(DobcbfCore *core, const double *x0);
+/* One filter step: the observer takes x and the last u_safe, then the QP / certificate. */
+DOBCBF_CORE_API int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
+                                     DobcbfCoreOutput *out);
+/* certified_set(x): 1 if x is in the set the configuration's guarantee starts from. */
+DOBCBF_CORE_API int dobcbf_core_certified(DobcbfCore *core, const double *x);
+
+#endif
