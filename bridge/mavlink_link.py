@@ -9,6 +9,8 @@ link packs is signed with a per-link ``link_id``.
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import os
 import time
 from dataclasses import dataclass
@@ -114,11 +116,14 @@ class MavlinkLink:
             s.timestamp = signing_timestamp_now()
             # every unsigned or badly signed frame is refused: no exceptions, not even RADIO_STATUS
             s.allow_unsigned_callback = lambda _mav, _msgid: False
+            # pymavlink (2.4.50) stores a stream's timestamp before verifying the signature, so
+            # one forged frame with timestamp 2^48-1 locks the real sender out: use our check
+            self.mav.check_signature = self._check_signature
 
     # ---------------------------------------------------------------- receiving
     def read(self) -> list[Frame]:
         frames: list[Frame] = []
-        for chunk in self.transport.recv():
+        for chunk, peer in self.transport.recv_from():
             now = time.perf_counter()
             self.counters.rx_bytes += len(chunk)
             try:
@@ -128,8 +133,15 @@ class MavlinkLink:
                 self._reset_parser()
                 frames.append(self._rejected(b"", f"parser error: {exc}", now))
                 continue
+            valid = False
             for m in msgs:
-                frames.append(self._frame(m, now))
+                f = self._frame(m, now)
+                frames.append(f)
+                # a peer is answered only once it sent a frame whose CRC (and, with signing, its
+                # signature) checked out: unknown ids carry no checkable CRC, so they do not count
+                valid |= f.msg is not None and not f.msg.get_type().startswith("UNKNOWN_")
+            if valid:
+                self.transport.accept_peer(peer)
             if self.transport.datagram and self.mav.buf_len() > 0:
                 self.counters.malformed += 1  # a truncated frame at the end of a datagram
                 self._reset_parser()
@@ -164,6 +176,31 @@ class MavlinkLink:
             msgid = m.get_msgId()
         self.counters.rx_frames += 1
         return Frame(raw, m, msgid, hdr.srcSystem, hdr.srcComponent, signed, self.name, now)
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """MAVLink 2 signature check that verifies before it touches the replay state.
+
+        The stream's timestamp (and our own sending timestamp) only advance for a frame whose
+        signature is valid; a replayed or old frame of a known stream is refused, a new stream
+        at most one minute behind our clock is accepted (the spec's rules)."""
+        s = self.mav.signing
+        if len(msgbuf) < 13 or s.secret_key is None:
+            return False
+        digest = hashlib.sha256(s.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+            return False
+        link_id = msgbuf[-13]
+        timestamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+        stream = (link_id, src_system, src_component)
+        last = s.stream_timestamps.get(stream)
+        if last is not None:
+            if timestamp <= last:
+                return False  # replay or reordering
+        elif timestamp + 6_000_000 < s.timestamp:
+            return False  # a new stream more than a minute in the past
+        s.stream_timestamps[stream] = timestamp
+        s.timestamp = max(s.timestamp, timestamp)
+        return True
 
     def _unknown_signature_ok(self, raw: bytes, hdr, signed: bool) -> bool:
         if not signed:

@@ -134,6 +134,8 @@ class Bridge:
         self._next_heartbeat = now
         self._next_telemetry = now
         self._next_failsafe = now
+        self._safe_sample = -1  # the state sample the silent failsafe last served
+        self._safe_retry = False
         self._next_log = (
             now + cfg.telemetry.log_interval if cfg.telemetry.log_interval else math.inf
         )
@@ -247,12 +249,15 @@ class Bridge:
 
     def handle_state(self, frame) -> None:
         try:
+            if int(frame.msg.time_usec) < self.x_time_usec:
+                # the plant restarted: start the filter and the angle unwrapping afresh
+                self.decoder.reset()
             x, t_usec = self.decoder.decode(frame.msg)
         except ValueError as exc:
             self.counters.state_rejected += 1
             log.debug("state rejected: %s", exc)
             return
-        if t_usec < self.x_time_usec:  # the plant restarted: start the filter afresh
+        if t_usec < self.x_time_usec:
             self.counters.state_time_resets += 1
             self.engine_ready = False
         self.counters.state_rx += 1
@@ -263,6 +268,8 @@ class Bridge:
         else:
             odo = wire.encode_odometry(self.kind, x, t_usec)
             self.links["upstream"].send(odo, src=self.state_src)
+        if self.mode == MODE_UPSTREAM_SILENT:
+            self._silent_failsafe(self.x_rx)  # the sample's safe command now, not at a timer
 
     def state_fresh(self, now: float) -> bool:
         return self.x is not None and now - self.x_rx <= self.cfg.state.timeout
@@ -346,23 +353,41 @@ class Bridge:
         self._tele["solve_us"] = max(self._tele["solve_us"], float(info.get("solve_us", 0.0)))
         self._d_hat = np.asarray(info.get("d_hat", self._d_hat), float)
 
-    def _send_safe(self, now: float, src, rx: float | None) -> None:
+    def _send_safe(self, now: float, src, rx: float | None) -> bool:
         """The configured safe command: through the filter while the state is fresh, raw else.
 
-        With a fresh state it goes out at most once per state sample (like filtered commands)."""
+        With a fresh state it goes out at most once per state sample (like filtered commands).
+        False only when the write failed (the sample is then still owed a command)."""
         u = None
         fresh = self.state_fresh(now)
         if self.cfg.failsafe.filter_safe_command and fresh:
             if not self.has_new_state():
-                return
+                return True  # this sample's command is already on the bus
             u = self._filter(self.safe_command(self.x_time_usec * 1e-6, self.x))
         if u is None:
             u = self.safe_command(self.x_time_usec * 1e-6, self.x if fresh else None)
             self.engine_ready = False  # the engine did not see this command: restart it later
         self.counters.failsafe_commands += 1
-        self._write(u, src, None, rx)
+        return self._write(u, src, None, rx)
 
-    def _write(self, u: np.ndarray, src, time_usec, rx: float | None) -> None:
+    def _silent_failsafe(self, now: float) -> None:
+        """While the policy is silent: one safe command per fresh state sample, as the sample
+        arrives; every ``failsafe.period`` while the state is stale too (or to retry a failed
+        write). Driven by both the timers and every new sample, so no sample is skipped."""
+        if self.state_fresh(now):
+            if self._safe_sample == self.x_time_usec:
+                return
+            if self._safe_retry and now < self._next_failsafe:
+                return
+        elif now < self._next_failsafe:
+            return
+        ok = self._send_safe(now, src=None, rx=None)
+        self._safe_retry = not ok
+        if ok and self.state_fresh(now):
+            self._safe_sample = self.x_time_usec
+        self._next_failsafe = now + self.failsafe_period
+
+    def _write(self, u: np.ndarray, src, time_usec, rx: float | None) -> bool:
         t_write = time.perf_counter()
         if self.can is not None:
             ok = self.can.send_raw_command(self.actuators.input_to_raw(u))
@@ -389,6 +414,7 @@ class Bridge:
             # next command (or failsafe) restarts the engine instead of counting the sample done
             self.engine_ready = False
         self._engine_time = math.nan
+        return ok
 
     # --------------------------------------------------------------------------- modes
     def set_mode(self, mode: str, now: float) -> None:
@@ -413,9 +439,7 @@ class Bridge:
             self.set_mode(MODE_STALE_STATE, now)  # seen without waiting for the next command
         if self.had_command and now - self.last_cmd_rx > self.cfg.upstream.timeout:
             self.set_mode(MODE_UPSTREAM_SILENT, now)
-            if now >= self._next_failsafe:
-                self._next_failsafe = now + self.failsafe_period
-                self._send_safe(now, src=None, rx=None)
+            self._silent_failsafe(now)
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0 / self.cfg.bridge.heartbeat_hz
             self.heartbeat()

@@ -2,7 +2,8 @@
 
 Addresses follow pymavlink's ``mavutil`` spelling so users can paste what they know:
 
-- ``udpin:HOST:PORT``  bind and listen; replies go to every peer heard within ``peer_timeout``
+- ``udpin:HOST:PORT``  bind and listen; replies go to every peer that sent a valid frame within
+  ``peer_timeout`` (the owner confirms peers with ``accept_peer``)
 - ``udpout:HOST:PORT`` send to a fixed peer (and receive its replies on the same socket)
 - ``tcp:HOST:PORT``    connect as a client; reconnects by itself after a drop
 - ``tcpin:HOST:PORT``  listen for one client at a time; a new client replaces the old one
@@ -94,6 +95,15 @@ class Transport(abc.ABC):
     def recv(self) -> list[bytes]:
         """Return the chunks readable now (possibly none); never blocks, never raises on a drop."""
 
+    def recv_from(self) -> list[tuple[bytes, object]]:
+        """Like :meth:`recv`, each chunk with a token naming its sender for :meth:`accept_peer`
+        (None on backends with a single peer)."""
+        return [(chunk, None) for chunk in self.recv()]
+
+    def accept_peer(self, peer) -> None:  # noqa: B027 - only multi-peer backends need it
+        """Make ``peer`` (a token from :meth:`recv_from`) a recipient of what we send; called
+        once the owner has found a valid frame in what it sent."""
+
     @abc.abstractmethod
     def send(self, data: bytes) -> bool:
         """Send to the peer(s); return False when nobody could be reached (counted by callers)."""
@@ -137,6 +147,10 @@ class UdpInTransport(Transport):
         return self._sock.fileno()
 
     def recv(self) -> list[bytes]:
+        """Chunks from anyone; the senders are not made recipients (see :meth:`recv_from`)."""
+        return [data for data, _ in self.recv_from()]
+
+    def recv_from(self) -> list[tuple[bytes, object]]:
         chunks = []
         while True:
             try:
@@ -145,9 +159,14 @@ class UdpInTransport(Transport):
                 break
             except OSError:  # e.g. ICMP port unreachable reported on a later recv
                 continue
-            self._peers[peer] = time.monotonic()
-            chunks.append(data)
+            chunks.append((data, peer))
         return chunks
+
+    def accept_peer(self, peer) -> None:
+        # a sender becomes a recipient only on its owner's word (a valid, verified frame): any
+        # datagram would otherwise earn its source the whole outgoing stream (amplification)
+        if peer is not None:
+            self._peers[peer] = time.monotonic()
 
     def send(self, data: bytes) -> bool:
         sent = False

@@ -61,12 +61,17 @@ def _quat_yaw(theta: float) -> list[float]:
     return [math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)]
 
 
-def _euler(q) -> tuple[float, float, float]:
+def _planar_angles(q) -> tuple[float, float]:
+    """(pitch, yaw) of a quaternion as full angles in (-pi, pi].
+
+    Pitch is the body x axis's angle in the north-down plane, atan2 of the rotation matrix's
+    entries rather than an asin of one of them: an asin folds at +-90 deg, so an inverted
+    quadrotor would decode as upright. Yaw is the body x axis's heading in the north-east plane.
+    """
     w, x, y, z = (float(v) for v in q)
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    pitch = math.atan2(2 * (w * y - x * z), 1 - 2 * (y * y + z * z))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
+    return pitch, yaw
 
 
 def _nan3():
@@ -129,8 +134,9 @@ def encode_hil_state_quaternion(kind: str, x, time_usec: int, home=DEFAULT_HOME,
 class StateDecoder:
     """Turns ODOMETRY / HIL_STATE_QUATERNION into a model state.
 
-    Keeps the heading continuous across the quaternion's +-pi wrap (the model's angle is not
-    wrapped and the observer differentiates it), and rejects messages it cannot use with a
+    Decodes the full pitch (quadrotor) or heading (unicycle) angle and keeps it continuous across
+    the quaternion's +-pi wrap (the model's angle is not wrapped and the observer differentiates
+    it), and rejects messages it cannot use with a
     ValueError saying why.
     """
 
@@ -174,11 +180,15 @@ class StateDecoder:
             q = msg.attitude_quaternion
         else:
             raise ValueError(f"{t} is not a state message")
-        _, pitch, yaw = _euler(q)
+        pitch, yaw = _planar_angles(q)
+        if not (math.isfinite(pitch) and math.isfinite(yaw)):
+            raise ValueError(f"{t} holds a non-finite attitude quaternion {list(q)}")
+        # the model's angle is not wrapped and the observer differentiates it: keep it continuous
+        angle = self._continuous(pitch if self.kind == "quadrotor2d" else yaw)
         if self.kind == "quadrotor2d":
-            x = np.array([pos[0], -pos[2], pitch, vel[0], -vel[2], rates[1]], dtype=float)
+            x = np.array([pos[0], -pos[2], angle, vel[0], -vel[2], rates[1]], dtype=float)
         else:
-            x = np.array([pos[0], pos[1], self._continuous(yaw)], dtype=float)
+            x = np.array([pos[0], pos[1], angle], dtype=float)
         if not np.all(np.isfinite(x)):
             raise ValueError(f"{t} holds non-finite values for the model state: {x.tolist()}")
         return x, int(msg.time_usec)

@@ -241,18 +241,30 @@ def _pump(tr, until, timeout=2.0):
     return out
 
 
-def test_udp_server_answers_every_peer():
+def test_udp_server_answers_every_accepted_peer_only():
     port = _port(socket.SOCK_DGRAM)
     server = open_transport(f"udpin:127.0.0.1:{port}")
     a = open_transport(f"udpout:127.0.0.1:{port}")
     b = open_transport(f"udpout:127.0.0.1:{port}")
+    c = open_transport(f"udpout:127.0.0.1:{port}")
     assert not server.connected
     a.send(b"from a")
     b.send(b"from b")
-    assert sorted(_pump(server, lambda o: len(o) == 2)) == [b"from a", b"from b"]
+    c.send(b"from c")
+    got = []
+    end = time.monotonic() + 2.0
+    while len(got) < 3 and time.monotonic() < end:
+        got += server.recv_from()
+        time.sleep(0.002)
+    assert sorted(d for d, _ in got) == [b"from a", b"from b", b"from c"]
+    assert not server.connected  # hearing a datagram does not make its sender a recipient
+    for data, peer in got:
+        if data != b"from c":  # the owner vouches for a and b (valid frames), not for c
+            server.accept_peer(peer)
     assert server.send(b"to all")
     assert _pump(a, bool) == [b"to all"] and _pump(b, bool) == [b"to all"]
-    for t in (server, a, b):
+    assert _pump(c, bool, timeout=0.2) == []
+    for t in (server, a, b, c):
         t.close()
 
 
