@@ -122,9 +122,9 @@ def _run(cmd: list[str], what: str, progress: bool = False) -> None:
     lines = []
     bar = None
     if progress:
-        from tqdm import tqdm
+        from dobcbf.progress import progress as make_bar  # plain lines when piped
 
-        bar = tqdm(total=100, desc=f"cmake {what}", unit="%", leave=False)
+        bar = make_bar(total=100, desc=f"cmake {what}", unit="%", leave=False)
     assert proc.stdout is not None
     for line in proc.stdout:
         lines.append(line)

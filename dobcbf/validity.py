@@ -121,9 +121,9 @@ def check_validity(
     probe = np.array([cert.model.u_max[0], 0.0])
     it = range(0, len(xs), chunk)
     if progress:
-        from tqdm import tqdm
+        from dobcbf.progress import progress as bar
 
-        it = tqdm(it, desc="validity", unit="chunk")
+        it = bar(it, desc="validity", unit="chunk")
     for s in it:
         xb = xs[s : s + chunk]
         u, status, _ = filter_inputs(filt, xb, np.repeat(probe[None], len(xb), 0))

@@ -189,9 +189,9 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
     t0 = time.perf_counter()
     it = range(steps)
     if progress:
-        from tqdm import tqdm
+        from dobcbf.progress import progress as bar  # plain lines when piped
 
-        it = tqdm(it, desc=f"{model_name} {config} {policy}", unit="step", leave=False)
+        it = bar(it, desc=f"{model_name} {config} {policy}", unit="step", leave=False)
     for k in it:
         t = k * model.dt
         U_rl = pol(t, X)
@@ -351,11 +351,12 @@ def register(sub) -> None:
     p.add_argument("--samples", type=int, default=1000, help="rollouts per config and policy")
     p.add_argument("--policy", choices=(*POLICIES, "all"), default="all")
     p.add_argument("--config", choices=(*CONFIGS, "all"), default="all")
-    p.add_argument("--steps", type=int, default=None, help="steps per rollout (default 400)")
+    p.add_argument("--steps", type=int, default=400, help="steps per rollout")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timing-rollouts", type=int, default=20,
                    help="rollouts run through the per-instance step() and timed")  # fmt: skip
-    p.add_argument("--out", type=Path, default=Path("results/verify"), help="output directory")
+    p.add_argument("--out", type=Path, default=Path("runs/verify"),
+                   help="output directory (runs/ is gitignored)")  # fmt: skip
     p.add_argument("--check-barrier", action="store_true",
                    help="also run the gridded validity check of the certificate")  # fmt: skip
     p.add_argument("--grid", choices=("coarse", "fine"), default="fine",

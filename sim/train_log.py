@@ -153,9 +153,9 @@ class EpisodeLogger(BaseCallback):
         if header is None:
             self._writer.writeheader()
         if self.progress:
-            from tqdm.auto import tqdm
+            from dobcbf.progress import progress  # a bar on a terminal, plain lines in a log
 
-            self.bar = tqdm(total=self.target, initial=self.episodes, unit="ep", desc="train")
+            self.bar = progress(total=self.target, initial=self.episodes, unit="ep", desc="train")
 
     def _new_accumulator(self) -> _EpisodeAccumulator:
         return _EpisodeAccumulator(*self._box)
