@@ -2,8 +2,11 @@
 and save a plot of the trajectories and the safe set.
 
     dobcbf fmu build                      # once: builds build/fmu/fmus/fmi{2,3}/*.fmu
-    python examples/cosim_fmu.py --system quadrotor --out cosim_quadrotor.png
-    python examples/cosim_fmu.py --system unicycle --fmi 2 --out cosim_unicycle.png
+    python examples/cosim_fmu.py --model quadrotor2d    # plot: runs/cosim_quadrotor2d.png
+    python examples/cosim_fmu.py --model unicycle --fmi 2 --out unicycle.png
+
+``--model`` takes the names the ``dobcbf`` commands use (``quadrotor2d``, ``unicycle``);
+``--system`` and ``quadrotor`` are accepted too.
 
 The policy is a scripted command that leaves the safe set (the quadrotor tracks a reference
 circle that pokes out of the keep-in disc, under an updraft the filter's model does not know;
@@ -14,6 +17,8 @@ plant; Python is the co-simulation master and the policy.
 from __future__ import annotations
 
 import argparse
+import sys
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -99,8 +104,8 @@ def systems() -> dict[str, System]:
     uni = Unicycle()
     x0_uni = np.array([-2.5, -2.5, 0.3])
     return {
-        "quadrotor": System(
-            "quadrotor",
+        "quadrotor2d": System(
+            "quadrotor2d",
             quad,
             "DobCbfQuadrotor2D",
             "Quadrotor2D",
@@ -114,6 +119,9 @@ def systems() -> dict[str, System]:
     }
 
 
+ALIASES = {"quadrotor": "quadrotor2d"}  # the name this example used before --model
+
+
 def _x0(model, x0) -> dict:
     return {f"x0.{s}": float(v) for s, v in zip(model.state_names, x0)}
 
@@ -124,7 +132,8 @@ def cosimulate(system: System, use_filter: bool, fmi_version: int = 3, build_dir
     fmus = Path(build_dir or default_build_dir()) / "fmus" / f"fmi{fmi_version}"
     for name in (system.filter_fmu, system.plant_fmu):
         if not (fmus / f"{name}.fmu").is_file():
-            raise FileNotFoundError(f"{fmus / name}.fmu not found: run `dobcbf fmu build` first")
+            build = "dobcbf fmu build" + (f" --build-dir {build_dir}" if build_dir else "")
+            raise FileNotFoundError(f"{fmus / name}.fmu not found: run `{build}` first")
     model, dt = system.model, system.model.dt
     states = [f"x.{s}" for s in model.state_names]
     plant = Slave(fmus / f"{system.plant_fmu}.fmu", "plant", system.plant_parameters)
@@ -169,7 +178,7 @@ def plot(system: System, runs: dict[str, dict], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = plt.subplots(figsize=(6, 6.8))
     th = np.linspace(0, 2 * np.pi, 200)
     if isinstance(system.model, Quadrotor2D):
         r = system.model.safe_radius
@@ -194,33 +203,68 @@ def plot(system: System, runs: dict[str, dict], out: Path) -> None:
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"{system.name}: policy -> DOB-CBF filter FMU -> plant FMU")
-    fig.tight_layout()
+    text = textwrap.fill(caption(system, runs["with filter FMU"]), 100, break_on_hyphens=False)
+    fig.text(0.02, 0.015, text, fontsize=7, va="bottom")
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     fig.savefig(out, dpi=120)
     plt.close(fig)
+
+
+def caption(system: System, run: dict) -> str:
+    """What the filtered run shows, with its numbers; for the unicycle, why it hardly moves."""
+    n, steps = int(run["intervened"].sum()), system.steps
+    path = float(np.sum(np.hypot(*np.diff(run["x"][:, :2], axis=0).T)))
+    if isinstance(system.model, Quadrotor2D):
+        return (
+            f"With the filter: {n} of {steps} commands replaced; the tracker's circle is cut "
+            f"where it leaves the keep-in disc (min h {run['h'].min():+.3f})."
+        )
+    return (
+        f"With the filter the vehicle hardly moves ({path:.2f} m in {steps} steps): the policy "
+        f"drives at the nearest obstacle on every step, and the filter replaced {n} of {steps} "
+        "commands with the speed the barrier allows once it keeps a margin for the observer's "
+        "error bound. The slip (-0.4 cos theta) takes that speed away, so the vehicle stands "
+        f"still short of the obstacle (min h {run['h'].min():+.3f})."
+    )
+
+
+class _DefaultsShown(argparse.ArgumentDefaultsHelpFormatter):
+    """Defaults in --help, except ``None`` (the help text says what an unset option does)."""
+
+    def _get_help_string(self, action):
+        return action.help if action.default is None else super()._get_help_string(action)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsShown,
     )
-    parser.add_argument("--system", choices=sorted(systems()), default="quadrotor")
+    parser.add_argument("--model", "--system", dest="system", default="quadrotor2d",
+                        choices=sorted([*systems(), *ALIASES]), metavar="{quadrotor2d,unicycle}",
+                        help="the system, named as in the dobcbf commands")  # fmt: skip
     parser.add_argument("--fmi", type=int, choices=(2, 3), default=3, help="FMI version")
     parser.add_argument("--build-dir", type=Path, default=None, help="`dobcbf fmu build` output")
-    parser.add_argument("--out", type=Path, default=None, help="plot file (PNG)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="plot file (PNG); default runs/cosim_<model>.png")  # fmt: skip
     args = parser.parse_args(argv)
-    system = systems()[args.system]
-    runs = {
-        "with filter FMU": cosimulate(system, True, args.fmi, args.build_dir),
-        "without filter": cosimulate(system, False, args.fmi, args.build_dir),
-    }
+    system = systems()[ALIASES.get(args.system, args.system)]
+    try:
+        runs = {
+            "with filter FMU": cosimulate(system, True, args.fmi, args.build_dir),
+            "without filter": cosimulate(system, False, args.fmi, args.build_dir),
+        }
+    except FileNotFoundError as err:  # no FMUs built yet: say how to build them
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     for label, run in runs.items():
         print(
             f"{system.name}, FMI {args.fmi}, {label}: min h {run['h'].min():+.4f} "
             f"({'safe' if run['h'].min() >= 0 else 'LEFT THE SAFE SET'}), "
             f"interventions {int(run['intervened'].sum())}/{system.steps}"
         )
-    out = args.out or Path(f"cosim_{system.name}.png")
+    out = args.out or Path("runs") / f"cosim_{system.name}.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
     plot(system, runs, out)
     print(f"plot saved to {out}")
     return 0
