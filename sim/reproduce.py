@@ -17,7 +17,7 @@ import numpy as np
 from dobcbf.sim import reproduce_analysis as an
 from dobcbf.sim import reproduce_figures as figs
 from dobcbf.sim.reproduce_protocol import PAPER, Protocol, job_configs, method_dir
-from dobcbf.sim.reproduce_run import DEFAULT_WORKERS, run_jobs
+from dobcbf.sim.reproduce_run import DEFAULT_WORKERS, quiet_gp_fits, report_silenced, run_jobs
 from dobcbf.sim.train_log import read_episodes
 
 
@@ -92,12 +92,31 @@ def _activity_markdown(res: dict) -> list[str]:
     return out + [""]
 
 
-def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> dict:
-    """The results of ``protocol``'s runs under ``root`` (figures written there too)."""
+def _mismatch(found: list[dict], expected: dict | None) -> str:
+    """The SAC settings in which a method's runs differ from those the protocol asked for
+    (e.g. ``--protocol paper --analyse-only`` over runs trained at the fast settings)."""
+    if not expected:
+        return ""
+    diffs = []
+    for key in SAC_SETTING_KEYS:
+        want = expected.get(key)
+        want = list(want) if isinstance(want, tuple) else want
+        got = sorted({json.dumps(s.get(key)) for s in found} - {json.dumps(want)})
+        if want is not None and got:
+            diffs.append(f"{key} {', '.join(got)} (asked: {json.dumps(want)})")
+    return "; ".join(diffs)
+
+
+def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
+            expected_sac: dict | None = None, out: Path | None = None) -> dict:  # fmt: skip
+    """The results of ``protocol``'s runs under ``root`` (figures written to ``out``, default
+    ``root``); ``expected_sac``: the SAC settings asked for, so that runs trained otherwise are
+    flagged."""
     from dobcbf.sim.evaluate import evaluate, learned_filter_state
     from dobcbf.sim.train import TrainConfig, make_env
 
     root = Path(root)
+    figdir = Path(out) if out is not None else root
     res = {"protocol": protocol.label, "seeds": protocol.seeds, "episodes": protocol.episodes,
            "block": protocol.block, "methods": {}, "paper": an.PAPER_TABLES.get(protocol.system),
            "paper_claims": an.PAPER_CLAIMS.get(protocol.system)}  # fmt: skip
@@ -124,6 +143,9 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
             "interventions_per_episode": float(np.mean([r["interventions"] for rows in
                                                         runs.values() for r in rows])),
         }  # fmt: skip
+        mismatch = _mismatch(entry["sac"], {**(expected_sac or {}), **protocol.sac})
+        if mismatch and expected_sac is not None:
+            entry["sac_mismatch"] = "runs trained with other SAC settings than asked: " + mismatch
         short = {s: n for s, n in entry["episodes_found"].items() if n < protocol.episodes}
         if short or len(runs) < protocol.seeds:
             entry["partial"] = (
@@ -154,18 +176,18 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True) -> d
     figures = {}
     if curves:
         figures["training_curves"] = figs.training_curves(
-            sysname, curves, protocol.label, root / f"fig_{sysname}_training.png"
+            sysname, curves, protocol.label, figdir / f"fig_{sysname}_training.png"
         ).name
         figures["estimation_error"] = figs.estimation_error(
-            sysname, errors, protocol.label, root / f"fig_{sysname}_estimation_error.png"
+            sysname, errors, protocol.label, figdir / f"fig_{sysname}_estimation_error.png"
         ).name
         figures["computation_time"] = figs.computation_time(
-            sysname, times, protocol.label, root / f"fig_{sysname}_time.png"
+            sysname, times, protocol.label, figdir / f"fig_{sysname}_time.png"
         ).name
     if paths:
         env = make_env(TrainConfig(env=sysname), filtered=False).unwrapped
         figures["trajectories"] = figs.trajectories(
-            sysname, env, paths, protocol.label, root / f"fig_{sysname}_trajectories.png"
+            sysname, env, paths, protocol.label, figdir / f"fig_{sysname}_trajectories.png"
         ).name
     res["figures"] = figures
     gp, dob = res["methods"].get("GP-CBF"), res["methods"].get("DOB-CBF")
@@ -205,6 +227,10 @@ def table_markdown(system: str, res: dict) -> str:
     for label, m in res["methods"].items():
         if m.get("partial"):
             lines.append(f"\n{label}: {m['partial']} (blocks not reached are left empty).")
+        if m.get("sac_mismatch"):
+            lines.append(f"\n{label}: {m['sac_mismatch']}.")
+        if m.get("sac"):
+            lines.append(f"\n{label}, SAC: " + "; ".join(_settings_text(x) for x in m["sac"]))
     paper = res.get("paper") or {}
     if paper:
         pb = 50 if system == "unicycle" else 500
@@ -251,9 +277,6 @@ def report_markdown(results: dict, notes: list[str]) -> str:
                        f"{m['time']['filter_share_s_per_1000']:.3f} |")  # fmt: skip
         out.append("")
         out += _activity_markdown(res)
-        for label, m in res["methods"].items():
-            if m.get("sac"):
-                out.append(f"- {label}, SAC: " + "; ".join(_settings_text(x) for x in m["sac"]))
         for label, m in res["methods"].items():
             ev = m.get("eval_seed0")
             if not ev:
@@ -314,17 +337,24 @@ def _jsonable(value):
 
 def reproduce(root, protocols: list[Protocol], base: dict, workers: int = DEFAULT_WORKERS,
               backend: str = "local", address: str | None = None, train_runs: bool = True,
-              progress: bool = True, notes: list[str] | None = None) -> dict:  # fmt: skip
+              progress: bool = True, notes: list[str] | None = None,
+              runs: Path | None = None) -> dict:  # fmt: skip
+    """Train (unless ``train_runs=False``) and analyse ``protocols``; the runs live under
+    ``runs`` (default ``root``: ``<runs>/<system>/<method>/seed<N>``), the tables, figures,
+    ``results.json`` and ``report.md`` go to ``root``."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    results = {}
+    run_root = Path(runs) if runs is not None else root
+    results, done = {}, []
     if train_runs:  # one pool per phase for all systems: fewer worker start-ups
-        phases = [job_configs(root, p, base) for p in protocols]
+        phases = [job_configs(run_root, p, base) for p in protocols]
         for jobs in ([c for first, _ in phases for c in first],
                      [c for _, second in phases for c in second]):  # fmt: skip
-            run_jobs(jobs, workers, backend, address, progress)
-    for protocol in protocols:
-        results[protocol.system] = analyse(root, protocol)
+            done += run_jobs(jobs, workers, backend, address, progress)
+    with quiet_gp_fits() as quiet:  # evaluating a GP-CBF policy may refit its GPs
+        for protocol in protocols:
+            results[protocol.system] = analyse(run_root, protocol, expected_sac=base, out=root)
+    report_silenced(done + [{"gp_warnings_silenced": quiet["silenced"]}])
     write_outputs(root, results, notes or [])
     return results
 

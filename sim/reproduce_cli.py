@@ -20,9 +20,28 @@ def register(subparsers) -> None:
         "report.md to --out. "
         "Runs resume from their checkpoints; --analyse-only rebuilds the outputs from them.",
     )
-    p.add_argument("--out", required=True, help="output folder (runs and results)")
+    p.add_argument("--out", required=True, help="output folder (results; runs too unless --runs)")
+    p.add_argument(
+        "--runs",
+        help="folder of the runs (<runs>/<system>/<method>/seed<N>; default --out), e.g. a "
+        "committed results/.../episodes folder to rebuild its tables with --analyse-only",
+    )
     p.add_argument("--systems", default="unicycle,quadrotor2d", help="comma list of systems")
-    p.add_argument("--quick", action="store_true", help="tiny smoke protocol (seconds)")
+    p.add_argument(
+        "--protocol",
+        choices=("fast", "paper"),
+        default="paper",
+        help="SAC settings of every run: fast = 64x64 networks, train_freq 4, gradient_steps 2, "
+        "GP-CBF capped at 500 points (the committed tables); paper = 256x256, one update per "
+        "step, 3000 GP points (the draft code's; default). --net, --train-freq, "
+        "--gradient-steps and --gp-max-points override single settings",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="smoke run of the whole pipeline: 2 seeds x 4 episodes of 30 steps, 32x32 "
+        "networks (about 80 s on two cores; its numbers are no result)",
+    )
     p.add_argument("--seeds", type=int, help="override the number of seeds")
     p.add_argument("--episodes", type=int, help="override the episodes per run (blocks: 1/4)")
     p.add_argument("--methods", help="comma list of filters/labels to run (default: all)")
@@ -32,35 +51,48 @@ def register(subparsers) -> None:
     p.add_argument(
         "--gp-max-points",
         type=int,
-        default=3000,
-        help="GP-CBF data cap (paper: 3000; each refit is O(points^3), see docs/rl.md)",
+        help="GP-CBF data cap (default: the protocol's, fast 500, paper 3000; each refit is "
+        "O(points^3), see docs/rl.md)",
     )
     p.add_argument("--analyse-only", action="store_true", help="no training, outputs only")
     p.add_argument("--note", action="append", default=[], help="a line for report.md's notes")
     p.add_argument("--no-progress", action="store_true")
     add_sac_arguments(p)
+    # the preset's settings unless given: these options default to None here
+    for action in p._actions:
+        if action.dest in PRESET_OPTIONS and action.default is not None:
+            action.default = None
+            action.help = (action.help or "").split(" (")[0] + " (default: the --protocol's)"
     p.set_defaults(func=run)
+
+
+# CLI option dest -> preset setting
+PRESET_OPTIONS = {"net": "net_arch", "train_freq": "train_freq",
+                  "gradient_steps": "gradient_steps", "gp_max_points": "gp_max_points"}  # fmt: skip
 
 
 def run(args) -> int:
     from dobcbf.sim.reproduce import reproduce
-    from dobcbf.sim.reproduce_protocol import PAPER, quick, resized
+    from dobcbf.sim.reproduce_protocol import PAPER, preset_settings, quick, resized
 
     systems = [s.strip() for s in args.systems.split(",") if s.strip()]
     bad = [s for s in systems if s not in SYSTEMS]
     if bad or not systems:
         raise ValueError(f"unknown system(s) {bad}; choose from {', '.join(SYSTEMS)}")
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
+    overrides = {key: getattr(args, dest, None) for dest, key in PRESET_OPTIONS.items()}
+    settings, preset = preset_settings(args.protocol, overrides)
     protocols = []
     for system in systems:
-        p = quick(PAPER[system]) if args.quick else PAPER[system]
+        p = quick(PAPER[system]) if args.quick else replace(PAPER[system], preset=preset)
         p = resized(p, args.seeds, args.episodes, methods)
-        gp = {"max_points": args.gp_max_points} if args.gp_max_points != 3000 else {}
+        cap = settings["gp_max_points"]
+        gp = {"max_points": cap} if cap != 3000 else {}  # 3000: the filter's own default
         protocols.append(replace(p, filter_params={"gp-cbf": gp} if gp else {}))
     base = {
-        "net_arch": args.net,
-        "train_freq": args.train_freq,
-        "gradient_steps": args.gradient_steps,
+        "net_arch": settings["net_arch"],
+        "train_freq": settings["train_freq"],
+        "gradient_steps": settings["gradient_steps"],
         "learning_starts": args.learning_starts,
         "batch_size": args.batch_size,
         "n_envs": args.n_envs,
@@ -70,7 +102,7 @@ def run(args) -> int:
     }
     results = reproduce(args.out, protocols, base, args.workers, args.backend, args.address,
                         train_runs=not args.analyse_only, progress=not args.no_progress,
-                        notes=args.note)  # fmt: skip
+                        notes=args.note, runs=args.runs)  # fmt: skip
     for system, res in results.items():
         print(f"{system} ({res['protocol']}):")
         for label, m in res["methods"].items():

@@ -44,11 +44,17 @@ class Protocol:
     env_params: dict = field(default_factory=dict)
     # per filter name, parameters for its ``for_model`` (e.g. {"gp-cbf": {"max_points": 500}})
     filter_params: dict = field(default_factory=dict)
+    # the SAC preset the runs were asked for (``SAC_PRESETS`` key, plus any overrides)
+    preset: str = ""
+    smoke: bool = False  # ``--quick``: a smoke run of the pipeline, its numbers mean nothing
 
     @property
     def label(self) -> str:
         seeds = f"{self.seeds} seed" + ("s" if self.seeds != 1 else "")
-        return f"{seeds} x {self.episodes} episodes (blocks of {self.block})"
+        text = f"{seeds} x {self.episodes} episodes (blocks of {self.block})"
+        if self.preset:
+            text += f", protocol {self.preset}"
+        return ("SMOKE RUN (--quick, not a result): " if self.smoke else "") + text
 
 
 DOB = Method("DOB-CBF", "dob-cbf")
@@ -73,7 +79,41 @@ PAPER = {
     ),
 }
 
-# ``--quick``: the same pipeline on a budget of seconds (a smoke run, not a result).
+# ``--protocol``: the SAC settings of every run, by name. ``fast`` is what the committed tables
+# under results/ were trained with (64x64 networks, half a gradient step per env step, GP-CBF
+# capped at 500 points); ``paper`` is the draft code's (256x256, one update per step, the
+# paper's 3000 GP points), about 2-3x the compute (docs/rl.md, "Speed on CPU").
+SAC_PRESETS = {
+    "fast": {"net_arch": (64, 64), "train_freq": 4, "gradient_steps": 2, "gp_max_points": 500},
+    "paper": {"net_arch": (256, 256), "train_freq": 1, "gradient_steps": 1,
+              "gp_max_points": 3000},
+}  # fmt: skip
+DEFAULT_PRESET = "paper"  # what reproduce ran before the presets existed
+
+
+def preset_settings(name: str, overrides: dict | None = None) -> tuple[dict, str]:
+    """``(settings, label)`` of preset ``name`` with ``overrides`` (None values ignored) applied;
+    the label names the preset and every setting changed from it."""
+    if name not in SAC_PRESETS:
+        raise ValueError(f"unknown protocol {name!r}; choose one of {', '.join(SAC_PRESETS)}")
+    settings = dict(SAC_PRESETS[name])
+    changed = []
+    for key, value in (overrides or {}).items():
+        if value is None:
+            continue
+        if key not in settings:
+            raise ValueError(f"{key!r} is not a protocol setting ({', '.join(settings)})")
+        if value != settings[key]:
+            changed.append(f"{key} {_text(value)}")
+        settings[key] = value
+    return settings, name + (f" (changed: {', '.join(changed)})" if changed else "")
+
+
+def _text(value) -> str:
+    return "x".join(str(w) for w in value) if isinstance(value, tuple) else str(value)
+
+
+# ``--quick``: the same pipeline on a small budget (about 80 s on two cores: a smoke run).
 QUICK_SAC = {"net_arch": (32, 32), "learning_starts": 50, "batch_size": 32}
 
 
@@ -86,6 +126,7 @@ def quick(protocol: Protocol) -> Protocol:
         pretrain_episodes=2 if protocol.pretrain_episodes else 0,
         sac={**protocol.sac, **QUICK_SAC},
         env_params={**protocol.env_params, "max_episode_steps": 30},
+        smoke=True,
     )
 
 

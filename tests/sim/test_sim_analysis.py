@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 from dobcbf.sim import reproduce_analysis as an
-from dobcbf.sim.reproduce_protocol import PAPER, job_configs, quick, resized
+from dobcbf.sim.reproduce_protocol import (
+    PAPER,
+    SAC_PRESETS,
+    job_configs,
+    preset_settings,
+    quick,
+    resized,
+)
 
 
 def _rows(returns, violated=None, length=100):
@@ -94,3 +101,58 @@ def test_filter_activity_pools_steps_per_block_and_marks_missing_columns():
     assert both["interventions_pct"][0] == pytest.approx(100 * (50 + 60) / 800)
     # the old run only reaches the first block: the second is the new run's alone
     assert both["infeasible_pct"] == [None, 10.0] and both["rl_at_corner_pct"] == [None, 50.0]
+
+
+def test_sac_presets_fast_and_paper_and_their_overrides():
+    fast, label = preset_settings("fast")
+    assert label == "fast"
+    assert fast == {"net_arch": (64, 64), "train_freq": 4, "gradient_steps": 2,
+                    "gp_max_points": 500}  # fmt: skip
+    paper, _ = preset_settings("paper", {"net_arch": None})  # None: not given
+    assert paper == SAC_PRESETS["paper"] and paper["gp_max_points"] == 3000
+    changed, label = preset_settings("fast", {"net_arch": (128, 128), "train_freq": 4})
+    assert changed["net_arch"] == (128, 128) and label == "fast (changed: net_arch 128x128)"
+    with pytest.raises(ValueError, match="unknown protocol 'slow'"):
+        preset_settings("slow")
+    with pytest.raises(ValueError, match="'batch' is not a protocol setting"):
+        preset_settings("fast", {"batch": 3})
+
+
+def test_quick_protocol_is_labelled_a_smoke_run():
+    assert quick(PAPER["unicycle"]).label.startswith("SMOKE RUN (--quick, not a result): ")
+    assert not PAPER["unicycle"].label.startswith("SMOKE")
+
+
+def test_expected_gp_warnings_are_silenced_and_counted_others_shown():
+    import warnings
+
+    from dobcbf.sim.reproduce_run import quiet_gp_fits, report_silenced
+    from sklearn.exceptions import ConvergenceWarning
+
+    with pytest.warns(UserWarning, match="keep me"):
+        with quiet_gp_fits() as quiet:
+            msg = "The optimal value found for dimension 0 of parameter k2__noise_level is close"
+            for _ in range(3):  # the same location: counted every time, not once
+                warnings.warn(msg, ConvergenceWarning, stacklevel=1)
+            warnings.warn("keep me", UserWarning, stacklevel=1)
+    assert quiet["silenced"] == 3
+    import io
+
+    buf = io.StringIO()
+    assert report_silenced([{"gp_warnings_silenced": 3}, None, {}], stream=buf) == 3
+    assert "3 expected scikit-learn ConvergenceWarnings" in buf.getvalue()
+
+
+def test_progress_when_piped_prints_plain_lines(tmp_path, capsys):
+    from dobcbf.sim.reproduce_run import _Progress
+    from dobcbf.sim.train import TrainConfig
+
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "episodes.csv").write_text("episode\n1\n2\n3\n")
+    bar = _Progress([TrainConfig(out=str(run), episodes=4)], enabled=True)
+    bar.update(0, force=True)
+    bar.update(0)  # within a minute of the last line: nothing
+    bar.close()
+    err = capsys.readouterr().err
+    assert err == "0/1 runs done, 3/4 episodes\n"  # one line, no carriage returns

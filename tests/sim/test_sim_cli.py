@@ -22,6 +22,7 @@ def _run(*args):
     (["train", "--env", "unicycle", "--filter", "cbf", "--out", "x"], "invalid choice: 'cbf'"),
     (["train", "--env", "unicycle", "--net", "big", "--out", "x"], "--net must look like"),
     (["reproduce", "--out", "x", "--systems", "pendulum"], "unknown system"),
+    (["reproduce", "--out", "x", "--protocol", "slow"], "invalid choice: 'slow'"),
     (["train", "--env", "unicycle", "--intervention-penalty", "-1", "--out", "x"],
      "intervention_penalty must be a finite number >= 0"),
 ])  # fmt: skip
@@ -85,6 +86,32 @@ def test_eval_errors_are_clear(tmp_path, capsys):
     assert rc == 2 and "unknown filter" in capsys.readouterr().err
 
 
+def test_eval_takes_the_env_from_the_run_and_names_a_mismatch(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["train", "--env", "unicycle", "--filter", "none", "--episodes", "1",
+               "--max-episode-steps", "20", "--out", str(out), "--no-progress",
+               "--no-tensorboard", *TINY])  # fmt: skip
+    assert rc == 0
+    capsys.readouterr()
+    ev = ["--filters", "none", "--episodes", "1", "--out", str(tmp_path / "eval")]
+    assert main(["eval", str(out), *ev]) == 0  # no --env: the run's config.json has it
+    assert (tmp_path / "eval" / "trajectories_none.json").exists()
+    for policy in (out, out / "model.zip", out / "checkpoint" / "model.zip"):
+        assert main(["eval", str(policy), "--env", "quadrotor2d", *ev]) == 2
+        err = capsys.readouterr().err
+        assert "--env quadrotor2d does not match the policy" in err, err
+        assert str(out / "config.json") in err and "trained on --env unicycle" in err
+    alone = tmp_path / "alone"  # a model.zip outside its run folder: no config.json
+    alone.mkdir()
+    (alone / "model.zip").write_bytes((out / "model.zip").read_bytes())
+    assert main(["eval", str(alone / "model.zip"), *ev]) == 2
+    assert "--env is needed" in capsys.readouterr().err
+    assert main(["eval", str(alone / "model.zip"), "--env", "quadrotor2d", *ev]) == 2
+    err = capsys.readouterr().err
+    assert "the policy takes observations of shape" in err and "--env quadrotor2d gives" in err
+    assert "Traceback" not in err
+
+
 def test_cli_help_runs_in_a_fresh_process():
     res = _run("train", "--help")
     assert res.returncode == 0 and "--filter" in res.stdout and "resumes" in res.stdout
@@ -100,7 +127,8 @@ def test_reproduce_quick_end_to_end(tmp_path):
                             ("quadrotor2d", {"DOB-CBF", "DOB-CBF (robust)", "GP-CBF",
                                              "GP-CBF (w/ pre-training)"})):  # fmt: skip
         r = res[system]
-        assert r["protocol"] == "2 seeds x 4 episodes (blocks of 2)"
+        smoke = "SMOKE RUN (--quick, not a result): "
+        assert r["protocol"] == smoke + "2 seeds x 4 episodes (blocks of 2)"
         assert set(r["methods"]) == methods
         for m in r["methods"].values():
             assert len(m["violations"]["mean_pct"]) == 2
@@ -130,3 +158,53 @@ def test_reproduce_quick_end_to_end(tmp_path):
     # a second call finds every run finished and only rebuilds the outputs
     rc = main(["reproduce", "--quick", "--out", str(out), "--no-progress", "--analyse-only"])
     assert rc == 0
+
+
+def _committed_run(root, method="dob-cbf", seed=0):
+    """A committed unicycle run (fast settings, draft arena: config.json and episodes.csv only)
+    copied into a reproduce layout under ``root``."""
+    import shutil
+    from pathlib import Path
+
+    src = Path(__file__).parents[2] / "results" / "episodes" / "unicycle" / method / f"seed{seed}"
+    dst = root / "unicycle" / method / f"seed{seed}"
+    shutil.copytree(src, dst)
+    return dst
+
+
+@pytest.mark.parametrize("protocol, flagged", [("fast", False), ("paper", True)])
+def test_reproduce_protocol_labels_tables_and_flags_runs_trained_otherwise(
+    tmp_path, protocol, flagged
+):
+    _committed_run(tmp_path)
+    rc = main(["reproduce", "--out", str(tmp_path), "--systems", "unicycle", "--methods",
+               "DOB-CBF", "--seeds", "1", "--protocol", protocol, "--analyse-only",
+               "--no-progress"])  # fmt: skip
+    assert rc == 0
+    res = json.loads((tmp_path / "results.json").read_text())["unicycle"]
+    assert res["protocol"] == f"1 seed x 200 episodes (blocks of 50), protocol {protocol}"
+    table = (tmp_path / "table_unicycle.md").read_text()
+    assert f"protocol {protocol}" in table.splitlines()[0]
+    assert "DOB-CBF, SAC: 64x64 networks, train_freq 4, gradient_steps 2" in table
+    mismatch = res["methods"]["DOB-CBF"].get("sac_mismatch", "")
+    assert ("net_arch [64, 64] (asked: [256, 256])" in mismatch) == flagged
+    assert ("other SAC settings than asked" in table) == flagged
+
+
+def test_reproduce_protocol_overrides_are_named_in_the_label(tmp_path):
+    _committed_run(tmp_path)
+    rc = main(["reproduce", "--out", str(tmp_path), "--systems", "unicycle", "--methods",
+               "DOB-CBF", "--seeds", "1", "--protocol", "fast", "--train-freq", "1",
+               "--analyse-only", "--no-progress"])  # fmt: skip
+    assert rc == 0
+    res = json.loads((tmp_path / "results.json").read_text())["unicycle"]
+    assert res["protocol"].endswith("protocol fast (changed: train_freq 1)")
+    assert "train_freq 4 (asked: 1)" in res["methods"]["DOB-CBF"]["sac_mismatch"]
+
+
+def test_reproduce_help_names_the_protocols_and_the_quick_run_time():
+    res = _run("reproduce", "--help")
+    text = " ".join(res.stdout.split())
+    assert res.returncode == 0
+    assert "fast = 64x64 networks, train_freq 4, gradient_steps 2" in text
+    assert "about 80 s" in text and "(seconds)" not in text
