@@ -31,6 +31,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dobcbf._validate import check_finite_array, check_nonnegative, check_positive
+from dobcbf.loop_bounds import (
+    box_centre,
+    command_start_box,
+    next_measurement_box,
+)
 from dobcbf.models import Quadrotor2D
 
 
@@ -130,6 +135,8 @@ RATE_BAND_FACTOR = 1.5
 # One rotor at this multiple of m_rot decelerates the rotation at least at alpha_rot for every
 # thrust loss of the class (the fallback's envelope-following candidate, the least braking thrust).
 ENVELOPE_MOMENT_FACTOR = 1.02
+# What an input whose next box fails the look-ahead counts as above rho (it is not certified).
+LOOKAHEAD_FAIL = 1e-6
 # A certified successor keeps the attitude envelope by this much (rad): the plant's own rounding
 # must not carry a successor planned exactly onto the envelope's edge (E = 0) just outside it.
 ENVELOPE_MARGIN = 1e-9
@@ -234,7 +241,7 @@ class BrakingCertificate:
         self._scalar_tables()
 
     # ---- the certificate -------------------------------------------------------------------
-    def rotation_time(self, theta, omega):
+    def rotation_time(self, theta, omega, e_theta=0.0, e_omega=0.0):
         """``(..., N)``: time until the attitude is *aligned* with each facet's braking arc: in
         the arc with the stopping point of full deceleration (``alpha_rot``) in it as well.
 
@@ -243,12 +250,17 @@ class BrakingCertificate:
         ``u(psi) - rate_band`` (``u``: the envelope's braking curve, the largest rate from which
         full deceleration stops at the envelope's edge), then rides that curve; a state above
         the plan curve (in the band) rides it from where it is. The time does not grow under any
-        rotation whose rate stays above the plan's, whatever the thrust loss (see the note)."""
+        rotation whose rate stays above the plan's, whatever the thrust loss (see the note).
+
+        ``e_theta``, ``e_omega``: half-widths of a box of attitudes around ``(theta, omega)``;
+        the time is non-increasing in ``psi`` and ``w``, so its worst over the box is at the
+        corner that lowers both."""
         a, beta = self.params.alpha_rot, self.rate_band
-        t = np.zeros(np.shape(theta) + (self.params.facets,))
+        t = np.zeros(np.broadcast_shapes(np.shape(theta), np.shape(e_theta)) +
+                     (self.params.facets,))  # fmt: skip
         sd, L = self._side_p, self._env_p
-        psi = sd * (theta[..., None] - self._edge_p)  # >= 0: inside
-        w = sd * omega[..., None]
+        psi = sd * (theta[..., None] - self._edge_p) - np.asarray(e_theta)[..., None]  # >= 0: in
+        w = sd * omega[..., None] - np.asarray(e_omega)[..., None]
         aligned = (psi >= 0) & (psi + w * np.abs(w) / (2 * a) >= 0)
         e0 = np.maximum(w * w - 2 * a * psi, 0.0)  # rate^2 at the edge on the acceleration arc
         u = np.sqrt(2 * a * np.maximum(L - psi, 0.0))
@@ -337,19 +349,26 @@ class BrakingCertificate:
         x = np.asarray(x, float)
         return np.minimum(self.rho - self.value(x), -self.envelope(x[..., 2], x[..., 5]))
 
-    def envelope_ok(self, x, moment):
+    def envelope_ok(self, x, moment, err=None):
         """Whether the successor's attitude stays in the envelope for both thrust-loss
-        extremes (the attitude part of :meth:`successor_value`, cheap)."""
+        extremes (the attitude part of :meth:`successor_value`, cheap); over the box
+        ``x +- err`` if given."""
         dt = self.dt
         th, om = x[..., 2, None], x[..., 5, None]
         alpha = (self.k_rot * np.asarray(moment, float))[..., None] * np.array(
             [1.0, 1.0 - self.lam_max]
         )
-        e = self.envelope(th + om * dt + 0.5 * dt * dt * alpha, om + alpha * dt)
+        th1, om1 = th + om * dt + 0.5 * dt * dt * alpha, om + alpha * dt
+        if err is None:
+            e = self.envelope(th1, om1)
+        else:
+            err = np.asarray(err, float)
+            e_om = err[..., 5, None]
+            e = self.box_envelope(th1, om1, err[..., 2, None] + dt * e_om, e_om)
         return np.all(e <= -ENVELOPE_MARGIN, -1)
 
     # ---- worst-case successor --------------------------------------------------------------
-    def successor_value(self, x, thrust, moment):
+    def successor_value(self, x, thrust, moment, err=None):
         """Worst ``W`` one step of ``dt`` after ``x`` with ``(T, M)`` held, over the class: every
         thrust loss in ``[0, lambda_max]``, wind and drag at their worst along each normal;
         ``+inf`` where a successor leaves the attitude envelope. Plus ``integration_margin``,
@@ -359,7 +378,15 @@ class BrakingCertificate:
         by its value at upper bounds of its ingredients (it is non-decreasing in each): the
         offset and normal speed, by the larger end plus the chord gap of their bounded curvature
         in ``lambda``; the rotation time, by the larger end (it is monotone in ``lambda``); the
-        inward speeds, by the velocity's range over the piece (see the design note)."""
+        inward speeds, by the velocity's range over the piece (see the design note).
+
+        ``err`` (``(..., 6)``, optional): half-widths of a box of initial states around ``x``
+        (:mod:`dobcbf.loop_bounds`: latency, measurement error); the value then bounds every
+        state of the box. Offset and speeds are affine in the initial position and velocity;
+        the attitude successor moves by at most ``e_theta + s e_omega`` at time ``s``, and the
+        thrust direction's projection ``sin(phi - theta)`` is 1-Lipschitz in it."""
+        if err is not None:
+            return self._box_successor_value(x, thrust, moment, err)
         dt, g = self.dt, self.g
         x = np.asarray(x, float)
         thrust, moment = np.asarray(thrust, float), np.asarray(moment, float)
@@ -408,6 +435,92 @@ class BrakingCertificate:
                        self.envelope(th1[..., -1], om1[..., -1]))  # fmt: skip
         w = np.where(e <= -ENVELOPE_MARGIN, w, np.inf)
         return w + self.params.integration_margin
+
+    def _box_successor_value(self, x, thrust, moment, err):
+        """:meth:`successor_value` over the box ``x +- err`` (see there)."""
+        dt, g = self.dt, self.g
+        x = np.asarray(x, float)
+        err = np.asarray(err, float)
+        thrust, moment = np.asarray(thrust, float), np.asarray(moment, float)
+        lamf = self._loss_factors
+        th, om = x[..., 2, None], x[..., 5, None]
+        vx, vz = x[..., 3, None], x[..., 4, None]
+        e_px, e_pz, e_th = err[..., 0, None], err[..., 1, None], err[..., 2, None]
+        e_vx, e_vz, e_om = err[..., 3, None], err[..., 4, None], err[..., 5, None]
+        km = self.k_rot * moment
+        alpha = km[..., None] * lamf
+        th1 = th + om * dt + 0.5 * dt * dt * alpha
+        om1 = om + alpha * dt
+        thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha
+        e_th1, e_thh = e_th + dt * e_om, e_th + 0.5 * dt * e_om
+        f = (np.maximum(thrust, 0.0) / self.mass)[..., None] * lamf
+        s0, c0 = np.sin(th), np.cos(th)
+        sh, ch = np.sin(thh), np.cos(thh)
+        s1, c1 = np.sin(th1), np.cos(th1)
+        k1, k2 = f * (dt / 6.0), f * (dt * dt / 6.0)
+        vx1 = vx - k1 * (s0 + 4.0 * sh + s1)
+        vz1 = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt
+        px1 = x[..., 0, None] + vx * dt - k2 * (s0 + 2.0 * sh)
+        pz1 = x[..., 1, None] + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt
+        # How far the thrust's contribution along any unit direction can move over the box.
+        dir_v = k1 * (e_th + 4.0 * e_thh + e_th1)
+        dir_p = k2 * (e_th + 2.0 * e_thh)
+        evx1, evz1 = e_vx + dir_v, e_vz + dir_v  # (..., K + 1)
+        dp, dv = self._chord_gaps(thrust, km)
+        dp, dv = dp[..., None], dv[..., None]
+        ex_p = np.maximum(evx1[..., :-1], evx1[..., 1:])
+        ez_p = np.maximum(evz1[..., :-1], evz1[..., 1:])
+        vx_lo = np.minimum(vx1[..., :-1], vx1[..., 1:]) - dv - ex_p
+        vx_hi = np.maximum(vx1[..., :-1], vx1[..., 1:]) + dv + ex_p
+        vz_lo = np.minimum(vz1[..., :-1], vz1[..., 1:]) - dv - ez_p
+        vz_hi = np.maximum(vz1[..., :-1], vz1[..., 1:]) + dv + ez_p
+        ix = np.maximum(0.0, np.maximum(-self.sx * vx_lo[..., None], -self.sx * vx_hi[..., None]))
+        iz = np.maximum(0.0, np.maximum(-self.sz * vz_lo[..., None], -self.sz * vz_hi[..., None]))
+        qx = np.maximum(ix, -self.sx * vx[..., None] + e_vx[..., None])
+        qz = np.maximum(iz, -self.sz * vz[..., None] + e_vz[..., None])
+        d_n = self.wind_n + self.drag_max * (self.ax * qx * qx + self.az * qz * qz)
+        y = px1[..., None] * self.nx + pz1[..., None] * self.nz  # (..., K + 1, N)
+        vn = vx1[..., None] * self.nx + vz1[..., None] * self.nz
+        # The box's spread along each normal: position and velocity, and the thrust direction.
+        y_e = (self.ax * (e_px + dt * e_vx)[..., None] + self.az * (e_pz + dt * e_vz)[..., None]
+               + dir_p[..., None])  # fmt: skip
+        v_e = self.ax * e_vx[..., None] + self.az * e_vz[..., None] + dir_v[..., None]
+        y, vn = y + y_e, vn + v_e
+        t = self.rotation_time(th1, om1, e_th1, np.broadcast_to(e_om, e_th1.shape))
+        y_up = np.maximum(y[..., :-1, :], y[..., 1:, :]) + dp[..., None] + 0.5 * dt * dt * d_n
+        vn_up = np.maximum(vn[..., :-1, :], vn[..., 1:, :]) + dv[..., None] + dt * d_n
+        t_up = np.maximum(t[..., :-1, :], t[..., 1:, :])
+        w = np.max(self._facet_bound(y_up, vn_up, t_up, ix, iz), (-2, -1))
+        e = np.maximum(self.box_envelope(th1[..., 0], om1[..., 0], e_th1[..., 0], e_om[..., 0]),
+                       self.box_envelope(th1[..., -1], om1[..., -1], e_th1[..., -1],
+                                         e_om[..., 0]))  # fmt: skip
+        w = np.where(e <= -ENVELOPE_MARGIN, w, np.inf)
+        return w + self.params.integration_margin
+
+    def box_envelope(self, theta, omega, e_theta, e_omega):
+        """The worst :meth:`envelope` over the attitude box ``theta +- e_theta``,
+        ``omega +- e_omega`` (the stopping attitude is increasing in both)."""
+        a2 = 2 * self.params.alpha_rot
+        lo_t, hi_t = theta - e_theta, theta + e_theta
+        lo_w, hi_w = omega - e_omega, omega + e_omega
+        s_lo, s_hi = lo_t + lo_w * np.abs(lo_w) / a2, hi_t + hi_w * np.abs(hi_w) / a2
+        tilt = np.maximum(np.abs(lo_t), np.abs(hi_t))
+        return np.maximum(tilt, np.maximum(np.abs(s_lo), np.abs(s_hi))) - self.params.tilt_max
+
+    def box_contains(self, x, err):
+        """Whether the whole box ``x +- err`` lies in ``S`` (``W`` is non-decreasing in the
+        ingredients :meth:`_facets` bounds; the rotation time at the worst attitude corner)."""
+        x, err = np.asarray(x, float), np.asarray(err, float)
+        ex, ez, eth = err[..., 0, None], err[..., 1, None], err[..., 2]
+        evx, evz, eom = err[..., 3, None], err[..., 4, None], err[..., 5]
+        y = x[..., 0, None] * self.nx + x[..., 1, None] * self.nz + self.ax * ex + self.az * ez
+        vn = x[..., 3, None] * self.nx + x[..., 4, None] * self.nz + self.ax * evx + self.az * evz
+        ix = np.maximum(0.0, -self.sx * x[..., 3, None] + evx)
+        iz = np.maximum(0.0, -self.sz * x[..., 4, None] + evz)
+        t = self.rotation_time(x[..., 2], x[..., 5], eth, eom)
+        w = np.max(self._facet_bound(y, vn, t, ix, iz), -1)
+        e = self.box_envelope(x[..., 2], x[..., 5], eth, eom)
+        return (w <= self.rho) & (e <= 0)
 
     def _chord_gaps(self, thrust, km):
         """How far the successor's offset (``dp``) and velocity (``dv``) along any unit
@@ -653,6 +766,25 @@ def _candidate_inputs(model: Quadrotor2D, t_rot: float, m_env: float) -> np.ndar
     return np.unique(np.clip(np.array(cands), model.u_min, model.u_max), axis=0)
 
 
+@dataclass(frozen=True)
+class DeployedBoxes:
+    """Per-rollout inputs of a deployed-loop decision (rows of ``(B, ...)`` arrays): the box the
+    command starts from (``centre``, ``half``), the box of true states at the measurement
+    (``meas_lo``, ``meas_hi``) and the two pending commands as ``(T, M)``, newest first."""
+
+    centre: np.ndarray
+    half: np.ndarray
+    meas_lo: np.ndarray
+    meas_hi: np.ndarray
+    prev_t: np.ndarray
+    prev_m: np.ndarray
+    prev2_t: np.ndarray
+    prev2_m: np.ndarray
+
+    def rows(self, idx) -> DeployedBoxes:
+        return DeployedBoxes(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+
+
 class RobustQuadrotorFilter:
     """The robust configuration (``DobCbfFilter.for_model(Quadrotor2D(), config="robust")``).
 
@@ -676,11 +808,36 @@ class RobustQuadrotorFilter:
     config = "robust"
 
     def __init__(self, model: Quadrotor2D, params: RobustParams | None = None, observer=None,
-                 P=None):  # fmt: skip
+                 P=None, latency: float = 0.0, state_error=None, latency_min: float = 0.0,
+                 attitude_box_max=(0.03, 2.0)):  # fmt: skip
         self.model = model
         self.cert = BrakingCertificate(model, params)
         self.params = self.cert.params
         self.observer = observer
+        self.latency = check_nonnegative("latency", latency)
+        if self.latency > 2.0 * model.dt * (1 + 1e-12):
+            raise ValueError(f"latency must be at most 2 dt = {2 * model.dt} s (two commands in "
+                             f"the pipeline), got {latency!r}")  # fmt: skip
+        self.latency_min = check_nonnegative("latency_min", latency_min)
+        if self.latency_min > self.latency:
+            raise ValueError(f"latency_min ({latency_min!r}) must not exceed latency "
+                             f"({latency!r})")  # fmt: skip
+        self._latency = (self.latency_min, self.latency)
+        if state_error is None:
+            self.state_error = None
+        else:
+            e = check_finite_array("state_error", state_error, (model.n,))
+            if np.any(e < 0):
+                raise ValueError(f"state_error must be >= 0 per state, got {e.tolist()}")
+            self.state_error = e if np.any(e > 0) else None
+        # Latency or measurement error: commands are certified from a box of states.
+        self.deployed = self.latency > 0.0 or self.state_error is not None
+        self.attitude_box_max = tuple(float(v) for v in attitude_box_max)
+        if len(self.attitude_box_max) != 2 or min(self.attitude_box_max) <= 0:
+            raise ValueError(f"attitude_box_max must be two positive half-widths (rad, rad/s), "
+                             f"got {attitude_box_max!r}")  # fmt: skip
+        self._hover = np.full(model.m, model.hover_thrust)
+        self._pending = [self._hover, self._hover]
         P = np.eye(model.m) if P is None else check_finite_array("P", P, (model.m, model.m))
         if not np.allclose(P, P.T) or np.min(np.linalg.eigvalsh(P)) <= 0:
             raise ValueError(f"P must be symmetric positive definite, got {P.tolist()}")
@@ -698,21 +855,104 @@ class RobustQuadrotorFilter:
         self._x0 = None
 
     # ---- sets ----------------------------------------------------------------------------
-    def certified_set(self, x) -> bool:
-        """Whether ``x`` lies in the certified invariant set ``S = {W(x) <= rho}``."""
+    def certified_set(self, x, u_applied=None) -> bool:
+        """Whether ``x`` lies in the certified set: ``S = {W(x) <= rho, E(x) <= 0}`` for the
+        ideal loop. With latency or measurement error, the set of measurements from which every
+        true state the next command may start from (the box of :meth:`command_box`, with
+        ``u_applied`` in the actuators, default hover) lies in ``S`` *and* some input is
+        certified from that box: a smaller set."""
         x = check_finite_array("x", x, (self.model.n,))
-        return bool(self.cert.contains(x))
+        return bool(self.certified_mask(x[None], u_applied)[0])
+
+    def certified_mask(self, xs, u_applied=None) -> np.ndarray:
+        """:meth:`certified_set` of a batch ``(B, 6)``."""
+        xs = np.asarray(xs, float)
+        if not self.deployed:
+            return self.cert.contains(xs)
+        u = self._hover if u_applied is None else np.asarray(u_applied, float)
+        boxes = self.deployed_boxes(xs, [u, u])
+        ok = self.cert.box_contains(boxes.centre, boxes.half)
+        if np.any(ok):
+            j = np.nonzero(ok)[0]
+            u_j = np.repeat(u[None], len(j), 0)
+            _, status, _ = filter_inputs(self, boxes.centre[j], u_j, boxes=boxes.rows(j))
+            ok[j] = status != "infeasible_relaxed"
+        return ok
+
+    def command_box(self, x, pending):
+        """Centre and half-widths of the box of true states at which the next command starts
+        acting (:func:`dobcbf.loop_bounds.command_start_box`) for measurements ``x (..., 6)``;
+        ``pending``: the last two returned commands, newest first."""
+        return box_centre(*self._start_box(*self._measured_box(x), pending))
+
+    def deployed_boxes(self, x, pending) -> DeployedBoxes:
+        """What :func:`filter_inputs` needs to decide for measurements ``x (B, 6)`` in the
+        deployed loop (``pending``: two commands, newest first, each ``(2,)`` or ``(B, 2)``)."""
+        x = np.asarray(x, float)
+        lo, hi = self._measured_box(x)
+        centre, half = box_centre(*self._start_box(lo, hi, pending))
+        shape = x.shape[:-1] + (2,)
+        t1, m1 = self.cert.inputs_to_tm(np.broadcast_to(pending[0], shape))
+        t2, m2 = self.cert.inputs_to_tm(np.broadcast_to(pending[1], shape))
+        return DeployedBoxes(centre, half, lo, hi, t1, m1, t2, m2)
+
+    def _cls(self):
+        dc = self.params.disturbance
+        return 0.0, self.cert.lam_max, dc.drag_max, dc.wind_max
+
+    def _measured_box(self, x):
+        e = 0.0 if self.state_error is None else self.state_error
+        return x - e, x + e
+
+    def _start_box(self, lo, hi, pending):
+        tm = [self.cert.inputs_to_tm(u) for u in pending]
+        return command_start_box(self.model, lo, hi, tm, self._latency, *self._cls())
+
+    def lookahead_ok(self, boxes: DeployedBoxes, rows, thrust, moment, extra_axis: bool):
+        """Whether, after ``(T, M)`` from the boxes' rows ``rows``, the box the *next* command
+        will start from lies in ``S`` with its attitude half-widths within
+        :attr:`attitude_box_max` (the premise under which the next step finds a certified input;
+        checked numerically by the validity grid, as the ideal loop's)."""
+        b = boxes.rows(rows)
+        lo, hi, t1, m1, t2, m2 = b.meas_lo, b.meas_hi, b.prev_t, b.prev_m, b.prev2_t, b.prev2_m
+        if extra_axis:
+            lo, hi, t1, m1 = lo[:, None, :], hi[:, None, :], t1[:, None], m1[:, None]
+            t2, m2 = t2[:, None], m2[:, None]
+        cls = self._cls()
+        n_lo, n_hi = next_measurement_box(self.model, lo, hi, (thrust, moment),
+                                          [(t1, m1), (t2, m2)], self._latency, *cls)  # fmt: skip
+        se = 0.0 if self.state_error is None else self.state_error
+        n_lo, n_hi = n_lo - se, n_hi + se
+        s_lo, s_hi = command_start_box(self.model, n_lo, n_hi, [(thrust, moment), (t1, m1)],
+                                       self._latency, *cls)  # fmt: skip
+        cc, ee = box_centre(s_lo, s_hi)
+        small = (ee[..., 2] <= self.attitude_box_max[0]) & (ee[..., 5] <= self.attitude_box_max[1])
+        return small & self.cert.box_contains(cc, ee)
 
     def sample_certified(self, rng: np.random.Generator, size: int = 1, **ranges) -> np.ndarray:
         """``size`` states drawn uniformly from a box (``ranges``) and kept if certified."""
-        return sample_certified_states(self.cert, rng, size, **ranges)
+        if not self.deployed:
+            return sample_certified_states(self.cert, rng, size, **ranges)
+        out = np.empty((0, 6))
+        for _ in range(200):
+            xs = sample_certified_states(self.cert, rng, max(4 * (size - len(out)), 16), **ranges)
+            out = np.vstack([out, xs[self.certified_mask(xs)]])
+            if len(out) >= size:
+                return out[:size]
+        raise ValueError(f"could not sample {size} certified states; narrow the ranges")
 
     # ---- filter --------------------------------------------------------------------------
-    def reset(self, x0) -> None:
+    def reset(self, x0, u_applied=None) -> None:
+        """Start a run at ``x0``; ``u_applied``: the command the actuators hold at ``x0`` (with
+        latency it acts until the first returned command arrives; default hover)."""
         self._x0 = check_finite_array("x0", x0, (self.model.n,))
         if self.observer is not None:
             self.observer.reset(self._x0)
         self._u_prev = None
+        u0 = self._hover if u_applied is None else check_finite_array(
+            "u_applied", u_applied, (self.model.m,))  # fmt: skip
+        self._pending = [u0, u0]
+        self._applied = [u0, u0, u0]  # returned commands, newest first, for the observer
 
     def step(self, x, u_rl):
         if self._x0 is None:
@@ -721,7 +961,7 @@ class RobustQuadrotorFilter:
         u_rl = check_finite_array("u_rl", u_rl, (self.model.m,))
         t0 = time.perf_counter()
         if self.observer is not None:
-            d_hat = self.observer.update(x, self._u_prev)
+            d_hat = self.observer.update(x, self._observed_input())
             bound = self.observer.bound(self.observer.t)
         else:
             d_hat, bound = np.zeros(self.model.n), 0.0
@@ -729,14 +969,21 @@ class RobustQuadrotorFilter:
         cert = self.cert
         xl, (u1, u2) = x.tolist(), u_rl.tolist()
         lo1, hi1, lo2, hi2 = self._box
-        # Fast path (same test as filter_inputs, in floats): the command passes unchanged.
         in_box = lo1 <= u1 <= hi1 and lo2 <= u2 <= hi2
-        if in_box and cert.scalar_successor_value(xl, u1 + u2, u2 - u1, cert.rho) <= cert.rho:
+        if self.deployed:  # certified from the box of states the command may start from
+            boxes = self.deployed_boxes(x[None], self._pending)
+            ub, sb, slb = filter_inputs(self, boxes.centre, u_rl[None], boxes=boxes)
+            u, status, slack = ub[0], str(sb[0]), float(slb[0])
+        # Fast path (same test as filter_inputs, in floats): the command passes unchanged.
+        elif in_box and cert.scalar_successor_value(xl, u1 + u2, u2 - u1, cert.rho) <= cert.rho:
             u, status, slack = u_rl, "unchanged", 0.0
         else:
             u, status, slack = self._fallback_one(x, xl, u_rl, in_box)
         t2 = time.perf_counter()
         self._u_prev = u
+        if self.deployed:
+            self._pending = [u, self._pending[0]]
+            self._applied = [u, *self._applied[:2]]
         w = cert.scalar_value(xl)
         r = self.model.safe_radius
         info = {
@@ -751,6 +998,14 @@ class RobustQuadrotorFilter:
             "margin": cert.rho - w,
         }
         return u.copy(), info
+
+    def _observed_input(self):
+        """The command that acted over the last sampling period: with latency the one returned
+        ``round(latency / dt)`` steps before the last (the observer must see what was applied)."""
+        if not self.deployed or self._u_prev is None:
+            return self._u_prev
+        lag = min(int(round(self.latency / self.model.dt)), 2)
+        return self._applied[lag]
 
     def _fallback_one(self, x, xl, u_rl, in_box):
         """:func:`filter_inputs` for one state whose command is not certified, in plain
@@ -792,10 +1047,28 @@ class RobustQuadrotorFilter:
 
 
 def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
-                  known_bad: bool = False):  # fmt: skip
+                  known_bad: bool = False, boxes: DeployedBoxes | None = None):  # fmt: skip
     """The filter decision for a batch: ``x (B, 6)``, ``u_rl (B, 2)`` ->
     ``(u_safe (B, 2), status (B,) str array, slack (B,))``. Stateless (the observer plays no
-    part in the decision), so a sweep may call it on many rollouts at once."""
+    part in the decision), so a sweep may call it on many rollouts at once. ``boxes``
+    (:meth:`RobustQuadrotorFilter.deployed_boxes`, latency or measurement error): certify from
+    the box of states each command may start from (``x``: its centre), and accept only inputs
+    after which the next command's box passes :meth:`~RobustQuadrotorFilter.lookahead_ok`
+    (others count as just above ``rho``)."""
+    err = None if boxes is None else boxes.half
+    if boxes is not None:
+        sv, rho = filt.cert.successor_value, filt.cert.rho
+
+        def succ(xb, t, m, rows=slice(None), extra_axis=False):
+            e = err[rows]
+            w = sv(xb, t, m, err=e[:, None, :] if extra_axis else e)
+            ok = filt.lookahead_ok(boxes, rows, t, m, extra_axis)
+            return np.where(ok, w, np.maximum(w, rho) + LOOKAHEAD_FAIL)
+    else:
+
+        def succ(xb, t, m, rows=slice(None), extra_axis=False):
+            return filt.cert.successor_value(xb, t, m)
+
     cert, model = filt.cert, filt.model
     B = x.shape[0]
     u_out = u_rl.copy()
@@ -808,7 +1081,7 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
         ok[:] = False
     elif np.any(in_box):
         idx = np.nonzero(in_box)[0]
-        ok[idx] = cert.successor_value(x[idx], T[idx], M[idx]) <= cert.rho
+        ok[idx] = succ(x[idx], T[idx], M[idx], idx) <= cert.rho
     bad = np.nonzero(~ok)[0]
     if bad.size == 0:
         return u_out, status, slack
@@ -819,17 +1092,17 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
     # First the candidates nearest the command among those whose successor stays in the
     # attitude envelope (cheap: attitude only); the whole set only where none of them works.
     nc = len(filt.candidates)
-    env_ok = cert.envelope_ok(xb[:, None, :], filt._cand_m[None, :])
+    eb = None if err is None else err[bad][:, None, :]
+    env_ok = cert.envelope_ok(xb[:, None, :], filt._cand_m[None, :], eb)
     near = np.argsort(np.where(env_ok, dist, np.inf), -1, kind="stable")
     near = near[:, : min(filt.params.first_pass, nc)]
     wc = np.full((bad.size, nc), np.inf)
     rows = np.arange(bad.size)[:, None]
-    wc[rows, near] = cert.successor_value(xb[:, None, :], filt._cand_t[near], filt._cand_m[near])
+    wc[rows, near] = succ(xb[:, None, :], filt._cand_t[near], filt._cand_m[near], bad, True)
     rest = np.nonzero(~np.any(wc <= cert.rho, -1))[0]
     if rest.size:
-        wc[rest] = cert.successor_value(
-            xb[rest, None, :], filt._cand_t[None, :], filt._cand_m[None, :]
-        )
+        wc[rest] = succ(xb[rest, None, :], filt._cand_t[None, :], filt._cand_m[None, :],
+                        bad[rest], True)  # fmt: skip
     feasible = wc <= cert.rho
     dist = np.where(feasible, dist, np.inf)
     best = np.argmin(dist, -1)
@@ -849,7 +1122,7 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
             break
         cand = np.clip(lo[j, None, :] + span * grid[None], model.u_min, model.u_max)
         ct, cm = cert.inputs_to_tm(cand)
-        wr = cert.successor_value(xb[j, None, :], ct, cm)
+        wr = succ(xb[j, None, :], ct, cm, bad[j], True)
         k = np.argmin(wr, -1)
         wk = wr[np.arange(j.size), k]
         better = wk < w_least[j]
@@ -863,9 +1136,9 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
     if np.any(has & tgt_ok):
         j = np.nonzero(has & tgt_ok)[0]
         tt, mm = cert.inputs_to_tm(target[j])
-        pass_t = cert.successor_value(xb[j], tt, mm) <= cert.rho
+        pass_t = succ(xb[j], tt, mm, bad[j]) <= cert.rho
         a_lo[j[pass_t]] = 1.0
-    if bad.size == 1 and has[0] and a_lo[0] < 1.0:  # one state (step()): plain floats
+    if bad.size == 1 and has[0] and a_lo[0] < 1.0 and err is None:  # step(): plain floats
         xl, (l1, l2), (t1, t2) = xb[0].tolist(), lo[0].tolist(), target[0].tolist()
         lo_f, hi_f = 0.0, 1.0
         for _ in range(filt.params.bisection_steps):
@@ -887,7 +1160,7 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
         j = np.nonzero(todo)[0]
         um = lo[j] + mid[j, None] * (target[j] - lo[j])
         tt, mm = cert.inputs_to_tm(um)
-        passed = cert.successor_value(xb[j], tt, mm) <= cert.rho
+        passed = succ(xb[j], tt, mm, bad[j]) <= cert.rho
         a_lo[j] = np.where(passed, mid[j], a_lo[j])
         a_hi[j] = np.where(passed, a_hi[j], mid[j])
     u_new = lo + a_lo[:, None] * (target - lo)
@@ -940,6 +1213,8 @@ def robust_filter(model, **params):
 
     P = params.pop("P", None)
     use_obs = params.pop("observer", True)
+    loop = {k: params.pop(k) for k in ("latency", "latency_min", "state_error",
+                                        "attitude_box_max") if k in params}  # fmt: skip
     fields = set(RobustParams.__dataclass_fields__)
     unknown = set(params) - fields
     if unknown:
@@ -949,4 +1224,4 @@ def robust_filter(model, **params):
     if use_obs:
         b = DEFAULT_BOUNDS["Quadrotor2D"]
         obs = DisturbanceObserver(model, gamma=b["gamma"], theta=b["theta"])
-    return RobustQuadrotorFilter(model, rp, obs, P)
+    return RobustQuadrotorFilter(model, rp, obs, P, **loop)

@@ -1,0 +1,47 @@
+"""The loop as deployed, simulated: a plant whose commands act a latency after the measurement
+they were computed from, and a measurement that is off by a bounded error.
+
+Used by ``dobcbf verify`` and the tests to exercise the filter in the loop its guarantee names
+(:class:`~dobcbf.robust.RobustQuadrotorFilter` with ``latency`` / ``state_error``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dobcbf.models import ControlAffineModel, simulate_step
+
+
+def delayed_step(model: ControlAffineModel, x, commands, latency: float, disturbance=True):
+    """One sampling period ``dt`` of the plant from ``x`` when every command starts acting
+    ``latency`` (``0 <= latency <= 2 dt``) after its measurement. ``commands``: the last three
+    returned, newest first (``commands[0]`` computed from ``x``): with ``latency <= dt`` the
+    previous one acts until ``latency``, then the newest; above ``dt`` the two before it share
+    the period (the older until ``latency - dt``). ``disturbance`` as in
+    :func:`~dobcbf.models.simulate_step`."""
+    dt = model.dt
+    if not 0.0 <= latency <= 2.0 * dt * (1 + 1e-12):
+        raise ValueError(f"latency must be in [0, 2 dt] = [0, {2 * dt}] s, got {latency!r}")
+    if latency <= dt:
+        segments = ((commands[1], latency), (commands[0], dt - latency))
+    else:
+        segments = ((commands[2], latency - dt), (commands[1], 2.0 * dt - latency))
+    x = np.asarray(x, float)
+    for u, d in segments:
+        if d > 0.0:
+            x = simulate_step(model, x, u, dt=d, disturbance=disturbance)
+    return x
+
+
+def measure(x, state_error, rng: np.random.Generator, edge_share: float = 0.5):
+    """``x`` as a sensor within ``state_error`` reports it: per component uniform in
+    ``[-e, e]``, or at one of the bound's edges (``edge_share`` of the samples), where a filter
+    that ignores the error is hurt most. ``state_error=None``: exact."""
+    x = np.asarray(x, float)
+    if state_error is None:
+        return x
+    e = np.asarray(state_error, float)
+    noise = rng.uniform(-1.0, 1.0, x.shape)
+    edge = rng.uniform(0.0, 1.0, x.shape) < edge_share
+    noise = np.where(edge, np.sign(noise), noise)
+    return x + noise * e
