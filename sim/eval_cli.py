@@ -16,7 +16,9 @@ def register(subparsers) -> None:
         "given filters and write trajectories (.npz) and a summary (.json) per filter.",
     )
     p.add_argument("policy", help="model.zip or a run folder of `dobcbf train`")
-    p.add_argument("--env", required=True, choices=sorted(ENV_IDS))
+    p.add_argument("--env", choices=sorted(ENV_IDS),
+                   help="the env to roll out on (default: the one in the run's config.json; "
+                   "needed for a model.zip outside a run folder)")  # fmt: skip
     p.add_argument(
         "--filters",
         default="dob-cbf,none",
@@ -41,6 +43,7 @@ def run(args) -> int:
         evaluate,
         learned_filter_state,
         load_policy,
+        resolve_env,
         run_filter_params,
         save_trajectories,
     )
@@ -50,6 +53,7 @@ def run(args) -> int:
     if bad or not filters:
         raise ValueError(f"unknown filter(s) {bad}; choose from {', '.join(FILTER_CHOICES)}")
     model = load_policy(args.policy)
+    env = resolve_env(args.policy, args.env)
     run_dir = Path(args.policy) if Path(args.policy).is_dir() else None
     for filt in filters:
         # a run folder's filter: the parameters it trained with and (GP-CBF) what it learned
@@ -57,7 +61,7 @@ def run(args) -> int:
         params = run_filter_params(run_dir, filt) if run_dir else {}
         if args.config and filt == "dob-cbf":
             params["config"] = args.config
-        records = evaluate(model, args.env, filt, args.episodes, args.seed,
+        records = evaluate(model, env, filt, args.episodes, args.seed,
                            not args.stochastic, not args.no_disturbance,
                            filter_state=state, filter_params=params)  # fmt: skip
         path = save_trajectories(records, Path(args.out) / f"trajectories_{filt}")

@@ -29,6 +29,52 @@ def load_policy(path) -> SafeSAC:
     return SafeSAC.load(path, device="cpu")
 
 
+def run_config(policy_path) -> tuple[Path | None, dict]:
+    """The ``config.json`` of the run a policy comes from (a run folder, its ``model.zip`` or its
+    ``checkpoint/model.zip``) and its content; ``(None, {})`` for a policy without one."""
+    path = Path(policy_path)
+    if path.is_dir():
+        run_dir = path
+    elif path.parent.name == "checkpoint":
+        run_dir = path.parent.parent
+    else:
+        run_dir = path.parent
+    cfg_path = run_dir / "config.json"
+    if not cfg_path.is_file():
+        return None, {}
+    return cfg_path, json.loads(cfg_path.read_text())
+
+
+def resolve_env(policy_path, env: str | None) -> str:
+    """The env to evaluate on: the one the run trained on (its ``config.json``), which ``env``
+    (``--env``) may repeat but not contradict; ``env`` alone for a policy without a run."""
+    cfg_path, cfg = run_config(policy_path)
+    trained = cfg.get("env")
+    if trained is None:
+        if env is None:
+            raise ValueError(
+                f"--env is needed: no config.json of a `dobcbf train` run next to {policy_path}"
+            )
+        return env
+    if env is not None and env != trained:
+        raise ValueError(
+            f"--env {env} does not match the policy: {cfg_path} says it was trained on "
+            f"--env {trained}; leave --env out (the run's env is the default) "
+            f"or pass --env {trained}"
+        )
+    return trained
+
+
+def check_observations(model, wenv, env: str) -> None:
+    """A policy trained on another env fails here by name, not deep in SB3's predict."""
+    want, got = model.observation_space.shape, wenv.observation_space.shape
+    if want != got:
+        raise ValueError(
+            f"the policy takes observations of shape {want}, but --env {env} gives {got}: "
+            "it was trained on another env (a run folder's config.json names it)"
+        )
+
+
 def run_filter_params(run_dir, filter: str) -> dict:
     """The filter parameters the run in ``run_dir`` trained with (e.g. the quadrotor's
     ``config``), if it trained with ``filter``; else ``{}``."""
@@ -67,6 +113,11 @@ def evaluate(policy, env: str, filter: str, episodes: int = 5, seed: int = 0,
                       env_params=dict(env_params or {}),
                       filter_params=dict(filter_params or {})).validate()  # fmt: skip
     wenv = make_env(cfg)
+    try:
+        check_observations(model, wenv, env)
+    except ValueError:
+        wenv.close()
+        raise
     if filter_state is not None:
         _restore_filter(wenv.filter, filter_state)
     records = []
