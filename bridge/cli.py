@@ -14,7 +14,8 @@ from .config import load_config, parse_override
 _FLAGS = [
     ("--model", "model", str, "quadrotor2d or unicycle (default quadrotor2d)"),
     ("--model-dt", "model_dt", float, "control period in s; 0 keeps the model's (default 0)"),
-    ("--upstream", "upstream.address", str, "policy link (default udpin:127.0.0.1:14540)"),
+    ("--upstream", "upstream.address", str, "policy link (default udpout:127.0.0.1:14540)"),
+    ("--upstream-bind", "upstream.bind", str, "local port of a udpout policy link (14580)"),
     ("--plant", "downstream.mavlink", str, "plant MAVLink link (default tcp:127.0.0.1:4560)"),
     ("--downstream", "downstream.kind", str, "actuator output: can or mavlink (default can)"),
     ("--can-interface", "downstream.can_interface", str, "python-can interface (default remote)"),

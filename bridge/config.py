@@ -17,7 +17,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
-from .transport import parse_address
+from .params import DEFAULT_WRITABLE, check_writable
+from .transport import parse_address, parse_bind
 
 MODELS = ("quadrotor2d", "unicycle")
 DOWNSTREAM_KINDS = ("can", "mavlink")
@@ -30,13 +31,22 @@ class BridgeSection:
     system_id: int = 1
     component_id: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
     heartbeat_hz: float = 1.0
+    # "vehicle": HEARTBEAT as the vehicle (MAV_TYPE of the model, armed while commanding), what
+    # MAVSDK and ground stations look for; "onboard": as MAV_TYPE_ONBOARD_CONTROLLER
+    heartbeat_as: str = "vehicle"
     # SCHED_FIFO priority 1..99 for the bridge process (needs CAP_SYS_NICE); 0 leaves it as is
     realtime_priority: int = 0
 
 
 @dataclass
 class UpstreamSection:
-    address: str = "udpin:127.0.0.1:14540"  # PX4 offboard API port
+    # PX4's onboard link: towards the offboard client (MAVSDK, MAVROS) the bridge is the vehicle,
+    # it binds `bind` (14580) and sends to `address` (14540, where the client listens). The old
+    # direction (the bridge listens on 14540): address = "udpin:127.0.0.1:14540", bind = "".
+    address: str = "udpout:127.0.0.1:14540"
+    bind: str = (
+        "127.0.0.1:14580"  # local HOST:PORT of a udpout address ("": ephemeral; unused else)
+    )
     allowlist: list = field(default_factory=lambda: [[245, 190]])  # MAVSDK's default ids
     timeout: float = 0.25  # s without a valid command -> failsafe
 
@@ -60,6 +70,7 @@ class StateSection:
 @dataclass
 class TelemetrySection:
     address: str = "udpout:127.0.0.1:14550"  # ground-station port
+    bind: str = ""  # local HOST:PORT of a udpout address ("": ephemeral; unused else)
     rate_hz: float = 10.0
     log_interval: float = 5.0  # s between counter lines in the log (0: only at exit)
 
@@ -71,6 +82,9 @@ class EngineSection:
     # DobCbfFilter.for_model config (the FMU's "config" parameter): "default" keeps the core's
     # choice (robust for the quadrotor, paper for the unicycle), or "robust", "paper", "nominal"
     config: str = "default"
+    # s of measured command latency handed to the engine when it takes one (the filter's
+    # `latency` parameter); 0 passes nothing
+    latency: float = 0.0
 
 
 @dataclass
@@ -81,6 +95,30 @@ class FailsafeSection:
     # pass the safe command through the filter while the state is fresh
     filter_safe_command: bool = True
     period: float = 0.0  # s between failsafe commands when upstream is silent; 0: the model's dt
+
+
+@dataclass
+class LimitsSection:
+    # frames/s per (link, sysid, compid) from sources that are neither the allowlisted policy
+    # nor the plant link nor routing.trusted; excess frames are dropped before they are parsed
+    unknown_rate_hz: float = 20.0
+    unknown_burst: int = 40
+    trusted_rate_hz: float = 0.0  # per trusted source; 0: unlimited (priority)
+    max_sources: int = 256  # distinct unknown sources tracked; the rest share one bucket
+
+
+@dataclass
+class RoutingSection:
+    # forward frames from sources that are not trusted (policy allowlist, plant link, `trusted`)
+    forward_unknown: bool = False
+    # extra [sysid, compid] sources whose frames are forwarded (compid 0: any component)
+    trusted: list = field(default_factory=lambda: [[255, 0]])  # ground stations (MAVProxy, QGC)
+
+
+@dataclass
+class ParamsSection:
+    # parameters a PARAM_SET may change (bridge/params.py); all others are read-only
+    writable: list = field(default_factory=lambda: list(DEFAULT_WRITABLE))
 
 
 @dataclass
@@ -99,6 +137,9 @@ class BridgeConfig:
     telemetry: TelemetrySection = field(default_factory=TelemetrySection)
     engine: EngineSection = field(default_factory=EngineSection)
     failsafe: FailsafeSection = field(default_factory=FailsafeSection)
+    limits: LimitsSection = field(default_factory=LimitsSection)
+    routing: RoutingSection = field(default_factory=RoutingSection)
+    params: ParamsSection = field(default_factory=ParamsSection)
     signing: SigningSection = field(default_factory=SigningSection)
 
     def to_dict(self) -> dict:
@@ -225,6 +266,8 @@ def validate(cfg: BridgeConfig) -> None:
     if not 1 <= b.component_id <= 255:
         raise ValueError(f"bridge.component_id: {b.component_id} outside 1..255")
     _positive("bridge.heartbeat_hz", b.heartbeat_hz)
+    if b.heartbeat_as not in ("vehicle", "onboard"):
+        raise ValueError(f"bridge.heartbeat_as: {b.heartbeat_as!r} is not vehicle or onboard")
     if not 0 <= b.realtime_priority <= 99:
         raise ValueError(f"bridge.realtime_priority: {b.realtime_priority} outside 0..99")
     for key, addr in (
@@ -234,6 +277,11 @@ def validate(cfg: BridgeConfig) -> None:
     ):
         try:
             parse_address(addr)
+        except ValueError as exc:
+            raise ValueError(f"{key}: {exc}") from None
+    for key, bind in (("upstream.bind", cfg.upstream.bind), ("telemetry.bind", cfg.telemetry.bind)):
+        try:
+            parse_bind(bind)  # used by udpout addresses only; the other schemes bind their own
         except ValueError as exc:
             raise ValueError(f"{key}: {exc}") from None
     if not isinstance(cfg.upstream.allowlist, list) or not cfg.upstream.allowlist:
@@ -281,6 +329,18 @@ def validate(cfg: BridgeConfig) -> None:
     ):
         raise ValueError(f"failsafe.safe_command: entries must be finite numbers, got {sc!r}")
     _positive("failsafe.period", f.period, allow_zero=True)
+    _positive("engine.latency", e.latency, allow_zero=True)
+    lim = cfg.limits
+    _positive("limits.unknown_rate_hz", lim.unknown_rate_hz, allow_zero=True)
+    _positive("limits.trusted_rate_hz", lim.trusted_rate_hz, allow_zero=True)
+    if lim.unknown_burst < 1:
+        raise ValueError(f"limits.unknown_burst: expected at least 1, got {lim.unknown_burst}")
+    if lim.max_sources < 1:
+        raise ValueError(f"limits.max_sources: expected at least 1, got {lim.max_sources}")
+    if not isinstance(cfg.routing.trusted, list):
+        raise ValueError("routing.trusted: expected a list of [system_id, component_id]")
+    cfg.routing.trusted = [list(_id_pair("routing.trusted", p)) for p in cfg.routing.trusted]
+    cfg.params.writable = check_writable(cfg.params.writable)
     if cfg.signing.key_file and not Path(cfg.signing.key_file).is_file():
         raise ValueError(f"signing.key_file: {cfg.signing.key_file!r} is not a file")
 

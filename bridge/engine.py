@@ -33,12 +33,21 @@ class PythonEngine:
 
 
 def _python(model, cfg) -> PythonEngine:
-    return PythonEngine(model, config=cfg.engine.config)
+    if not cfg.engine.latency:
+        return PythonEngine(model, config=cfg.engine.config)
+    try:  # the filter takes a latency once it supports one; the bridge does no latency math
+        return PythonEngine(model, config=cfg.engine.config, latency=cfg.engine.latency)
+    except TypeError as exc:
+        raise ValueError(
+            f"engine.latency: the python engine does not take a latency yet ({exc}); set it to 0"
+        ) from None
 
 
 def _fmu(model, cfg):
     from .fmu_engine import FmuEngine
 
+    if cfg.engine.latency:
+        raise ValueError("engine.latency: the fmu engine does not take a latency yet; set it to 0")
     return FmuEngine(model, cfg.engine.fmu_path, config=cfg.engine.config)
 
 

@@ -79,6 +79,7 @@ class LinkCounters:
     unsigned_rejected: int = 0
     malformed: int = 0
     unknown_msgid: int = 0
+    rate_limited: int = 0  # datagrams refused by the owner's gate before parsing
 
 
 def _classify(reason: str) -> str:
@@ -108,6 +109,8 @@ class MavlinkLink:
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.signing = signing_key is not None
+        # gate(link name, datagram) -> False drops a datagram unparsed (per-source rate limits)
+        self.gate = None
         if signing_key is not None:
             s = self.mav.signing
             s.secret_key = signing_key
@@ -126,6 +129,13 @@ class MavlinkLink:
         for chunk, peer in self.transport.recv_from():
             now = time.perf_counter()
             self.counters.rx_bytes += len(chunk)
+            if (
+                self.gate is not None
+                and self.transport.datagram
+                and not self.gate(self.name, chunk)
+            ):
+                self.counters.rate_limited += 1
+                continue
             try:
                 msgs = self.mav.parse_buffer(chunk) or []
             except Exception as exc:  # pymavlink raises odd types on garbage; never die on input
@@ -169,13 +179,16 @@ class MavlinkLink:
         if m.get_type().startswith("UNKNOWN_"):
             # pymavlink skips CRC and signature checks for ids it does not know: do the latter here
             self.counters.unknown_msgid += 1
-            if self.signing and not self._unknown_signature_ok(raw, hdr, signed):
+            # pymavlink leaves an unknown message's header empty: the ids are in the raw bytes
+            src = (raw[5], raw[6]) if raw[0] == 0xFD else (raw[3], raw[4])
+            if self.signing and not self._unknown_signature_ok(raw, src, signed):
                 return self._rejected(raw, "unsigned or badly signed frame (unknown id)", now)
             msgid = raw[7] | (raw[8] << 8) | (raw[9] << 16) if raw[0] == 0xFD else raw[5]
         else:
             msgid = m.get_msgId()
+            src = (hdr.srcSystem, hdr.srcComponent)
         self.counters.rx_frames += 1
-        return Frame(raw, m, msgid, hdr.srcSystem, hdr.srcComponent, signed, self.name, now)
+        return Frame(raw, m, msgid, src[0], src[1], signed, self.name, now)
 
     def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
         """MAVLink 2 signature check that verifies before it touches the replay state.
@@ -202,11 +215,11 @@ class MavlinkLink:
         s.timestamp = max(s.timestamp, timestamp)
         return True
 
-    def _unknown_signature_ok(self, raw: bytes, hdr, signed: bool) -> bool:
+    def _unknown_signature_ok(self, raw: bytes, src: tuple[int, int], signed: bool) -> bool:
         if not signed:
             self.counters.unsigned_rejected += 1
             return False
-        if not self.mav.check_signature(bytearray(raw), hdr.srcSystem, hdr.srcComponent):
+        if not self.mav.check_signature(bytearray(raw), *src):
             self.counters.bad_signature += 1
             return False
         return True

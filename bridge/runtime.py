@@ -22,12 +22,14 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import wire
+from .admission import Admission
 from .config import BridgeConfig, to_toml
 from .dronecan_link import HEALTH_OK, HEALTH_WARNING, DroneCanLink, open_bus, type_name
 from .engine import make_engine
 from .failsafe import SafeCommand
 from .mavlink_link import MavlinkLink, load_signing_key, mavlink2
 from .routing import Router
+from .services import Services
 from .transport import open_transport
 
 log = logging.getLogger("dobcbf.bridge")
@@ -44,6 +46,7 @@ MODE_WAITING = "WAITING"  # no command received yet
 MODE_ACTIVE = "ACTIVE"
 MODE_STALE_STATE = "FAILSAFE_STALE_STATE"
 MODE_UPSTREAM_SILENT = "FAILSAFE_UPSTREAM_SILENT"
+MODES = (MODE_WAITING, MODE_ACTIVE, MODE_STALE_STATE, MODE_UPSTREAM_SILENT)
 
 _LATENCY_CAP = 1 << 21  # samples kept for percentiles (over 80 min at 400 Hz)
 
@@ -73,6 +76,9 @@ class Counters:
     engine_errors: int = 0
     engine_resets: int = 0
     esc_status_rx: int = 0
+    dropped_untrusted: int = 0  # frames from untrusted sources not forwarded (routing policy)
+    rate_limited: int = 0  # datagrams over their source's rate, dropped unparsed
+    services_rx: int = 0  # commands / parameter requests served by the bridge itself
     mode_changes: int = 0
     internal_errors: int = 0
     esc_last: dict = field(default_factory=dict)
@@ -92,17 +98,21 @@ class Bridge:
         self.sysid, self.compid = cfg.bridge.system_id, cfg.bridge.component_id
         key = load_signing_key(cfg.signing.key_file) if cfg.signing.key_file else None
 
-        def link(name, address, link_id):
-            return MavlinkLink(
-                name, open_transport(address), self.sysid, self.compid, key, link_id=link_id
-            )
+        def link(name, address, link_id, bind=""):
+            tr = open_transport(address, bind)
+            return MavlinkLink(name, tr, self.sysid, self.compid, key, link_id=link_id)
 
         self.links = {
-            "upstream": link("upstream", cfg.upstream.address, 1),
+            "upstream": link("upstream", cfg.upstream.address, 1, cfg.upstream.bind),
             "plant": link("plant", cfg.downstream.mavlink, 2),
-            "gcs": link("gcs", cfg.telemetry.address, 3),
+            "gcs": link("gcs", cfg.telemetry.address, 3, cfg.telemetry.bind),
         }
         self.router = Router(self.sysid, self.compid, list(self.links))
+        self.admission = Admission(cfg)
+        for name in ("upstream", "gcs"):
+            self.links[name].gate = self.admission.admit
+        self.services = Services(self)
+        self.last_write_ok = True
         self.can: DroneCanLink | None = None
         if cfg.downstream.kind == "can":
             d = cfg.downstream
@@ -210,7 +220,12 @@ class Bridge:
         self._timers(time.monotonic())
 
     def _next_deadline(self) -> float:
-        t = min(self._next_heartbeat, self._next_telemetry, self._next_log)
+        t = min(
+            self._next_heartbeat,
+            self._next_telemetry,
+            self._next_log,
+            self.services.next_deadline(),
+        )
         if self.mode == MODE_UPSTREAM_SILENT:
             t = min(t, self._next_failsafe)
         elif self.had_command:
@@ -229,13 +244,25 @@ class Bridge:
             self.counters.setup_signing_dropped += 1  # keys never travel through the bridge
             return
         if mid in COMMAND_IDS:
-            if frame.link == "upstream" and mid == MSG_HIL_ACTUATOR_CONTROLS:
+            src = (frame.src_system, frame.src_component)
+            if frame.link == "upstream" and (
+                mid == MSG_HIL_ACTUATOR_CONTROLS or src in self.allowlist
+            ):
                 self.handle_command(frame)
             else:
                 self.counters.blocked_bypass += 1
             return
         if mid in STATE_IDS and frame.link == "plant":
             self.handle_state(frame)
+            return
+        if self.services.handle(frame):
+            self.counters.services_rx += 1
+            return  # addressed to the bridge alone
+        if not (
+            self.cfg.routing.forward_unknown
+            or self.admission.trusted(frame.link, (frame.src_system, frame.src_component))
+        ):
+            self.counters.dropped_untrusted += 1  # default routing: nothing from unknown sources
             return
         self.forward(frame)
 
@@ -263,6 +290,9 @@ class Bridge:
         self.counters.state_rx += 1
         self.x, self.x_time_usec, self.x_rx = x, t_usec, time.monotonic()
         self.state_src = (frame.src_system, frame.src_component)
+        # the ground station sees the vehicle's whole stream (no sequence gaps = no false
+        # "packet loss"); the policy gets ODOMETRY
+        self.links["gcs"].send_raw(frame.raw)
         if frame.msgid == mavlink2.MAVLINK_MSG_ID_ODOMETRY:
             self.links["upstream"].send_raw(frame.raw)  # already what the policy gets: as is
         else:
@@ -284,7 +314,12 @@ class Bridge:
         self.last_cmd_rx = now
         self.had_command = True
         try:
-            u_rl = self.actuators.controls_to_input(frame.msg.controls)
+            if frame.msgid == MSG_HIL_ACTUATOR_CONTROLS:
+                u_rl = self.actuators.controls_to_input(frame.msg.controls)
+            else:  # SET_ACTUATOR_CONTROL_TARGET (MAVSDK's offboard.set_actuator_control)
+                u_rl = self.actuators.target_controls_to_input(
+                    frame.msg.group_mlx, frame.msg.controls
+                )
         except ValueError as exc:
             self.counters.rejected_invalid += 1
             if self.counters.rejected_invalid == 1 or self.counters.rejected_invalid % 100 == 0:
@@ -307,6 +342,16 @@ class Bridge:
             return
         self.counters.commands_filtered += 1
         self._write(u, (frame.src_system, frame.src_component), frame.msg.time_usec, rx)
+
+    def send_vehicle(self, msg) -> None:
+        """Vehicle telemetry (ATTITUDE, ...) to the offboard client and the ground station."""
+        for name in ("upstream", "gcs"):
+            self.links[name].send(msg)
+
+    def params_changed(self, name: str) -> None:
+        """A PARAM_SET was applied to the live config: refresh what is derived from it."""
+        self.failsafe_period = self.cfg.failsafe.period or self.dt
+        log.info("parameter %s set to %s", name, self.services.params.get(name))
 
     # -------------------------------------------------------------------- filter + write
     def has_new_state(self) -> bool:
@@ -395,6 +440,7 @@ class Bridge:
             t = int(time_usec) if time_usec is not None else max(self.x_time_usec, 0)
             msg = self.actuators.hil_actuator_controls(u, t)
             ok = self.links["plant"].send(msg, src=src)
+        self.last_write_ok = ok
         if ok:
             self.counters.commands_written += 1
             if rx is not None:
@@ -446,6 +492,7 @@ class Bridge:
         if now >= self._next_telemetry:
             self._next_telemetry = now + 1.0 / self.cfg.telemetry.rate_hz
             self.telemetry()
+        self.services.timers(now)
         if now >= self._next_log:
             self._next_log = now + self.cfg.telemetry.log_interval
             log.info("counters %s", json.dumps(self.summary()["counters"]))
@@ -466,17 +513,39 @@ class Bridge:
         for name in names:
             self.links[name].send(msg)
 
+    def heartbeat_message(self):
+        failsafe = self.mode in (MODE_STALE_STATE, MODE_UPSTREAM_SILENT)
+        if failsafe:
+            state = mavlink2.MAV_STATE_CRITICAL
+        elif self.mode == MODE_WAITING:
+            state = mavlink2.MAV_STATE_STANDBY
+        else:
+            state = mavlink2.MAV_STATE_ACTIVE
+        if self.cfg.bridge.heartbeat_as == "onboard":
+            return mavlink2.MAVLink_heartbeat_message(
+                mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, state, 3
+            )
+        vehicle = (
+            mavlink2.MAV_TYPE_QUADROTOR
+            if self.kind == "quadrotor2d"
+            else mavlink2.MAV_TYPE_GROUND_ROVER
+        )
+        base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        custom = MODES.index(self.mode)  # custom_mode: the bridge's mode (see MODES)
+        return mavlink2.MAVLink_heartbeat_message(
+            vehicle, mavlink2.MAV_AUTOPILOT_GENERIC, base, custom, state, 3
+        )
+
+    @property
+    def armed(self) -> bool:
+        """True once the bridge writes actuator commands (it then writes them every sample)."""
+        return self.counters.commands_written > 0
+
     def heartbeat(self) -> None:
         failsafe = self.mode in (MODE_STALE_STATE, MODE_UPSTREAM_SILENT)
-        hb = mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
-            mavlink2.MAV_AUTOPILOT_INVALID,
-            0,
-            0,
-            mavlink2.MAV_STATE_CRITICAL if failsafe else mavlink2.MAV_STATE_ACTIVE,
-            3,
-        )
-        self._broadcast(hb)
+        self._broadcast(self.heartbeat_message())
         if self.can is not None:
             self.can.send_node_status(health=HEALTH_WARNING if failsafe else HEALTH_OK)
 
@@ -514,6 +583,7 @@ class Bridge:
         return out
 
     def summary(self) -> dict:
+        self.counters.rate_limited = self.admission.dropped
         return {
             "mode": self.mode,
             "counters": asdict(self.counters),

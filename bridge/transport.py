@@ -4,7 +4,8 @@ Addresses follow pymavlink's ``mavutil`` spelling so users can paste what they k
 
 - ``udpin:HOST:PORT``  bind and listen; replies go to every peer that sent a valid frame within
   ``peer_timeout`` (the owner confirms peers with ``accept_peer``)
-- ``udpout:HOST:PORT`` send to a fixed peer (and receive its replies on the same socket)
+- ``udpout:HOST:PORT`` send to a fixed peer (and receive its replies on the same socket); with a
+  ``bind`` address it is PX4's vehicle side of an onboard link (binds 14580, sends to 14540)
 - ``tcp:HOST:PORT``    connect as a client; reconnects by itself after a drop
 - ``tcpin:HOST:PORT``  listen for one client at a time; a new client replaces the old one
 
@@ -187,37 +188,64 @@ class UdpInTransport(Transport):
 
 
 class UdpOutTransport(Transport):
-    """UDP socket aimed at one fixed peer (the ground-station style link)."""
+    """UDP socket aimed at one fixed peer, optionally bound to a fixed local port.
+
+    With ``bind`` this is PX4's onboard link (``mavlink start -u 14580 -o 14540``): the vehicle
+    binds its own port and streams to where the offboard client listens, before it has heard
+    anything. Peers that send valid frames to the bound port are answered too (accept_peer)."""
 
     datagram = True
 
-    def __init__(self, address: Address):
+    def __init__(self, address: Address, bind: tuple[str, int] | None = None,
+                 peer_timeout: float = 5.0):  # fmt: skip
         self.address = address
+        self.peer_timeout = peer_timeout
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        if bind is not None:
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self._sock.bind(bind)
         self._sock.setblocking(False)
         self._peer = (address.host, address.port)
+        self._extra: dict[tuple[str, int], float] = {}
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self._sock.getsockname()
 
     def fileno(self) -> int:
         return self._sock.fileno()
 
     def recv(self) -> list[bytes]:
+        return [data for data, _ in self.recv_from()]
+
+    def recv_from(self) -> list[tuple[bytes, object]]:
         chunks = []
         while True:
             try:
-                data, _ = self._sock.recvfrom(_MAX_DATAGRAM)
+                data, peer = self._sock.recvfrom(_MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:  # nobody listening on the peer port yet: not an error for UDP
                 break
-            chunks.append(data)
+            chunks.append((data, peer))
         return chunks
 
+    def accept_peer(self, peer) -> None:
+        if peer is not None and peer != self._peer:
+            self._extra[peer] = time.monotonic()
+
     def send(self, data: bytes) -> bool:
-        try:
-            self._sock.sendto(data, self._peer)
-            return True
-        except OSError:
-            return False
+        ok = False
+        now = time.monotonic()
+        for peer in [self._peer] + [
+            p for p, t in self._extra.items() if now - t <= self.peer_timeout
+        ]:
+            try:
+                self._sock.sendto(data, peer)
+                ok = True
+            except OSError:
+                pass
+        return ok
 
     @property
     def connected(self) -> bool:
@@ -385,13 +413,32 @@ BACKENDS: dict[str, type[Transport]] = {
 }
 
 
-def open_transport(text: str) -> Transport:
-    """Open the backend named by the address's scheme; OSError names the address on failure."""
-    address = parse_address(text)
+def parse_bind(text: str) -> tuple[str, int] | None:
+    """``HOST:PORT`` of a local port to bind (``""``: an ephemeral one); ValueError otherwise."""
+    if not text:
+        return None
+    host, sep, port_text = str(text).rpartition(":")
     try:
+        port = int(port_text)
+    except ValueError:
+        port = -1
+    if not sep or not host or not 0 <= port < 65536:
+        raise ValueError(f"bind address {text!r} must look like HOST:PORT, e.g. 127.0.0.1:14580")
+    return host, port
+
+
+def open_transport(text: str, bind: str = "") -> Transport:
+    """Open the backend named by the address's scheme (``bind``: local HOST:PORT of a udpout
+    link); OSError names the address on failure."""
+    address = parse_address(text)
+    local = parse_bind(bind) if address.scheme == "udpout" else None  # others bind their own
+    try:
+        if local is not None:
+            return UdpOutTransport(address, bind=local)
         return BACKENDS[address.scheme](address)
     except OSError as exc:
-        raise OSError(exc.errno, f"cannot open {address}: {exc.strerror}") from exc
+        where = f"{address} (bound to {bind})" if local is not None else str(address)
+        raise OSError(exc.errno, f"cannot open {where}: {exc.strerror}") from exc
 
 
 def _drain_stream(sock) -> tuple[list[bytes], bool]:

@@ -232,6 +232,22 @@ class ActuatorMap:
         c = np.clip(c, lo, hi)  # only the float32 tolerance above can be clipped here
         return self.u_min + (c - lo) / (hi - lo) * (self.u_max - self.u_min)
 
+    def target_controls_to_input(self, group: int, controls) -> np.ndarray:
+        """SET_ACTUATOR_CONTROL_TARGET (MAVSDK ``offboard.set_actuator_control``): group 0,
+        every channel in [-1, 1] as PX4's actuator controls (-1 = output minimum, 1 = maximum):
+        quadrotor rotor thrust [0, u_max], unicycle (v, omega) as HIL_ACTUATOR_CONTROLS."""
+        if group != 0:
+            raise ValueError(f"SET_ACTUATOR_CONTROL_TARGET group {group}: only group 0 drives")
+        if self.kind == "unicycle":
+            return self.controls_to_input(controls)
+        c = np.asarray(list(controls)[: self.m], dtype=float)
+        for i, v in enumerate(c):
+            if not math.isfinite(v):
+                raise ValueError(f"controls[{i}] is {v}")
+            if not -1 - _RANGE_TOLERANCE <= v <= 1 + _RANGE_TOLERANCE:
+                raise ValueError(f"controls[{i}] = {v:.6g} outside [-1, 1]")
+        return self.controls_to_input(np.clip((c + 1.0) / 2.0, 0.0, 1.0))
+
     def input_to_controls(self, u) -> list[float]:
         lo, hi = self.control_range
         u = np.asarray(u, float)

@@ -81,7 +81,7 @@ class PolicyRunner:
         self,
         model,
         controller,
-        address: str = "udpout:127.0.0.1:14540",
+        address: str = "udpin:127.0.0.1:14540",
         lockstep: bool = False,
         rate: float = 0.0,
         system_id: int = 245,

@@ -25,9 +25,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sac", metavar="ZIP", help="a saved SAC policy (overrides --controller)")
     p.add_argument(
         "--connect",
-        default="udpout:127.0.0.1:14540",
-        help="where to send commands (default the bridge, udpout:127.0.0.1:14540; "
-        "tcp:127.0.0.1:4560 talks to the plant directly, without the filter)",
+        default="udpin:127.0.0.1:14540",
+        help="the vehicle link (default udpin:127.0.0.1:14540: listen where PX4's onboard link, "
+        "and the bridge, sends, as MAVSDK does; udpout:127.0.0.1:14580 talks to the bridge's "
+        "port instead; tcp:127.0.0.1:4560 to the plant directly, without the filter)",
     )
     p.add_argument("--lockstep", action="store_true", help="one command per new state sample")
     p.add_argument("--rate", type=float, default=0.0, help="command rate in Hz (default 1/dt)")

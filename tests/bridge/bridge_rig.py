@@ -44,12 +44,14 @@ class Rig:
     def __init__(self, model="quadrotor2d", downstream="can", key: bytes | None = None,
                  key_file: str | None = None, **overrides):  # fmt: skip
         sim_port = free_port()
-        up_port = free_port(socket.SOCK_DGRAM)
+        up_port = free_port(socket.SOCK_DGRAM)  # the bridge's vehicle port (PX4: 14580)
+        client_port = free_port(socket.SOCK_DGRAM)  # where the offboard client listens (14540)
         gcs_port = free_port(socket.SOCK_DGRAM)
         self.channel = f"rig-{sim_port}-{os.getpid()}"
         cfg = {
             "model": model,
-            "upstream.address": f"udpin:127.0.0.1:{up_port}",
+            "upstream.address": f"udpout:127.0.0.1:{client_port}",
+            "upstream.bind": f"127.0.0.1:{up_port}",
             "downstream.mavlink": f"tcp:127.0.0.1:{sim_port}",
             "downstream.kind": downstream,
             "downstream.can_interface": "virtual",
@@ -65,7 +67,12 @@ class Rig:
         self.plant = MavlinkLink("plant", open_transport(f"tcpin:127.0.0.1:{sim_port}"), 1, 1, key)
         self.gcs = MavlinkLink("gcs", open_transport(f"udpin:127.0.0.1:{gcs_port}"), 255, 190, key)
         self.can = DroneCanLink(lambda: can.Bus(interface="virtual", channel=self.channel), 20)
+        # an offboard client as MAVSDK is one: listening on its port for the vehicle
+        self.client = MavlinkLink(
+            "client", open_transport(f"udpin:127.0.0.1:{client_port}"), *POLICY_IDS, key, 6
+        )
         self.up_port = up_port
+        self.client_port = client_port
         self.bridge = Bridge(self.cfg)
         self.kind = self.bridge.kind
         self.model = self.bridge.model
@@ -92,7 +99,7 @@ class Rig:
         assert not self.thread.is_alive(), "bridge loop did not stop"
         summary = self.bridge.summary()
         self.bridge.close()
-        for link in (self.plant, self.gcs, self.policy):
+        for link in (self.plant, self.gcs, self.policy, self.client):
             link.close()
         self.can.close()
         return summary

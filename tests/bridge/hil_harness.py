@@ -96,7 +96,8 @@ class Chain:
         self.model = model
         self.sim_port = free_port()
         self.can_port = free_port()
-        self.up_port = free_port(socket.SOCK_DGRAM)
+        self.up_port = free_port(socket.SOCK_DGRAM)  # the bridge's vehicle port (PX4: 14580)
+        self.client_port = free_port(socket.SOCK_DGRAM)  # the policy listens here (14540)
         self.gcs_port = free_port(socket.SOCK_DGRAM)
         self.channel = f"hil-{self.sim_port}"
         self.procs: list[Proc] = []
@@ -123,7 +124,8 @@ class Chain:
     def bridge(self, *extra: str, downstream: str = "can") -> Proc:
         args = [
             "dobcbf.bridge.cli", "--model", self.model,
-            "--upstream", f"udpin:127.0.0.1:{self.up_port}",
+            "--upstream", f"udpout:127.0.0.1:{self.client_port}",
+            "--upstream-bind", f"127.0.0.1:{self.up_port}",
             "--plant", f"tcp:127.0.0.1:{self.sim_port}",
             "--downstream", downstream,
             "--can-channel", f"ws://127.0.0.1:{self.can_port}/",
@@ -138,7 +140,9 @@ class Chain:
         return p
 
     def policy(self, controller: str, *extra: str, direct: bool = False) -> Proc:
-        target = f"tcp:127.0.0.1:{self.sim_port}" if direct else f"udpout:127.0.0.1:{self.up_port}"
+        target = (
+            f"tcp:127.0.0.1:{self.sim_port}" if direct else f"udpin:127.0.0.1:{self.client_port}"
+        )
         args = [
             "dobcbf.sim.policy_cli", "--model", self.model, "--controller", controller,
             "--lockstep", "--connect", target, "--log-level", "WARNING",

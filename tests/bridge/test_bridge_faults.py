@@ -223,7 +223,8 @@ def test_heartbeat_telemetry_and_node_status(rig):
     rig.step(HOVER, np.array([0.2, 0.2]))
     frames = rig.read_frames(rig.gcs, 1.3)
     hb = [f for f in frames if f.msgid == 0 and (f.src_system, f.src_component) == (1, 191)]
-    assert hb and hb[0].msg.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
+    assert hb and hb[0].msg.type == mavlink2.MAV_TYPE_QUADROTOR  # a vehicle, as PX4 is
+    assert hb[-1].msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED  # commanding: armed
     names = {f.msg.name for f in frames if f.msgid == mavlink2.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT}
     assert {"h_min", "slack", "solve_us", "interv"} <= names
     dv = [f for f in frames if f.msgid == mavlink2.MAVLINK_MSG_ID_DEBUG_VECT]

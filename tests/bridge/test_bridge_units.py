@@ -24,7 +24,9 @@ from dobcbf.models import Quadrotor2D, Unicycle
 
 def test_defaults_follow_px4_ports():
     cfg = load_config()
-    assert cfg.upstream.address == "udpin:127.0.0.1:14540"
+    # towards the offboard client the bridge is the vehicle: binds 14580, sends to 14540
+    assert cfg.upstream.address == "udpout:127.0.0.1:14540"
+    assert cfg.upstream.bind == "127.0.0.1:14580"
     assert cfg.downstream.mavlink == "tcp:127.0.0.1:4560"
     assert cfg.downstream.can_channel == "ws://127.0.0.1:54701/"
     assert cfg.telemetry.address == "udpout:127.0.0.1:14550"
