@@ -358,6 +358,17 @@ int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
     return DOBCBF_CORE_OK;
 }
 
+int dobcbf_core_set_applied(DobcbfCore *core, const double *u) {
+    if (!core->is_reset || !core->has_u_prev) {
+        return DOBCBF_CORE_NOT_RESET;
+    }
+    if (!all_finite(u, core->m)) {
+        return DOBCBF_CORE_NON_FINITE;
+    }
+    memcpy(core->u_prev, u, (size_t)core->m * sizeof(double));
+    return DOBCBF_CORE_OK;
+}
+
 /* The robust certificate's attitude envelope E <= 0 (BrakingCertificate.envelope). */
 static double envelope(const RobustCertificate *cert, double theta, double omega) {
     const double stop = theta + omega * fabs(omega) / (2 * cert->p.alpha_rot);

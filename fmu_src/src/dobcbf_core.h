@@ -117,6 +117,10 @@ DOBCBF_CORE_API int dobcbf_core_reset(DobcbfCore *core, const double *x0);
 /* One filter step: the observer takes x and the last u_safe, then the QP / certificate. */
 DOBCBF_CORE_API int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
                                      DobcbfCoreOutput *out);
+/* The command actually applied over the step that follows the last dobcbf_core_step, when it
+ * is not the returned u_safe (a saturated actuator, a failsafe): the observer's next update
+ * integrates this one. DOBCBF_CORE_NOT_RESET before the first step of a run. */
+DOBCBF_CORE_API int dobcbf_core_set_applied(DobcbfCore *core, const double *u);
 /* certified_set(x): 1 if x is in the set the configuration's guarantee starts from. */
 DOBCBF_CORE_API int dobcbf_core_certified(DobcbfCore *core, const double *x);
 

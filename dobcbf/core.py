@@ -1,0 +1,433 @@
+"""The compiled filter core (``libdobcbf_core``, built by ``pip install``) behind the Python
+filter interface: ``reset(x0)``, ``step(x, u_rl) -> (u_safe, info)``, ``certified_set(x)``.
+
+ctypes, no extra dependency. The C core is the same code as the FMUs (``fmu_src/``); the numpy
+filters of :mod:`dobcbf.filter` and :mod:`dobcbf.robust` stay the reference, and
+``tests/test_core_backend.py`` checks that both agree. The parameters come from a built
+reference filter (:func:`from_reference`), so defaults, validation and error messages are the
+Python ones; anything the core does not implement raises ``ValueError`` naming it, so a caller
+can fall back to the Python filter.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import inspect
+import math
+import os
+import sys
+import time
+import weakref
+from pathlib import Path
+
+import numpy as np
+
+from dobcbf._validate import check_finite_array
+
+# Overrides where the library is loaded from (e.g. a build/fmu/libdobcbf_core.so).
+LIBRARY_ENV = "DOBCBF_CORE_LIBRARY"
+LIBRARY_NAME = "libdobcbf_core" + (".dylib" if sys.platform == "darwin" else ".so")
+ABI = 1  # DOBCBF_CORE_ABI of fmu_src/src/dobcbf_core.h
+MODEL_CODES = {"Unicycle": 1, "Quadrotor2D": 2}
+CONFIG_CODES = {"paper": 1, "nominal": 2, "robust": 3}
+STATUS_NAMES = ("unchanged", "solved", "infeasible_relaxed", "solver_failed")
+# The core's finite stand-in for the reference's slack = inf (no input keeps the envelope).
+SLACK_OUTSIDE_ENVELOPE = 1e300
+# The channels the C core estimates the disturbance on (the shipped models' own).
+CORE_CHANNELS = {"Unicycle": (0, 1), "Quadrotor2D": (3, 4, 5)}
+# for_model keywords the core implements, per configuration (robust: RobustParams fields too).
+PAPER_KEYS = frozenset(
+    ["a", "T", "l_d", "b_d", "theta", "bound", "substeps", "P"]  # observer and QP
+    + ["margin", "look_ahead", "gamma", "power"]  # barriers
+)
+ROBUST_EXTRA_KEYS = frozenset(("P", "observer"))
+
+_dbl = ctypes.c_double
+_int = ctypes.c_int
+
+
+class _Barrier(ctypes.Structure):
+    _fields_ = [
+        ("kind", _int),
+        ("center", _dbl * 2),
+        ("radius", _dbl),
+        ("look_ahead", _dbl),
+        ("gain1", _dbl),
+        ("gain_last", _dbl),
+        ("power_last", _dbl),
+    ]
+
+
+class _Robust(ctypes.Structure):
+    _fields_ = [
+        ("facets", _int),
+        ("alpha_rot", _dbl),
+        ("tilt_max", _dbl),
+        ("a_brake", _dbl),
+        ("tau", _dbl),
+        ("brake_thrusts", _dbl * 2),
+        ("drag_speed_margin", _dbl),
+        ("rot_thrust_factor", _dbl),
+        ("bisection_steps", _int),
+        ("refine_rounds", _int),
+        ("integration_margin", _dbl),
+        ("loss_intervals", _int),
+        ("thrust_loss_max", _dbl),
+        ("drag_max", _dbl),
+        ("wind_max", _dbl * 2),
+    ]
+
+
+class CoreParams(ctypes.Structure):
+    """Mirror of ``DobcbfCoreParams`` (sizes checked against the library at load)."""
+
+    _fields_ = [
+        ("abi", _int),
+        ("model", _int),
+        ("config", _int),
+        ("mass", _dbl),
+        ("inertia", _dbl),
+        ("arm_length", _dbl),
+        ("gravity", _dbl),
+        ("safe_radius", _dbl),
+        ("dt", _dbl),
+        ("observer", _int),
+        ("obs_a", _dbl),
+        ("obs_T", _dbl),
+        ("obs_substeps", _int),
+        ("theta", _dbl * 6),
+        ("gamma", _dbl * 6),
+        ("n_barriers", _int),
+        ("barriers", _Barrier * 8),
+        ("P", _dbl * 4),
+        ("u_min", _dbl * 2),
+        ("u_max", _dbl * 2),
+        ("robust", _Robust),
+    ]
+
+
+class CoreOutput(ctypes.Structure):
+    """Mirror of ``DobcbfCoreOutput``."""
+
+    _fields_ = [
+        ("u_safe", _dbl * 2),
+        ("d_hat", _dbl * 6),
+        ("h", _dbl * 8),
+        ("n_h", _int),
+        ("bound", _dbl),
+        ("slack", _dbl),
+        ("margin", _dbl),
+        ("solve_us", _dbl),
+        ("status", _int),
+        ("n_rows", _int),
+        ("A", _dbl * 16),
+        ("b", _dbl * 8),
+    ]
+
+
+def library_path() -> Path:
+    """Where the core is loaded from: ``$DOBCBF_CORE_LIBRARY``, else next to this module."""
+    override = os.environ.get(LIBRARY_ENV)
+    return Path(override) if override else Path(__file__).resolve().parent / LIBRARY_NAME
+
+
+_LIB: ctypes.CDLL | None = None
+
+
+def load_library() -> ctypes.CDLL:
+    """The core, loaded once and checked against these mirrors (ABI and struct sizes)."""
+    global _LIB
+    if _LIB is not None:
+        return _LIB
+    path = library_path()
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"the compiled filter core {path} is missing: reinstall the package "
+            f"(pip install -e .) or point {LIBRARY_ENV} at a built {LIBRARY_NAME}"
+        )
+    lib = ctypes.CDLL(str(path))
+    vp = ctypes.c_void_p
+    lib.dobcbf_core_abi.restype = _int
+    lib.dobcbf_core_params_size.restype = ctypes.c_size_t
+    lib.dobcbf_core_output_size.restype = ctypes.c_size_t
+    lib.dobcbf_core_create.restype = vp
+    lib.dobcbf_core_create.argtypes = [ctypes.POINTER(CoreParams), ctypes.c_char_p, ctypes.c_size_t]
+    lib.dobcbf_core_destroy.restype = None
+    lib.dobcbf_core_destroy.argtypes = [vp]
+    lib.dobcbf_core_reset.restype = _int
+    lib.dobcbf_core_reset.argtypes = [vp, vp]
+    lib.dobcbf_core_step.restype = _int
+    lib.dobcbf_core_step.argtypes = [vp, vp, vp, vp]
+    lib.dobcbf_core_set_applied.restype = _int
+    lib.dobcbf_core_set_applied.argtypes = [vp, vp]
+    lib.dobcbf_core_certified.restype = _int
+    lib.dobcbf_core_certified.argtypes = [vp, vp]
+    found = (lib.dobcbf_core_abi(), lib.dobcbf_core_params_size(), lib.dobcbf_core_output_size())
+    want = (ABI, ctypes.sizeof(CoreParams), ctypes.sizeof(CoreOutput))
+    if found != want:
+        raise RuntimeError(
+            f"{path} does not match dobcbf.core (ABI, params, output sizes {found} != {want}): "
+            "rebuild it (pip install -e .)"
+        )
+    _LIB = lib
+    return lib
+
+
+def _unsupported(what: str) -> ValueError:
+    return ValueError(f"the compiled core does not support {what}; use backend='python'")
+
+
+def _params_from_reference(filt) -> tuple[CoreParams, str]:
+    """The core's parameters of a built Python filter, and its configuration name."""
+    from dobcbf.barriers import KeepInDisc, KeepOutDisc
+    from dobcbf.filter import DobCbfFilter
+    from dobcbf.models import Quadrotor2D, Unicycle
+    from dobcbf.observer import DisturbanceObserver
+    from dobcbf.robust import RobustQuadrotorFilter
+
+    model = filt.model
+    if type(model) not in (Unicycle, Quadrotor2D):
+        raise _unsupported(f"the model {type(model).__name__} (only Unicycle, Quadrotor2D)")
+    name = type(model).__name__
+    if tuple(model.disturbance_channels) != CORE_CHANNELS[name]:
+        raise _unsupported(f"disturbance channels {model.disturbance_channels}")
+    p = CoreParams()
+    p.abi, p.model, p.dt = ABI, MODEL_CODES[name], float(model.dt)
+    if name == "Quadrotor2D":
+        p.mass, p.inertia, p.arm_length = model.mass, model.inertia, model.arm_length
+        p.gravity, p.safe_radius = model.gravity, model.safe_radius
+    p.P[:] = [float(v) for v in np.asarray(filt.P, float).ravel()]
+    p.u_min[:] = [float(v) for v in model.u_min]
+    p.u_max[:] = [float(v) for v in model.u_max]
+    obs = filt.observer
+    if obs is not None:
+        if type(obs) is not DisturbanceObserver:
+            raise _unsupported(f"the observer {type(obs).__name__}")
+        if obs.theta_vector is None or obs.gamma_vector is None:
+            raise _unsupported("a scalar (norm) observer bound such as bound='lemma'")
+        p.observer, p.obs_a, p.obs_T, p.obs_substeps = 1, obs.a, obs.T, obs.substeps
+        p.theta[: model.n] = [float(v) for v in obs.theta_vector]
+        p.gamma[: model.n] = [float(v) for v in obs.gamma_vector]
+    if type(filt) is RobustQuadrotorFilter:
+        rp, dc = filt.params, filt.params.disturbance
+        r = p.robust
+        for f, _ in _Robust._fields_:
+            if f not in ("brake_thrusts", "thrust_loss_max", "drag_max", "wind_max"):
+                setattr(r, f, getattr(rp, f))
+        if len(rp.brake_thrusts) != 2:
+            raise _unsupported(f"{len(rp.brake_thrusts)} brake_thrusts (exactly 2)")
+        r.brake_thrusts[:] = [float(v) for v in rp.brake_thrusts]
+        r.thrust_loss_max, r.drag_max = dc.thrust_loss_max, dc.drag_max
+        r.wind_max[:] = [float(v) for v in dc.wind_max]
+        p.config = CONFIG_CODES["robust"]
+        return p, "robust"
+    if type(filt) is not DobCbfFilter:
+        raise _unsupported(f"the filter {type(filt).__name__}")
+    if len(filt.barriers) > 8:
+        raise _unsupported(f"{len(filt.barriers)} barriers (at most 8)")
+    p.n_barriers = len(filt.barriers)
+    for k, bar in enumerate(filt.barriers):
+        c = p.barriers[k]
+        ks = bar.class_k
+        if any(g.gain is None for g in ks):
+            raise _unsupported("a callable class-K function (power laws only)")
+        if type(bar) is KeepOutDisc and name == "Unicycle":
+            if list(bar.pos) != [0, 1] or bar.heading != 2:
+                raise _unsupported("a keep-out disc on other state indices")
+            c.kind, c.look_ahead = 0, bar.look_ahead
+        elif type(bar) is KeepInDisc and name == "Quadrotor2D":
+            if list(bar.pos) != [0, 1] or list(bar.vel) != [3, 4] or ks[0].power != 1.0:
+                raise _unsupported("a keep-in disc on other states or with a nonlinear phi_1")
+            c.kind, c.gain1 = 1, ks[0].gain
+        else:
+            raise _unsupported(f"the barrier {type(bar).__name__} on {name}")
+        c.center[:] = [float(v) for v in bar.center]
+        c.radius, c.gain_last, c.power_last = bar.radius, ks[-1].gain, ks[-1].power
+    config = "nominal" if obs is None else "paper"
+    p.config = CONFIG_CODES[config]
+    return p, config
+
+
+class CoreFilter:
+    """A shipped filter configuration stepped by the compiled core.
+
+    Same interface as the reference it was built from (:class:`dobcbf.filter.DobCbfFilter` or
+    :class:`dobcbf.robust.RobustQuadrotorFilter`): ``reset(x0)``, ``step(x, u_rl) -> (u_safe,
+    info)`` with the same ``info`` keys (``h``, ``d_hat``, ``bound``, ``intervened``, ``slack``,
+    ``status``, ``solve_us``, ``step_us``, and ``rows`` or, robust, ``margin``) and
+    ``certified_set(x)``. ``solve_us`` is the C step (observer, rows, QP or certificate);
+    ``step_us`` the whole Python call. ``reference`` is the Python filter the parameters came
+    from (never stepped; ``None`` in a copy). A copy or unpickled filter must be ``reset``.
+    """
+
+    backend = "c"
+
+    def __init__(self, reference):
+        params, config = _params_from_reference(reference)
+        self.reference = reference
+        self.model = reference.model
+        self.P = reference.P
+        self.config = config
+        if config == "robust":
+            self.cert, self.params = reference.cert, reference.params
+        else:
+            self.barriers = reference.barriers
+        self._params = params
+        self._open()
+
+    def _open(self) -> None:
+        lib = load_library()
+        err = ctypes.create_string_buffer(512)
+        handle = lib.dobcbf_core_create(ctypes.byref(self._params), err, len(err))
+        if not handle:
+            raise ValueError(f"compiled core: {err.value.decode()}")
+        self._lib, self._handle = lib, handle
+        self._finalizer = weakref.finalize(self, lib.dobcbf_core_destroy, handle)
+        n, m = self.model.n, self.model.m
+        self._n, self._m = n, m
+        self._x = (_dbl * n)()
+        self._u = (_dbl * m)()
+        self._out = CoreOutput()
+        self._x_ptr = ctypes.addressof(self._x)
+        self._u_ptr = ctypes.addressof(self._u)
+        self._out_ptr = ctypes.addressof(self._out)
+        self._step_fn = lib.dobcbf_core_step
+        # numpy views of the output struct, copied into each info
+        buf, off = self._out, CoreOutput
+        self._u_view = np.frombuffer(buf, float, m, CoreOutput.u_safe.offset)
+        self._d_view = np.frombuffer(buf, float, n, CoreOutput.d_hat.offset)
+        n_h = 2 if self.config == "robust" else self._params.n_barriers
+        self._h_view = np.frombuffer(buf, float, n_h, off.h.offset)
+        k = self._params.n_barriers
+        self._a_view = np.frombuffer(buf, float, k * m, off.A.offset).reshape(k, m)
+        self._b_view = np.frombuffer(buf, float, k, off.b.offset)
+        self._robust = self.config == "robust"
+        self._is_reset = False
+
+    _STATIC = ("model", "P", "config", "cert", "params", "barriers")
+
+    def __getstate__(self):
+        # The reference holds piqp solvers (not picklable): a copy keeps the parameters only.
+        state = {k: getattr(self, k) for k in self._STATIC if hasattr(self, k)}
+        state["_params"] = bytes(self._params)
+        return state
+
+    def __setstate__(self, state):
+        params = CoreParams.from_buffer_copy(state.pop("_params"))
+        self.__dict__.update(state)
+        self.reference, self._params = None, params
+        self._open()
+
+    def _load(self, name: str, value, n: int, buf) -> None:
+        if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
+            buf[:] = value.tolist()
+        else:
+            buf[:] = check_finite_array(name, value, (n,)).tolist()
+
+    def reset(self, x0) -> None:
+        """Start a run at ``x0`` (fresh observer)."""
+        x0 = check_finite_array("x0", x0, (self._n,))
+        self._x[:] = x0.tolist()
+        self._lib.dobcbf_core_reset(self._handle, self._x_ptr)
+        self._is_reset = True
+
+    def step(self, x, u_rl):
+        """One filter step: ``(u_safe, info)`` as the reference's ``step``."""
+        if not self._is_reset:
+            raise RuntimeError(f"{type(self).__name__}.step called before reset(x0)")
+        self._load("x", x, self._n, self._x)
+        self._load("u_rl", u_rl, self._m, self._u)
+        t0 = time.perf_counter()
+        rc = self._step_fn(self._handle, self._x_ptr, self._u_ptr, self._out_ptr)
+        if rc != 0:
+            self._raise(rc, x, u_rl)
+        out = self._out
+        status = STATUS_NAMES[out.status]
+        slack = out.slack
+        info = {
+            "h": self._h_view.copy(),
+            "d_hat": self._d_view.copy(),
+            "bound": out.bound,
+            "intervened": status != "unchanged",
+            "slack": math.inf if slack >= SLACK_OUTSIDE_ENVELOPE else slack,
+            "status": status,
+            "solve_us": out.solve_us,
+        }
+        if self._robust:
+            info["margin"] = out.margin
+        else:
+            info["rows"] = (self._a_view.copy(), self._b_view.copy())
+        u_safe = self._u_view.copy()
+        info["step_us"] = (time.perf_counter() - t0) * 1e6
+        return u_safe, info
+
+    def _raise(self, rc: int, x, u_rl):
+        if rc == -2:
+            bad = "x" if not np.all(np.isfinite(np.asarray(x, float))) else "u_rl"
+            raise ValueError(f"{bad} must be finite, got {x if bad == 'x' else u_rl!r}")
+        if rc == -3:
+            raise FloatingPointError(f"the filter rows overflow at x = {np.asarray(x).tolist()}")
+        raise RuntimeError(f"compiled core step failed with code {rc}")
+
+    def set_applied(self, u) -> None:
+        """The command actually applied since the last ``step``, if it was not the returned
+        ``u_safe`` (a saturated actuator, a failsafe): the next observer update uses it."""
+        u = check_finite_array("u", u, (self._m,))
+        buf = (_dbl * self._m)(*u.tolist())
+        if self._lib.dobcbf_core_set_applied(self._handle, ctypes.addressof(buf)) != 0:
+            raise RuntimeError("set_applied needs a step since the last reset(x0)")
+
+    def certified_set(self, x) -> bool:
+        """As the reference: robust, ``x`` in ``{W <= rho, E <= 0}``; paper / nominal, every
+        ``h(x) >= 0`` and the first step's rows feasible (decided by the core's exact QP)."""
+        x = check_finite_array("x", x, (self._n,))
+        buf = (_dbl * self._n)(*x.tolist())
+        return self._lib.dobcbf_core_certified(self._handle, ctypes.addressof(buf)) == 1
+
+    def sample_certified(self, rng, size: int = 1, **ranges) -> np.ndarray:
+        """Robust only: the reference's sampler over the same certificate (stateless)."""
+        from dobcbf.robust import sample_certified_states
+
+        if not self._robust:
+            raise AttributeError("sample_certified exists for the robust configuration only")
+        return sample_certified_states(self.cert, rng, size, **ranges)
+
+    def first_step_rows(self, x):
+        """Paper / nominal: the first step's rows after ``reset(x)``, by the reference."""
+        if self.reference is None:
+            raise AttributeError("first_step_rows needs the reference (not kept by a copy)")
+        return self.reference.first_step_rows(x)
+
+
+def from_reference(filt) -> CoreFilter:
+    """The compiled twin of a built Python filter (``DobCbfFilter.for_model(...)``);
+    ``ValueError`` naming what the core does not implement (custom barriers or models, scalar
+    observer bounds, a GP filter, ...)."""
+    return CoreFilter(filt)
+
+
+def make_core_filter(model, config: str | None = None, **params) -> CoreFilter:
+    """``DobCbfFilter.for_model(model, config, **params)`` stepped by the compiled core.
+
+    ``ValueError`` for a keyword the core does not implement (e.g. ``latency``), naming it, and
+    for everything :func:`from_reference` refuses; the caller may then use the Python filter.
+    """
+    from dobcbf.filter import DobCbfFilter
+    from dobcbf.models import Quadrotor2D
+    from dobcbf.robust import RobustParams
+
+    if (
+        config == "robust"
+        and isinstance(model, Quadrotor2D)
+        or (config is None and isinstance(model, Quadrotor2D))
+    ):
+        known = ROBUST_EXTRA_KEYS | set(RobustParams.__dataclass_fields__)
+    else:
+        known = PAPER_KEYS
+    unknown = set(params) - known
+    if unknown:
+        raise _unsupported(f"the parameter(s) {', '.join(sorted(unknown))}")
+    kwargs = dict(params)
+    if "backend" in inspect.signature(DobCbfFilter.for_model).parameters:
+        kwargs["backend"] = "python"  # the reference itself, never the core again
+    return from_reference(DobCbfFilter.for_model(model, config=config, **kwargs))

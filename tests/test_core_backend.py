@@ -1,0 +1,197 @@
+"""The compiled core (``dobcbf.core``, ``libdobcbf_core``) is the numpy reference filter.
+
+Lock-step closed loops: the plant runs on the reference's command, both filters see the same
+measurement, and the core's observer is told the command actually applied
+(``set_applied``), so every step compares the two filters on identical inputs rather than two
+trajectories drifting apart. Tolerance: ``|c - r| <= 1e-9 max(1, |r|)`` on every output that
+is pure arithmetic (barrier values, ``d_hat``, bound, the QP rows, status, the robust
+decision); the two agree to ~1e-12 there (summation order). The one exception is a QP's
+solution: the core solves it exactly (active set), the reference with piqp, an interior-point
+method stopping at ``eps_abs = 1e-10`` on unit-scaled rows (it may sit 1e-10 outside a row,
+below the exact optimum), and with a 1e-8 regularisation in its relaxation stage, so there the
+claim is that the core's answer is never worse (row violation; objective within 1e-9
+relative) and close (1e-7 solved, 1e-5 relaxed, both relative).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+
+from dobcbf.barriers import AutodiffBarrier
+from dobcbf.controllers import (
+    QuadrotorOutward,
+    QuadrotorPdTracker,
+    RandomCommand,
+    UnicycleAdversarial,
+)
+from dobcbf.core import CoreFilter, from_reference, library_path, make_core_filter
+from dobcbf.filter import DobCbfFilter
+from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
+
+STEPS = 10_000
+TOL = 1e-9  # relative where |value| > 1
+QP_SOLVED_TOL = 1e-7  # piqp's accuracy on a solved QP (seen: 1.2e-8)
+QP_RELAXED_TOL = 1e-5  # piqp's regularised relaxation stage (seen: 1e-6)
+
+
+def _close(a, b, tol=TOL) -> float:
+    """Worst ``|a - b| / max(1, |b|)`` (equal infinities count as 0)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    same_inf = np.isinf(a) & (a == b)
+    err = np.where(same_inf, 0.0, np.abs(a - b) / np.maximum(1.0, np.abs(b)))
+    return float(np.max(err, initial=0.0))
+
+
+CONFIGS = {
+    "unicycle-paper": (lambda: Unicycle(), "paper"),
+    "quadrotor-paper": (lambda: Quadrotor2D(wind=(0.5, 1.0)), "paper"),
+    "quadrotor-nominal": (lambda: Quadrotor2D(wind=(0.5, 1.0)), "nominal"),
+    "quadrotor-robust": (lambda: Quadrotor2D(), "robust"),
+}
+
+
+def _start(model, rng):
+    if model.n == 3:
+        return np.array([*rng.uniform(-3.0, 3.0, 2), rng.uniform(-math.pi, math.pi)])
+    p = rng.uniform(-0.5, 0.5, 2) + [0.0, 0.3]
+    return np.array([*p, rng.uniform(-0.3, 0.3), *rng.uniform(-1, 1, 2), rng.uniform(-2, 2)])
+
+
+def _objective(P, u, u_rl):
+    d = u - u_rl
+    return float(d @ P @ d)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_core_equals_reference_over_random_closed_loops(name):
+    make_model, config = CONFIGS[name]
+    model = make_model()
+    rng = np.random.default_rng(7)
+    core = make_core_filter(model, config)
+    ref = DobCbfFilter.for_model(model, config=config)
+    if model.n == 3:
+        controllers = [RandomCommand(model, 1), UnicycleAdversarial(model)]
+    else:
+        controllers = [RandomCommand(model, 1), QuadrotorPdTracker(model), QuadrotorOutward(model)]
+    worst, statuses, steps = {}, {}, 0
+    while steps < STEPS:
+        x = _start(model, rng)
+        ctrl = controllers[rng.integers(len(controllers))]
+        core.reset(x)
+        ref.reset(x)
+        for k in range(200):
+            u_rl = np.asarray(ctrl(k * model.dt, x), float)
+            u_c, ic = core.step(x, u_rl)
+            u_r, ir = ref.step(x, u_rl)
+            core.set_applied(u_r)
+            st = ir["status"]
+            statuses[st] = statuses.get(st, 0) + 1
+            assert set(ic) == set(ir)
+            assert ic["status"] == st and ic["intervened"] == ir["intervened"], (x, u_rl)
+            for key in ("h", "d_hat", "bound"):
+                worst[key] = max(worst.get(key, 0.0), _close(ic[key], ir[key]))
+            if "rows" in ir:
+                worst["rows"] = max(
+                    worst.get("rows", 0.0),
+                    _close(ic["rows"][0], ir["rows"][0]),
+                    _close(ic["rows"][1], ir["rows"][1]),
+                )
+            if config == "robust" or st == "unchanged":
+                worst["u"] = max(worst.get("u", 0.0), _close(u_c, u_r))
+                worst["slack"] = max(worst.get("slack", 0.0), _close(ic["slack"], ir["slack"]))
+            else:
+                A, b = ir["rows"]
+                scale = max(1.0, float(np.abs(A).max()))
+                viol_c = max(0.0, -float(np.min(A @ u_c + b)))
+                viol_r = max(0.0, -float(np.min(A @ u_r + b)))
+                # the policy relaxes every row by s* + 1e-9 (1 + s*), and no input beats s*
+                assert viol_c <= viol_r + TOL * (1.0 + viol_r) + 1e-12 * scale, (x, u_rl)
+                if st == "solved":  # never a worse optimum, and close to piqp's
+                    obj_r = _objective(ref.P, u_r, u_rl)
+                    assert _objective(ref.P, u_c, u_rl) <= obj_r + TOL * (1.0 + obj_r)
+                    assert _close(u_c, u_r) <= QP_SOLVED_TOL, (x, u_rl, u_c, u_r)
+                else:
+                    assert _close(u_c, u_r) <= QP_RELAXED_TOL, (x, u_rl, u_c, u_r)
+                    assert _close(ic["slack"], ir["slack"]) <= QP_RELAXED_TOL
+            steps += 1
+            x = simulate_step(model, x, u_r)
+            if not np.all(np.isfinite(x)) or np.any((x < model.x_min) | (x > model.x_max)):
+                break  # a new run (the reference's piqp fails on states far outside)
+    assert max(worst.values()) <= TOL, worst
+    assert min(statuses.get(s, 0) for s in ("unchanged", "solved", "infeasible_relaxed")) >= 20
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_certified_set_agrees_with_the_reference(name):
+    make_model, config = CONFIGS[name]
+    model = make_model()
+    core = make_core_filter(model, config)
+    ref = DobCbfFilter.for_model(model, config=config)
+    rng = np.random.default_rng(3)
+    xs = rng.uniform(model.x_min, model.x_max, (400, model.n))
+    if model.n == 6:
+        xs[:, :2] = rng.uniform(-0.9, 0.9, (400, 2))
+        xs[:, 2:] *= 0.3
+    got = np.array([core.certified_set(x) for x in xs])
+    want = np.array([ref.certified_set(x) for x in xs])
+    assert 20 <= got.sum() <= len(xs) - 20, got.sum()  # both answers occur
+    assert np.array_equal(got, want)
+
+
+def test_the_package_finds_its_compiled_core():
+    path = library_path()
+    assert path.is_file() and path.parent.name == "dobcbf", path
+    filt = make_core_filter(Quadrotor2D())
+    assert filt.config == "robust" and filt.backend == "c"
+    filt.reset(np.zeros(6))
+    u, info = filt.step(np.zeros(6), np.full(2, 0.2))
+    assert info["status"] in ("unchanged", "solved") and np.all(np.isfinite(u))
+
+
+def test_bad_input_is_refused_by_name():
+    filt = make_core_filter(Unicycle())
+    with pytest.raises(RuntimeError, match="before reset"):
+        filt.step(np.zeros(3), np.zeros(2))
+    with pytest.raises(ValueError, match="x0 must have shape"):
+        filt.reset(np.zeros(4))
+    filt.reset(np.array([-2.5, -2.5, 0.0]))
+    with pytest.raises(ValueError, match="x must be finite"):
+        filt.step(np.array([np.nan, 0.0, 0.0]), np.zeros(2))
+    with pytest.raises(ValueError, match="u_rl must have shape"):
+        filt.step(np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="u_rl must be finite"):
+        filt.step([-2.5, -2.5, 0.0], [0.0, math.inf])
+    u, info = filt.step([-2.5, -2.5, 0.0], [0.5, 0.0])  # still usable, lists accepted
+    assert np.all(np.isfinite(u))
+
+
+def test_what_the_core_lacks_is_named_so_callers_can_fall_back():
+    with pytest.raises(ValueError, match="latency.*backend='python'"):
+        make_core_filter(Quadrotor2D(), latency=0.01)
+    with pytest.raises(ValueError, match="scalar .*bound"):
+        make_core_filter(Unicycle(), bound="lemma")
+    model = Quadrotor2D()
+    ceiling = AutodiffBarrier(model, lambda x: 1.5 - x[1], relative_degree=2, class_k=(10, 10))
+    custom = DobCbfFilter(model, [ceiling], None)
+    with pytest.raises(ValueError, match="AutodiffBarrier"):
+        from_reference(custom)
+    with pytest.raises(ValueError, match="alpha_rot"):
+        make_core_filter(Quadrotor2D(), alpha_rot=4000.0)
+
+
+def test_a_copy_is_independent_and_starts_unreset():
+    filt = make_core_filter(Quadrotor2D(), "paper")
+    filt.reset(np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0]))
+    twin = copy.deepcopy(filt)
+    assert isinstance(twin, CoreFilter)
+    with pytest.raises(RuntimeError, match="before reset"):
+        twin.step(np.zeros(6), np.zeros(2))
+    twin.reset(np.zeros(6))
+    a, _ = filt.step(np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0]), np.full(2, 0.3))
+    b, _ = twin.step(np.zeros(6), np.full(2, 2.0))
+    assert not np.array_equal(a, b)
