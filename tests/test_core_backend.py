@@ -17,6 +17,11 @@ from __future__ import annotations
 
 import copy
 import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -151,6 +156,48 @@ def test_the_package_finds_its_compiled_core():
     filt.reset(np.zeros(6))
     u, info = filt.step(np.zeros(6), np.full(2, 0.2))
     assert info["status"] in ("unchanged", "solved") and np.all(np.isfinite(u))
+
+
+@pytest.mark.slow
+def test_a_fresh_install_builds_and_finds_its_core(tmp_path):
+    """A wheel built from a copy of the sources (no core in it) carries the core, and the
+    package imported from where that wheel was installed loads the core next to itself."""
+    root = Path(__file__).resolve().parents[1]
+    src = tmp_path / "src"
+    skip = shutil.ignore_patterns("__pycache__", "libdobcbf_core.*")
+    for name in ("dobcbf", "sim", "bridge", "fmu_src"):
+        shutil.copytree(root / name, src / name, ignore=skip)
+    for name in ("setup.py", "pyproject.toml", "README.md"):
+        shutil.copy(root / name, src / name)
+    pip = [sys.executable, "-m", "pip", "-q", "--disable-pip-version-check"]
+    # no build isolation: the build requirements are installed here (the test stays offline)
+    wheels = tmp_path / "wheels"
+    subprocess.run(
+        [*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", wheels, src], check=True
+    )
+    (wheel,) = wheels.glob("dobcbf-*.whl")
+    assert "none-any" not in wheel.name  # a platform wheel: it holds a binary
+    site = tmp_path / "site"
+    subprocess.run(
+        [*pip, "install", "--no-deps", "--no-index", "--target", site, wheel], check=True
+    )
+    code = (
+        "import numpy as np, dobcbf.core as c; from dobcbf.models import Quadrotor2D;"
+        "f = c.make_core_filter(Quadrotor2D()); f.reset(np.zeros(6));"
+        "print(c.library_path()); print(f.step(np.zeros(6), np.full(2, 0.2))[1]['status'])"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "DOBCBF_CORE_LIBRARY"}
+    env["PYTHONPATH"] = str(site)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        cwd=tmp_path,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.split()
+    assert Path(out[0]) == site / "dobcbf" / "libdobcbf_core.so"
+    assert out[1] in ("unchanged", "solved")
 
 
 def test_bad_input_is_refused_by_name():
