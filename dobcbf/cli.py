@@ -21,19 +21,22 @@ SUBCOMMANDS = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dobcbf",
         description="DOB-CBF safety filter for reinforcement-learning controllers.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module_name in SUBCOMMANDS:
-        importlib.import_module(module_name).register(sub)
+        if only is None or module_name == only:
+            importlib.import_module(module_name).register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # `dobcbf fmu ...` needs CMake and fmpy only: the other modules import piqp, torch, ...
+    parser = build_parser("dobcbf.fmu_build" if argv[:1] == ["fmu"] else None)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -3,8 +3,10 @@
 Wraps ``cmake -S fmu_src -B build/fmu && cmake --build build/fmu``, passing the FMI headers that
 fmpy ships. Produces ``<build>/fmus/fmi2/<Model>.fmu`` and ``<build>/fmus/fmi3/<Model>.fmu`` for
 the filter FMUs ``DobCbfUnicycle``, ``DobCbfQuadrotor2D`` and the plants ``Unicycle``,
-``Quadrotor2D``, plus ``libdobcbf_qp.so`` (the QP solver, for the cross-checks) and
-``fmu_step_bench`` (the step benchmark).
+``Quadrotor2D``, plus ``libdobcbf_core.so`` (the compiled core, as ``pip install`` builds it),
+``libdobcbf_qp.so`` (the QP solver, for the cross-checks) and ``fmu_step_bench`` (the step
+benchmark). Needs CMake, a C compiler and fmpy only: this module imports nothing else of the
+package (the ``dobcbf`` command imports only it for ``dobcbf fmu``).
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ class FmuBuild:
         return [self.fmu(m, v) for v in FMI_VERSIONS for m in MODELS]
 
     @property
+    def core_library(self) -> Path:
+        return self.build_dir / "libdobcbf_core.so"
+
+    @property
     def qp_library(self) -> Path:
         return self.build_dir / "libdobcbf_qp.so"
 
@@ -71,6 +77,22 @@ def fmi_headers_dir() -> Path:
     return path
 
 
+def find_cmake() -> str:
+    """CMake on PATH, else the one of the ``cmake`` package (the ``dev`` extra)."""
+    found = shutil.which("cmake")
+    if found is None:
+        try:
+            import cmake
+
+            exe = Path(cmake.CMAKE_BIN_DIR) / "cmake"
+            found = str(exe) if exe.is_file() else None
+        except (ImportError, AttributeError):
+            pass
+    if found is None:
+        raise FileNotFoundError("cmake not found on PATH: install CMake >= 3.16 and a C compiler")
+    return found
+
+
 def build(
     build_dir: Path | None = None,
     source_dir: Path | None = None,
@@ -90,9 +112,7 @@ def build(
             f"{source_dir}/CMakeLists.txt not found: run from a source checkout of dobcbf or pass "
             "--source <path to fmu_src>"
         )
-    cmake = shutil.which("cmake")
-    if cmake is None:
-        raise FileNotFoundError("cmake not found on PATH: install CMake >= 3.16 and a C compiler")
+    cmake = find_cmake()
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs!r}")
     build_dir.mkdir(parents=True, exist_ok=True)
@@ -108,7 +128,8 @@ def build(
     _run(configure, "configure")
     _run([cmake, "--build", str(build_dir), "-j", str(int(jobs))], "build", progress)
     result = FmuBuild(build_dir)
-    missing = [str(p) for p in result.fmus + [result.qp_library] if not p.is_file()]
+    products = result.fmus + [result.core_library, result.qp_library]
+    missing = [str(p) for p in products if not p.is_file()]
     if missing:
         raise RuntimeError(f"build finished but these products are missing: {', '.join(missing)}")
     return result
@@ -124,7 +145,10 @@ def _run(cmd: list[str], what: str, progress: bool = False) -> None:
     if progress:
         from dobcbf.progress import progress as make_bar  # plain lines when piped
 
-        bar = make_bar(total=100, desc=f"cmake {what}", unit="%", leave=False)
+        try:
+            bar = make_bar(total=100, desc=f"cmake {what}", unit="%", leave=False)
+        except ImportError:  # a terminal but no tqdm (only fmpy installed): no bar
+            bar = None
     assert proc.stdout is not None
     for line in proc.stdout:
         lines.append(line)
