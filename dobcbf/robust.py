@@ -926,7 +926,14 @@ class RobustQuadrotorFilter:
         s_lo, s_hi = command_start_box(self.model, n_lo, n_hi, [(thrust, moment), (t1, m1)],
                                        self._latency, *cls)  # fmt: skip
         cc, ee = box_centre(s_lo, s_hi)
-        small = (ee[..., 2] <= self.attitude_box_max[0]) & (ee[..., 5] <= self.attitude_box_max[1])
+        # The next step's own box grows from one measurement (the centre here), not from the
+        # spread of all possible next measurements, which only the containment must cover.
+        nc = 0.5 * (n_lo + n_hi)
+        pend = [(thrust, moment), (t1, m1)]
+        one = box_centre(*command_start_box(self.model, nc - se, nc + se, pend, self._latency,
+                                            *cls))[1]  # fmt: skip
+        cap_th, cap_om = self.attitude_box_max
+        small = (one[..., 2] <= cap_th) & (one[..., 5] <= cap_om)
         return small & self.cert.box_contains(cc, ee)
 
     def sample_certified(self, rng: np.random.Generator, size: int = 1, **ranges) -> np.ndarray:
@@ -1062,6 +1069,8 @@ def filter_inputs(filt: RobustQuadrotorFilter, x: np.ndarray, u_rl: np.ndarray,
         def succ(xb, t, m, rows=slice(None), extra_axis=False):
             e = err[rows]
             w = sv(xb, t, m, err=e[:, None, :] if extra_axis else e)
+            if filt.latency == 0.0:  # the next box is the next measurement's error box alone
+                return w
             ok = filt.lookahead_ok(boxes, rows, t, m, extra_axis)
             return np.where(ok, w, np.maximum(w, rho) + LOOKAHEAD_FAIL)
     else:
