@@ -402,7 +402,7 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
     const RobustParams *p = &cert->p;
     const int in_box = u_rl[0] >= p->u_min[0] && u_rl[0] <= p->u_max[0] &&
                        u_rl[1] >= p->u_min[1] && u_rl[1] <= p->u_max[1];
-    double target[2], lo[2], a_lo = 0.0, a_hi = 1.0, best_dist = HUGE_VAL, least_w = HUGE_VAL;
+    double target[2], lo[2], a_lo = 0.0, a_hi = 1.0, least_w = HUGE_VAL;
     int c, k, best = -1, least = 0, has;
 
     *slack = 0.0;
@@ -413,18 +413,34 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
     }
     target[0] = clip(u_rl[0], p->u_min[0], p->u_max[0]);
     target[1] = clip(u_rl[1], p->u_min[1], p->u_max[1]);
-    for (c = 0; c < cert->n_candidates; c++) {
-        const double *u = cert->candidate[c];
-        const double wc = robust_successor_value(cert, x, u[0] + u[1], u[1] - u[0]);
-        const double d0 = u[0] - target[0], d1 = u[1] - target[1];
-        const double dist = d0 * (p->P[0] * d0 + p->P[1] * d1) + d1 * (p->P[2] * d0 + p->P[3] * d1);
-        if (wc <= cert->rho && dist < best_dist) {
-            best_dist = dist;
-            best = c;
+    {
+        /* Candidates nearest first (ties: lower index, as a stable sort), stopping at the first
+         * certified one: the nearest certified candidate without evaluating the others. If none
+         * is certified every one has been evaluated, which the least-W fallback needs. */
+        double dist[ROBUST_MAX_CANDIDATES];
+        int order[ROBUST_MAX_CANDIDATES], o, q;
+        for (c = 0; c < cert->n_candidates; c++) {
+            const double *u = cert->candidate[c];
+            const double d0 = u[0] - target[0], d1 = u[1] - target[1];
+            dist[c] = d0 * (p->P[0] * d0 + p->P[1] * d1) + d1 * (p->P[2] * d0 + p->P[3] * d1);
+            for (q = c; q > 0 && dist[order[q - 1]] > dist[c]; q--) {
+                order[q] = order[q - 1];
+            }
+            order[q] = c;
         }
-        if (wc < least_w) {
-            least_w = wc;
-            least = c;
+        for (o = 0; o < cert->n_candidates && best < 0; o++) {
+            const double *u;
+            double wc;
+            c = order[o];
+            u = cert->candidate[c];
+            wc = robust_successor_value(cert, x, u[0] + u[1], u[1] - u[0]);
+            if (wc <= cert->rho) {
+                best = c;
+            }
+            if (wc < least_w || (wc == least_w && c < least)) {
+                least_w = wc;
+                least = c;
+            }
         }
     }
     has = best >= 0;

@@ -1,0 +1,103 @@
+"""Time ``step`` of the compiled-core filter (``dobcbf.core``) against a bare piqp solve.
+
+For each command source, a closed loop of the C-backed filter (default: the robust quadrotor,
+the quadrotor's default configuration); each ``step`` is timed from Python (the whole call:
+checks, ctypes, the C step, building ``info``), split into steps that pass the command
+unchanged and steps that intervene. Interleaved with it, in the same process, one bare piqp
+solve (dense, set-up + solve) of a 2-variable QP: the box and one row, drawn at random so that
+it binds, as in ``benchmarks/filter_step.py``. Targets (issue 16): median at most 4x the piqp
+solve, also when intervening, and at most 10 us.
+
+    python benchmarks/core_step.py [--steps 4000] [--config robust|paper|nominal]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+import piqp
+
+from dobcbf.controllers import QuadrotorOutward, QuadrotorPdTracker, RandomCommand
+from dobcbf.core import make_core_filter
+from dobcbf.models import Quadrotor2D, simulate_step
+
+
+def piqp_solver() -> piqp.DenseSolver:
+    solver = piqp.DenseSolver()
+    solver.settings.verbose = False
+    return solver
+
+
+def bare_piqp_us(solver, rng) -> float:
+    """One set-up + solve of min 1/2 |u - u_ref|^2 s.t. a.u + b >= 0, 0 <= u <= 2."""
+    u_ref = rng.uniform(0.0, 2.0, 2)
+    a = rng.normal(size=2)
+    b = -float(a @ u_ref) - 0.1  # u_ref violates the row by 0.1: the row binds
+    P = np.asfortranarray(np.eye(2))
+    G = np.asfortranarray(-a[None, :])
+    t0 = time.perf_counter()
+    h_l, h_u, lo, hi = np.full(1, -np.inf), np.array([b]), np.zeros(2), np.full(2, 2.0)
+    solver.setup(P, -u_ref, None, None, G, h_l, h_u, lo, hi)
+    solver.solve()
+    return (time.perf_counter() - t0) * 1e6
+
+
+def bench(controller, steps: int, config: str, seed: int = 0):
+    model = Quadrotor2D()
+    filt = make_core_filter(model, config)
+    solver, rng = piqp_solver(), np.random.default_rng(seed)
+    x0 = np.array([0.05, 0.1, 0.0, 0.3, -0.2, 0.5])  # moving, as in the issue's run
+    x = x0.copy()
+    filt.reset(x)
+    passed, intervened, piqp_us = [], [], []
+    for k in range(steps):
+        u_rl = controller(k * model.dt, x)
+        t0 = time.perf_counter()
+        u, info = filt.step(x, u_rl)
+        us = (time.perf_counter() - t0) * 1e6
+        (passed if info["status"] == "unchanged" else intervened).append(us)
+        piqp_us.append(bare_piqp_us(solver, rng))
+        x = simulate_step(model, x, u)
+        if not np.all(np.isfinite(x)) or np.any(np.abs(x[:2]) > 3.0):
+            x = x0.copy()
+            filt.reset(x)
+    return np.array(passed), np.array(intervened), np.array(piqp_us)
+
+
+def _fmt(a: np.ndarray) -> str:
+    if a.size == 0:
+        return f"{'-':>7} {'-':>7} {0:>6}"
+    return f"{np.median(a):7.2f} {np.percentile(a, 99):7.2f} {a.size:6d}"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--steps", type=int, default=4000)
+    p.add_argument("--config", default="robust", choices=("robust", "paper", "nominal"))
+    args = p.parse_args()
+    model = Quadrotor2D()
+    cases = {
+        "tracking": QuadrotorPdTracker(model),
+        "outward": QuadrotorOutward(model),
+        "random": RandomCommand(model, seed=0),
+    }
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
+    print(f"core step ({args.config} quadrotor) vs a bare piqp solve, us: median p99 count")
+    head = f"{'commands':<9} {'all':>22} {'unchanged':>22} {'intervening':>22} {'piqp':>16}"
+    print(head + f" {'all/piqp':>8} {'interv/piqp':>11}")
+    for name, ctrl in cases.items():
+        passed, interv, pq = bench(ctrl, args.steps, args.config)
+        both = np.concatenate([passed, interv])
+        pm = np.median(pq)
+        ratio_i = np.median(interv) / pm if interv.size else float("nan")
+        cols = [f"{name:<9}", f"{_fmt(both):>22}", f"{_fmt(passed):>22}", f"{_fmt(interv):>22}"]
+        cols += [f"{pm:7.2f} {np.percentile(pq, 99):8.2f}", f"{np.median(both) / pm:8.2f}"]
+        print(" ".join(cols) + f" {ratio_i:11.2f}")
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
+
+
+if __name__ == "__main__":
+    main()
