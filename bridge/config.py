@@ -34,6 +34,8 @@ class BridgeSection:
     # "vehicle": HEARTBEAT as the vehicle (MAV_TYPE of the model, armed while commanding), what
     # MAVSDK and ground stations look for; "onboard": as MAV_TYPE_ONBOARD_CONTROLLER
     heartbeat_as: str = "vehicle"
+    # stop when the plant announces the end of its run (HEARTBEAT in MAV_STATE_POWEROFF)
+    exit_with_plant: bool = True
     # SCHED_FIFO priority 1..99 for the bridge process (needs CAP_SYS_NICE); 0 leaves it as is
     realtime_priority: int = 0
 

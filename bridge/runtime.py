@@ -158,6 +158,26 @@ class Bridge:
     def describe(self) -> str:
         return to_toml(self.cfg)
 
+    def startup_summary(self) -> str:
+        """A few lines on what runs where (``--print-config`` gives the full configuration)."""
+        c = self.cfg
+        up = c.upstream.address
+        if up.startswith("udpout:") and c.upstream.bind:
+            up = f"{c.upstream.bind} -> {up.split(':', 1)[1]} (vehicle side)"
+        down = c.downstream.can_channel if c.downstream.kind == "can" else c.downstream.mavlink
+        sign = "signed" if c.signing.key_file else "unsigned"
+        return (
+            f"dobcbf-bridge: ready: {c.model} (dt {self.dt:g} s), {self.engine_name()} engine\n"
+            f"  offboard link {up}, {sign}, allowlist {c.upstream.allowlist}\n"
+            f"  plant {c.downstream.mavlink}, actuators {c.downstream.kind} {down}\n"
+            f"  ground station {c.telemetry.address}; failsafe {c.failsafe.safe_command}, "
+            f"timeouts state {c.state.timeout:g} s, upstream {c.upstream.timeout:g} s"
+        )
+
+    def engine_name(self) -> str:
+        e = self.cfg.engine
+        return f"{e.kind}/{e.config}"
+
     # ------------------------------------------------------------------------ main loop
     def stop(self) -> None:
         self._stop = True
@@ -180,9 +200,7 @@ class Bridge:
         self.set_realtime_priority()
         log.info("effective configuration:\n%s", self.describe())
         self.statustext("bridge started", mavlink2.MAV_SEVERITY_INFO)
-        c = self.cfg
-        print(f"dobcbf-bridge: ready: upstream {c.upstream.address}, plant {c.downstream.mavlink}, "
-              f"{c.downstream.kind} downstream", file=sys.stderr, flush=True)  # fmt: skip
+        print(self.startup_summary(), file=sys.stderr, flush=True)
         end = math.inf if duration is None else time.monotonic() + duration
         gc.freeze()  # everything built so far lives for the whole run: keep it out of GC scans
         while not self._stop and time.monotonic() < end:
@@ -254,6 +272,16 @@ class Bridge:
             return
         if mid in STATE_IDS and frame.link == "plant":
             self.handle_state(frame)
+            return
+        if (
+            frame.link == "plant"
+            and mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+            and frame.msg.system_status == mavlink2.MAV_STATE_POWEROFF
+            and self.cfg.bridge.exit_with_plant
+        ):
+            log.info("the plant finished its run: stopping")
+            self.forward(frame)  # the policy ends with it too
+            self.stop()
             return
         if self.services.handle(frame):
             self.counters.services_rx += 1

@@ -53,7 +53,12 @@ class CanServer:
     def __init__(self, host: str, port: int, channel: str):
         from can_remote import RemoteServer
 
-        self.server = RemoteServer(host, port, interface="virtual", channel=channel)
+        try:
+            self.server = RemoteServer(host, port, interface="virtual", channel=channel)
+        except OSError as exc:  # e.g. the port is taken: say which one
+            raise OSError(
+                exc.errno, f"cannot start the CAN server on {host}:{port}: {exc.strerror}"
+            ) from None
         self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
         self.thread.start()
 
@@ -233,6 +238,11 @@ class Plant:
     def stop(self) -> None:
         self._stop = True
 
+    @property
+    def stopped(self) -> bool:
+        """True when the run was ended by stop() (a signal) rather than by its own limits."""
+        return self._stop
+
     def run(self, max_steps: int | None = None, duration: float | None = None) -> None:
         start = time.monotonic()
         end = math.inf if duration is None else start + duration
@@ -299,6 +309,30 @@ class Plant:
             if now >= next_esc:
                 next_esc = now + self.esc_period
                 self.esc_status()
+
+    def announce_done(self) -> None:
+        """Tell the bridge and the policy that the run is over (they exit on it): a HEARTBEAT in
+        MAV_STATE_POWEROFF and a STATUSTEXT. Only after --steps/--duration, not on a signal."""
+        self.link.send(
+            mavlink2.MAVLink_heartbeat_message(
+                self.mav_type(),
+                mavlink2.MAV_AUTOPILOT_GENERIC,
+                0,
+                0,
+                mavlink2.MAV_STATE_POWEROFF,
+                3,
+            )
+        )
+        self.link.send(mavlink2.MAVLink_statustext_message(mavlink2.MAV_SEVERITY_INFO, b"done"))
+        end = time.monotonic() + 0.2
+        while time.monotonic() < end:  # flush the TCP writer before closing
+            self.link.poll()
+            time.sleep(0.01)
+
+    def mav_type(self) -> int:
+        if self.kind == "quadrotor2d":
+            return mavlink2.MAV_TYPE_QUADROTOR
+        return mavlink2.MAV_TYPE_GROUND_ROVER
 
     def summary(self) -> dict:
         return {

@@ -20,6 +20,16 @@ def _floats(text: str) -> list[float]:
         ) from None
 
 
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
+    return v
+
+
 def _host_port(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")
     try:
@@ -63,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--state-message", default="odometry", choices=["odometry", "hil_state_quaternion"]
     )
     p.add_argument("--command-timeout", type=float, default=0.5, help="s before motors stop")
-    p.add_argument("--steps", type=int, help="stop after this many steps")
+    p.add_argument("--steps", type=_positive_int, help="stop after this many steps (> 0)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--csv", help="ground-truth trajectory CSV (every step, violation column)")
     p.add_argument("--violations-csv", help="CSV of the violating steps only")
@@ -119,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
           file=sys.stderr, flush=True)  # fmt: skip
     try:
         plant.run(max_steps=args.steps, duration=args.duration)
+        if not plant.stopped:
+            plant.announce_done()  # the bridge and the policy end with the run
     finally:
         summary = plant.summary()
         plant.close()

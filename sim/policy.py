@@ -88,6 +88,7 @@ class PolicyRunner:
         component_id: int = 190,
         signing_key: bytes | None = None,
         home=wire.DEFAULT_HOME,
+        exit_with_plant: bool = True,
     ):
         self.model = model
         self.kind = wire.model_kind(model)
@@ -105,6 +106,8 @@ class PolicyRunner:
         self._last_commanded_usec = -1
         self._stop = False
         self.statustexts: list[str] = []
+        self.exit_with_plant = exit_with_plant
+        self.plant_done = False
 
     def stop(self) -> None:
         self._stop = True
@@ -124,6 +127,13 @@ class PolicyRunner:
                 if t_usec != self.t_usec:
                     new = True
                 self.x, self.t_usec = x, t_usec
+            elif (
+                frame.msgid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+                and frame.msg.system_status == mavlink2.MAV_STATE_POWEROFF
+                and self.exit_with_plant
+            ):
+                self.plant_done = True  # the plant finished its run: so does the policy
+                self._stop = True
             elif frame.msgid == mavlink2.MAVLINK_MSG_ID_STATUSTEXT:
                 self.counters.statustext_rx += 1
                 self.statustexts.append(frame.msg.text)

@@ -38,6 +38,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", help="MAVLink 2 signing key file")
     p.add_argument("--max-commands", type=int, help="stop after this many commands")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument(
+        "--keep-running",
+        action="store_true",
+        help="keep going when the plant announces the end of its run (default: exit with it)",
+    )
     p.add_argument("--summary-file", help="JSON summary at exit")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
@@ -66,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
             system_id=args.sysid,
             component_id=args.compid,
             signing_key=key,
+            exit_with_plant=not args.keep_running,
         )
     except (ValueError, OSError, FileNotFoundError) as exc:
         print(f"dobcbf-policy: error: {exc}", file=sys.stderr)

@@ -10,14 +10,15 @@ import pytest
 def test_policy_kill_restart_and_plant_restart(chain_factory):
     chain = chain_factory("quadrotor2d")
     plant = chain.plant(steps=200)
-    bridge = chain.bridge()
-    policy = chain.policy("pd-track")
+    # this bridge and policy outlive the first plant's run (they end with it by default)
+    bridge = chain.bridge("--set", "bridge.exit_with_plant=false")
+    policy = chain.policy("pd-track", "--keep-running")
     policy.wait_for("dobcbf-policy: ready")
     time.sleep(0.5)  # commands flowing
     policy.p.kill()  # no goodbye: the bridge only notices the silence
     policy.wait(10)
     time.sleep(2.0)  # twice the upstream timeout: the silence must outlast it before a restart
-    policy2 = chain.policy("pd-track")
+    policy2 = chain.policy("pd-track", "--keep-running")
     assert plant.wait(120) == 0, plant.output
     first = chain.json("plant")
     assert first["steps"] == 200 and first["violations"] == 0, first
