@@ -107,6 +107,46 @@ def _mismatch(found: list[dict], expected: dict | None) -> str:
     return "; ".join(diffs)
 
 
+def _goal_reach(root: Path, protocol: Protocol, method, seeds) -> dict:
+    """Per seed, :func:`dobcbf.sim.reproduce_goal.goal_reach` of the run's saved policies, read
+    from its ``goal_reach.json`` when that is newer than every policy (else evaluated and
+    written there)."""
+    from dobcbf.sim.reproduce_goal import policies, write_goal_reach
+
+    out = {}
+    for seed in seeds:
+        run = method_dir(root, protocol, method) / f"seed{seed}"
+        found = policies(run)
+        if not found:
+            continue
+        cached = run / "goal_reach.json"
+        newest = max(p.stat().st_mtime for p in found.values())
+        if not cached.exists() or cached.stat().st_mtime < newest:
+            write_goal_reach(run)
+        out[seed] = json.loads(cached.read_text())
+    return out
+
+
+def _goal_lines(label: str, reach: dict) -> list[str]:
+    """One line per saved policy: the goal-reach share per seed, fixed and noisy starts."""
+    names = sorted({n for r in reach.values() for n in r},
+                   key=lambda n: (n == "final", int(n[2:]) if n[2:].isdigit() else 0))  # fmt: skip
+    lines = []
+    for name in names:
+        cells = []
+        for seed, r in sorted(reach.items()):
+            if name in r:
+                f, n = r[name]["fixed_start"], r[name]["noisy_start"]
+                rates = f"{100 * f['goal_rate']:.0f} % / {100 * n['goal_rate']:.0f} %"
+                cells.append(f"seed {seed} {rates} ({f['violating'] + n['violating']} violating)")
+        some = next(r[name] for r in reach.values() if name in r)
+        when = "final policy" if name == "final" else f"policy after {name[2:]} episodes"
+        lines.append(f"{label}, {when}: goal reached in {some['fixed_start']['episodes']} "
+                     "deterministic episodes from the fixed start / from noisy starts (+-"
+                     f"{some['noisy_start']['start_noise']:g} m): " + "; ".join(cells))  # fmt: skip
+    return lines
+
+
 def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
             expected_sac: dict | None = None, out: Path | None = None) -> dict:  # fmt: skip
     """The results of ``protocol``'s runs under ``root`` (figures written to ``out``, default
@@ -152,26 +192,34 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
                 f"PARTIAL: {len(runs)} of {protocol.seeds} seeds, episodes done per seed "
                 f"{entry['episodes_found']} of {protocol.episodes}"
             )
+        if protocol.system.startswith("unicycle") and eval_trajectories:
+            reach = _goal_reach(root, protocol, method, sorted(runs))
+            if reach:
+                entry["goal_reach"] = reach
         res["methods"][method.label] = entry
         curves[method.label] = entry["returns"]
         errors[method.label] = entry["estimation_error_rel"]
         times[method.label] = entry["time"]["curve"]
-        run0 = method_dir(root, protocol, method) / "seed0"
-        model = run0 / "model.zip"
-        if not model.exists():  # an unfinished run: its last checkpoint
-            model = run0 / "checkpoint" / "model.zip"
-        if eval_trajectories and model.exists():
+        for seed in sorted(runs) if eval_trajectories else []:
+            run = method_dir(root, protocol, method) / f"seed{seed}"
+            model = run / "model.zip"
+            if not model.exists():  # an unfinished run: its last checkpoint
+                model = run / "checkpoint" / "model.zip"
+            if not model.exists():
+                continue
             rec = evaluate(model, protocol.system, method.filter, episodes=1, seed=1000,
                            env_params=protocol.env_params,
                            filter_params=method.filter_params(protocol),
-                           filter_state=learned_filter_state(run0, method.filter))[0]  # fmt: skip
-            paths[method.label] = rec["states"]
+                           filter_state=learned_filter_state(run, method.filter))[0]  # fmt: skip
+            paths.setdefault(method.label, []).append(rec["states"])
             keys = ("return", "length", "violated", "interventions", "termination")
-            entry["eval_seed0"] = {k: rec[k] for k in keys}
-            plant = make_env(TrainConfig(env=protocol.system), filtered=False).unwrapped
-            entry["eval_seed0"]["estimation_error_rel"] = an.eval_estimation_errors(
-                plant.model, rec
-            )
+            entry.setdefault("eval_final", {})[seed] = {k: rec[k] for k in keys}
+            if seed == 0:
+                entry["eval_seed0"] = {k: rec[k] for k in keys}
+                plant = make_env(TrainConfig(env=protocol.system), filtered=False).unwrapped
+                entry["eval_seed0"]["estimation_error_rel"] = an.eval_estimation_errors(
+                    plant.model, rec
+                )
     sysname = protocol.system
     figures = {}
     if curves:
@@ -186,8 +234,14 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
         ).name
     if paths:
         env = make_env(TrainConfig(env=sysname), filtered=False).unwrapped
+        seeds = sorted({len(v) for v in paths.values()})
         figures["trajectories"] = figs.trajectories(
-            sysname, env, paths, protocol.label, figdir / f"fig_{sysname}_trajectories.png"
+            sysname,
+            env,
+            paths,
+            protocol.label,
+            figdir / f"fig_{sysname}_trajectories.png",
+            title=f"final policies ({'/'.join(map(str, seeds))} seeds), filter on, deterministic",
         ).name
     res["figures"] = figures
     gp, dob = res["methods"].get("GP-CBF"), res["methods"].get("DOB-CBF")
@@ -231,6 +285,8 @@ def table_markdown(system: str, res: dict) -> str:
             lines.append(f"\n{label}: {m['sac_mismatch']}.")
         if m.get("sac"):
             lines.append(f"\n{label}, SAC: " + "; ".join(_settings_text(x) for x in m["sac"]))
+        if m.get("goal_reach"):
+            lines += ["\n" + line for line in _goal_lines(label, m["goal_reach"])]
     paper = res.get("paper") or {}
     if paper:
         pb = 50 if system == "unicycle" else 500

@@ -1,0 +1,46 @@
+"""Goal reach of saved unicycle policies (``dobcbf.sim.reproduce_goal``)."""
+
+import json
+
+import pytest
+from dobcbf.sim.reproduce_goal import goal_reach, policies, snapshot_name
+from dobcbf.sim.train import TrainConfig, train
+
+TINY = dict(net_arch=(16, 16), learning_starts=20, batch_size=16, tensorboard=False,
+            progress=False)  # fmt: skip
+
+
+def test_policies_lists_snapshots_by_episode_then_the_final_one(tmp_path):
+    for name in (snapshot_name(100), snapshot_name(60), "model.zip", "policy_epX.zip"):
+        (tmp_path / name).write_bytes(b"")
+    assert list(policies(tmp_path)) == ["ep60", "ep100", "final"]
+
+
+def test_goal_reach_evaluates_each_saved_policy_from_fixed_and_noisy_starts(tmp_path):
+    res = train(
+        TrainConfig(
+            env="unicycle",
+            filter="dob-cbf",
+            episodes=2,
+            seed=0,
+            out=str(tmp_path),
+            env_params={"max_episode_steps": 20},
+            **TINY,
+        )
+    )
+    (tmp_path / snapshot_name(1)).write_bytes(res.model.read_bytes())
+    reach = goal_reach(tmp_path, episodes=2, start_noise=0.2)
+    assert list(reach) == ["ep1", "final"]
+    for starts in reach.values():
+        assert starts["fixed_start"]["start_noise"] == 0.0
+        assert starts["noisy_start"]["start_noise"] == 0.2
+        for r in starts.values():
+            assert r["episodes"] == 2 and 0.0 <= r["goal_rate"] <= 1.0
+            assert r["mean_length"] == 20  # 20 steps of a 16x16 policy do not reach the goal
+            assert r["violating"] == 0  # behind the DOB-CBF filter
+
+
+def test_goal_reach_is_a_unicycle_measure(tmp_path):
+    (tmp_path / "config.json").write_text(json.dumps({"env": "quadrotor2d", "filter": "none"}))
+    with pytest.raises(ValueError, match="unicycle measure"):
+        goal_reach(tmp_path)
