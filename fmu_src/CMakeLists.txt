@@ -20,6 +20,12 @@ set(CMAKE_C_VISIBILITY_PRESET hidden)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 add_compile_options(-Wall -Wextra -Wpedantic -Werror)
 
+# x86-64 Linux: link libm's functions at their GLIBC_2.2.5 versions (glibc_compat.h), so every
+# binary needs glibc >= 2.17 only (tests/fmu/test_glibc_baseline.py).
+if(CMAKE_SYSTEM_NAME STREQUAL "Linux" AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+  add_compile_options(-include ${CMAKE_CURRENT_SOURCE_DIR}/src/glibc_compat.h)
+endif()
+
 option(DOBCBF_BUILD_FMUS "Build the FMUs, the QP test library and the benchmark (needs the FMI headers)" ON)
 
 set(SRC ${CMAKE_CURRENT_SOURCE_DIR}/src)
