@@ -809,7 +809,8 @@ class RobustQuadrotorFilter:
 
     def __init__(self, model: Quadrotor2D, params: RobustParams | None = None, observer=None,
                  P=None, latency: float = 0.0, state_error=None, latency_min: float = 0.0,
-                 attitude_box_max=(0.03, 2.0)):  # fmt: skip
+                 attitude_box_max=(0.03, 2.0), monitor_steps: int = 3,
+                 recovery: bool = True):  # fmt: skip
         self.model = model
         self.cert = BrakingCertificate(model, params)
         self.params = self.cert.params
@@ -838,6 +839,10 @@ class RobustQuadrotorFilter:
                              f"got {attitude_box_max!r}")  # fmt: skip
         self._hover = np.full(model.m, model.hover_thrust)
         self._pending = [self._hover, self._hover]
+        if not isinstance(monitor_steps, int) or monitor_steps < 1:
+            raise ValueError(f"monitor_steps must be an integer >= 1, got {monitor_steps!r}")
+        self.monitor_steps, self.recovery = monitor_steps, bool(recovery)
+        self._outside_run, self._out_of_class = 0, False
         P = np.eye(model.m) if P is None else check_finite_array("P", P, (model.m, model.m))
         if not np.allclose(P, P.T) or np.min(np.linalg.eigvalsh(P)) <= 0:
             raise ValueError(f"P must be symmetric positive definite, got {P.tolist()}")
@@ -960,6 +965,7 @@ class RobustQuadrotorFilter:
             "u_applied", u_applied, (self.model.m,))  # fmt: skip
         self._pending = [u0, u0]
         self._applied = [u0, u0, u0]  # returned commands, newest first, for the observer
+        self._outside_run, self._out_of_class = 0, False
 
     def step(self, x, u_rl):
         if self._x0 is None:
@@ -967,9 +973,17 @@ class RobustQuadrotorFilter:
         x = check_finite_array("x", x, (self.model.n,))
         u_rl = check_finite_array("u_rl", u_rl, (self.model.m,))
         t0 = time.perf_counter()
+        in_class, loss = True, (0.0, self.cert.lam_max)
         if self.observer is not None:
-            d_hat = self.observer.update(x, self._observed_input())
+            u_obs = self._observed_input()
+            d_hat = self.observer.update(x, u_obs)
             bound = self.observer.bound(self.observer.t)
+            if u_obs is not None:
+                gam = self.observer.bound_vector(self.observer.t)
+                in_class, loss = self.class_consistency(x, d_hat, u_obs, gam)
+            self._outside_run = 0 if in_class else self._outside_run + 1
+            if self._outside_run >= self.monitor_steps:
+                self._out_of_class = True  # latched until reset: an operator's decision
         else:
             d_hat, bound = np.zeros(self.model.n), 0.0
         t1 = time.perf_counter()
@@ -986,6 +1000,9 @@ class RobustQuadrotorFilter:
             u, status, slack = u_rl, "unchanged", 0.0
         else:
             u, status, slack = self._fallback_one(x, xl, u_rl, in_box)
+        if self._out_of_class and self.recovery:
+            u, slack = self._recovery_command(x, u_rl)
+            status = "out_of_class"
         t2 = time.perf_counter()
         self._u_prev = u
         if self.deployed:
@@ -1003,8 +1020,55 @@ class RobustQuadrotorFilter:
             "solve_us": (t2 - t1) * 1e6,
             "step_us": (time.perf_counter() - t0) * 1e6,
             "margin": cert.rho - w,
+            "disturbance_in_class": in_class,
+            "out_of_class": self._out_of_class,
+            "thrust_loss_interval": loss,
         }
         return u.copy(), info
+
+    def class_consistency(self, x, d_hat, u_obs, bound_vec):
+        """Whether the estimate ``d_hat`` (made under the applied input ``u_obs``) is explained by
+        a member of the declared class within the observer's per-channel error bound, and the
+        thrust-loss interval that explains it (``None`` when none does).
+
+        Each disturbed channel is affine in the loss ``lambda``: ``d_vx = lambda T sin(theta)/m
+        + drag + wind``, ``d_vz = -lambda T cos(theta)/m + drag + wind``, ``d_omega = -lambda k M``
+        with drag and wind in their ranges, so each channel admits an interval of ``lambda``; the
+        estimate is in the class iff those intervals and ``[0, lambda_max]`` intersect."""
+        dc, m = self.params.disturbance, self.model
+        T, M = float(u_obs[0] + u_obs[1]), float(u_obs[1] - u_obs[0])
+        th, vx, vz = float(x[2]), float(x[3]), float(x[4])
+        gam = np.zeros(m.n) if bound_vec is None else bound_vec
+        cd, (wx, wz) = dc.drag_max, dc.wind_max
+        drag_x = sorted((0.0, -cd * vx * abs(vx)))
+        drag_z = sorted((0.0, -cd * vz * abs(vz)))
+        rows = (
+            (T * math.sin(th) / m.mass, drag_x[0] - wx, drag_x[1] + wx, d_hat[3], gam[3]),
+            (-T * math.cos(th) / m.mass, drag_z[0] - wz, drag_z[1] + wz, d_hat[4], gam[4]),
+            (-self.cert.k_rot * M, 0.0, 0.0, d_hat[5], gam[5]),
+        )
+        lo, hi = 0.0, self.cert.lam_max
+        for a, b_lo, b_hi, d, g in rows:
+            # lambda a in [d - b_hi - g, d - b_lo + g]
+            r_lo, r_hi = d - b_hi - g, d - b_lo + g
+            if abs(a) < 1e-12:
+                if not r_lo <= 0.0 <= r_hi:
+                    return False, None
+                continue
+            l1, l2 = sorted((r_lo / a, r_hi / a))
+            lo, hi = max(lo, l1), min(hi, l2)
+        return (lo <= hi), ((lo, hi) if lo <= hi else None)
+
+    def _recovery_command(self, x, u_rl):
+        """Out of class: the policy is set aside and the input with the smallest worst-case
+        successor ``W`` (the candidates and the box-projected command) is applied, braking
+        towards the safest reachable state. Returns it and ``W - rho`` (its slack)."""
+        target = np.clip(u_rl, self.model.u_min, self.model.u_max)
+        cands = np.vstack([self.candidates, target[None]])
+        T, M = self.cert.inputs_to_tm(cands)
+        w = self.cert.successor_value(x[None], T[None], M[None])[0]
+        best = int(np.argmin(w))
+        return cands[best].copy(), float(w[best] - self.cert.rho)
 
     def _observed_input(self):
         """The command that acted over the last sampling period: with latency the one returned
@@ -1223,7 +1287,8 @@ def robust_filter(model, **params):
     P = params.pop("P", None)
     use_obs = params.pop("observer", True)
     loop = {k: params.pop(k) for k in ("latency", "latency_min", "state_error",
-                                        "attitude_box_max") if k in params}  # fmt: skip
+                                        "attitude_box_max", "monitor_steps", "recovery")
+            if k in params}  # fmt: skip
     fields = set(RobustParams.__dataclass_fields__)
     unknown = set(params) - fields
     if unknown:

@@ -235,3 +235,40 @@ def test_command_start_box_of_a_known_latency_is_tighter():
     _, wide = box_centre(*command_start_box(model, x, x, tm, (0.0, DT), *cls))
     _, known = box_centre(*command_start_box(model, x, x, tm, (DT, DT), *cls))
     assert np.all(known[:, 2] < wide[:, 2]) and np.all(known[:, 5] < wide[:, 5])
+
+
+def _monitored_flight(model, steps, rng, policy="random"):
+    filt = robust_filter(model)
+    x = filt.sample_certified(rng, 1)[0]
+    filt.reset(x)
+    flags, statuses = [], []
+    for _ in range(steps):
+        u, info = filt.step(x, rng.uniform(0.0, 2.0, 2))
+        flags.append(not info["disturbance_in_class"])
+        statuses.append(info["status"])
+        x = simulate_step(model, x, u)
+    return np.array(flags), statuses
+
+
+def test_monitor_is_quiet_inside_the_class():
+    """Random members of the declared class, random commands: under 1 % of steps flagged and no
+    recovery mode."""
+    rng = np.random.default_rng(13)
+    flagged, total = 0, 0
+    for _ in range(6):
+        model = Quadrotor2D(thrust_loss=rng.uniform(0, 0.25), drag=rng.uniform(0, 0.3),
+                            wind=tuple(rng.uniform(-1, 1, 2)))  # fmt: skip
+        flags, statuses = _monitored_flight(model, 150, rng)
+        flagged, total = flagged + flags.sum(), total + flags.size
+        assert "out_of_class" not in statuses
+    assert flagged < 0.01 * total
+
+
+def test_monitor_flags_a_large_thrust_loss_within_0_3_s():
+    """45 % thrust loss (the class allows 25 %): flagged within 0.3 s, the filter then in its
+    stated recovery mode."""
+    rng = np.random.default_rng(14)
+    for _ in range(4):
+        flags, statuses = _monitored_flight(Quadrotor2D(thrust_loss=0.45), 60, rng)
+        assert flags[:30].any()
+        assert "out_of_class" in statuses[:33]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dobcbf.filter import DobCbfFilter
-from dobcbf.models import Quadrotor2D, Unicycle
+from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 from dobcbf.robust import (
     DisturbanceClass,
     RobustParams,
@@ -112,6 +112,9 @@ def test_step_matches_the_batch_decision_and_reports(robust, quad):
         assert np.array_equal(u, ub[0])
         assert set(info) >= {"h", "d_hat", "bound", "intervened", "slack", "status", "solve_us"}
         assert info["h"].shape == (2,) and np.all(np.isfinite(u))
+        # the plant moves (a frozen state under random thrust is out of class: the monitor
+        # would rightly switch to recovery)
+        x = simulate_step(quad, x, u)
 
 
 def test_one_state_path_decides_like_the_batch_bit_for_bit(robust, quad):
