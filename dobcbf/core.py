@@ -209,6 +209,8 @@ def _params_from_reference(filt) -> tuple[CoreParams, str]:
         p.theta[: model.n] = [float(v) for v in obs.theta_vector]
         p.gamma[: model.n] = [float(v) for v in obs.gamma_vector]
     if type(filt) is RobustQuadrotorFilter:
+        if getattr(filt, "deployed", False):
+            raise _unsupported("latency or state_error (the deployed certificate)")
         rp, dc = filt.params, filt.params.disturbance
         r = p.robust
         for f, _ in _Robust._fields_:
@@ -255,9 +257,13 @@ class CoreFilter:
     :class:`dobcbf.robust.RobustQuadrotorFilter`): ``reset(x0)``, ``step(x, u_rl) -> (u_safe,
     info)`` with the same ``info`` keys (``h``, ``d_hat``, ``bound``, ``intervened``, ``slack``,
     ``status``, ``solve_us``, ``step_us``, and ``rows`` or, robust, ``margin``) and
-    ``certified_set(x)``. ``solve_us`` is the C step (observer, rows, QP or certificate);
-    ``step_us`` the whole Python call. ``reference`` is the Python filter the parameters came
-    from (never stepped; ``None`` in a copy). A copy or unpickled filter must be ``reset``.
+    ``certified_set(x)``. Not in the core yet: the robust reference's class monitor (its
+    ``disturbance_in_class``, ``out_of_class``, ``thrust_loss_interval`` keys and the
+    ``out_of_class`` recovery status, which only an out-of-class disturbance triggers) and its
+    latency / state_error certificate (refused). ``solve_us`` is the C step (observer, rows, QP
+    or certificate); ``step_us`` the whole Python call. ``reference`` is the Python filter the
+    parameters came from (never stepped; ``None`` in a copy). A copy or unpickled filter must
+    be ``reset``.
     """
 
     backend = "c"

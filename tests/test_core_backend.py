@@ -41,6 +41,8 @@ STEPS = 10_000
 TOL = 1e-9  # relative where |value| > 1
 QP_SOLVED_TOL = 1e-7  # piqp's accuracy on a solved QP (seen: 1.2e-8)
 QP_RELAXED_TOL = 1e-5  # piqp's regularised relaxation stage (seen: 1e-6)
+# The robust reference's class monitor, not in the core yet (in-class runs never trip it).
+MONITOR_KEYS = {"disturbance_in_class", "out_of_class", "thrust_loss_interval"}
 
 
 def _close(a, b, tol=TOL) -> float:
@@ -96,7 +98,7 @@ def test_core_equals_reference_over_random_closed_loops(name):
             core.set_applied(u_r)
             st = ir["status"]
             statuses[st] = statuses.get(st, 0) + 1
-            assert set(ic) == set(ir)
+            assert set(ic) == set(ir) - MONITOR_KEYS
             assert ic["status"] == st and ic["intervened"] == ir["intervened"], (x, u_rl)
             for key in ("h", "d_hat", "bound"):
                 worst[key] = max(worst.get(key, 0.0), _close(ic[key], ir[key]))
@@ -220,6 +222,12 @@ def test_bad_input_is_refused_by_name():
 def test_what_the_core_lacks_is_named_so_callers_can_fall_back():
     with pytest.raises(ValueError, match="latency.*backend='python'"):
         make_core_filter(Quadrotor2D(), latency=0.01)
+    from dobcbf.robust import robust_filter
+
+    deployed = robust_filter(Quadrotor2D(), latency=0.01)
+    if getattr(deployed, "deployed", False):
+        with pytest.raises(ValueError, match="latency or state_error"):
+            from_reference(deployed)
     with pytest.raises(ValueError, match="scalar .*bound"):
         make_core_filter(Unicycle(), bound="lemma")
     model = Quadrotor2D()
