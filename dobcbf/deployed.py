@@ -12,13 +12,21 @@ import numpy as np
 from dobcbf.models import ControlAffineModel, simulate_step
 
 
-def delayed_step(model: ControlAffineModel, x, commands, latency: float, disturbance=True):
+def delayed_step(
+    model: ControlAffineModel,
+    x,
+    commands,
+    latency: float,
+    disturbance=True,
+    return_switch: bool = False,
+):
     """One sampling period ``dt`` of the plant from ``x`` when every command starts acting
     ``latency`` (``0 <= latency <= 2 dt``) after its measurement. ``commands``: the last three
     returned, newest first (``commands[0]`` computed from ``x``): with ``latency <= dt`` the
     previous one acts until ``latency``, then the newest; above ``dt`` the two before it share
     the period (the older until ``latency - dt``). ``disturbance`` as in
-    :func:`~dobcbf.models.simulate_step`."""
+    :func:`~dobcbf.models.simulate_step`. ``return_switch``: also return the state at the
+    period's switch (where the certificate's claim is made: a command starts acting there)."""
     dt = model.dt
     if not 0.0 <= latency <= 2.0 * dt * (1 + 1e-12):
         raise ValueError(f"latency must be in [0, 2 dt] = [0, {2 * dt}] s, got {latency!r}")
@@ -27,10 +35,13 @@ def delayed_step(model: ControlAffineModel, x, commands, latency: float, disturb
     else:
         segments = ((commands[2], latency - dt), (commands[1], 2.0 * dt - latency))
     x = np.asarray(x, float)
-    for u, d in segments:
+    at_switch = x
+    for i, (u, d) in enumerate(segments):
         if d > 0.0:
             x = simulate_step(model, x, u, dt=d, disturbance=disturbance)
-    return x
+        if i == 0:
+            at_switch = x
+    return (x, at_switch) if return_switch else x
 
 
 def measure(x, state_error, rng: np.random.Generator, edge_share: float = 0.5):

@@ -76,10 +76,15 @@ def _accel_range(model, lo, hi, win_th, f_lo, f_hi, window, drag_max, wind_max):
     fx = _mul(f_lo, f_hi, -sn[1], -sn[0])
     fz = _mul(f_lo, f_hi, cs[0], cs[1])
     wx, wz = float(wind_max[0]), float(wind_max[1])
-    vmax_x = _speed_bound(np.maximum(np.abs(lo[..., 3]), np.abs(hi[..., 3])),
-                          f_hi + wx, window, drag_max)  # fmt: skip
-    vmax_z = _speed_bound(np.maximum(np.abs(lo[..., 4]), np.abs(hi[..., 4])),
-                          f_hi + model.gravity + wz, window, drag_max)  # fmt: skip
+    vmax_x = _speed_bound(
+        np.maximum(np.abs(lo[..., 3]), np.abs(hi[..., 3])), f_hi + wx, window, drag_max
+    )
+    vmax_z = _speed_bound(
+        np.maximum(np.abs(lo[..., 4]), np.abs(hi[..., 4])),
+        f_hi + model.gravity + wz,
+        window,
+        drag_max,
+    )
     dx = drag_max * vmax_x * vmax_x
     dz = drag_max * vmax_z * vmax_z
     ax = (fx[0] - wx - dx, fx[1] + wx + dx)
@@ -87,8 +92,18 @@ def _accel_range(model, lo, hi, win_th, f_lo, f_hi, window, drag_max, wind_max):
     return ax, az
 
 
-def hold_box(model: Quadrotor2D, lo, hi, thrust, moment, durations,
-             lam_lo: float, lam_hi: float, drag_max: float, wind_max):  # fmt: skip
+def hold_box(
+    model: Quadrotor2D,
+    lo,
+    hi,
+    thrust,
+    moment,
+    durations,
+    lam_lo: float,
+    lam_hi: float,
+    drag_max: float,
+    wind_max,
+):
     """The box of states reached from any state in ``[lo, hi]`` (``(..., 6)``) with ``(T, M)``
     held (total thrust, ``u_2 - u_1``) for any time in ``durations = (s_lo, s_hi)`` (the union of
     those boxes; ``s_lo = s_hi``: one duration).
@@ -132,8 +147,17 @@ def hold_box(model: Quadrotor2D, lo, hi, thrust, moment, durations,
     return out_lo, out_hi
 
 
-def command_start_box(model: Quadrotor2D, lo, hi, pending, latency,
-                      lam_lo: float, lam_hi: float, drag_max: float, wind_max):  # fmt: skip
+def command_start_box(
+    model: Quadrotor2D,
+    lo,
+    hi,
+    pending,
+    latency,
+    lam_lo: float,
+    lam_hi: float,
+    drag_max: float,
+    wind_max,
+):
     """The box of true states at the moment a command computed from a measurement starts
     acting, for every latency in ``latency = (l_min, l_max)`` (``l_max <= 2 dt``); ``[lo, hi]``:
     the true states at the measurement (the measurement widened by its error bound).
@@ -161,8 +185,18 @@ def command_start_box(model: Quadrotor2D, lo, hi, pending, latency,
     return b_lo, b_hi
 
 
-def two_phase_box(model: Quadrotor2D, lo, hi, first, second, switch,
-                  lam_lo: float, lam_hi: float, drag_max: float, wind_max):  # fmt: skip
+def two_phase_box(
+    model: Quadrotor2D,
+    lo,
+    hi,
+    first,
+    second,
+    switch,
+    lam_lo: float,
+    lam_hi: float,
+    drag_max: float,
+    wind_max,
+):
     """The box of true states exactly one ``dt`` after any state in ``[lo, hi]``, with the
     command ``first = (T, M)`` held until a switch at any ``l`` in ``switch = (l_lo, l_hi)``
     (within ``[0, dt]``) and ``second`` from then on.
@@ -180,8 +214,11 @@ def two_phase_box(model: Quadrotor2D, lo, hi, first, second, switch,
     km1, km2 = k * np.asarray(m1, float), k * np.asarray(m2, float)
     ls = (max(float(switch[0]), 0.0), min(float(switch[1]), dt))
     dom = [(1.0 - lam) * (km1 * l + km2 * (dt - l)) for l in ls for lam in (lam_lo, lam_hi)]
-    dth = [(1.0 - lam) * (km1 * (l * dt - 0.5 * l * l) + km2 * 0.5 * (dt - l) ** 2)
-           for l in ls for lam in (lam_lo, lam_hi)]  # fmt: skip
+    dth = [
+        (1.0 - lam) * (km1 * (l * dt - 0.5 * l * l) + km2 * 0.5 * (dt - l) ** 2)
+        for l in ls
+        for lam in (lam_lo, lam_hi)
+    ]
     dom_lo, dom_hi = _lo_of(dom), _hi_of(dom)
     dth_lo, dth_hi = _lo_of(dth), _hi_of(dth)
     th_lo, th_hi, om_lo, om_hi = lo[..., 2], hi[..., 2], lo[..., 5], hi[..., 5]
@@ -206,8 +243,18 @@ def two_phase_box(model: Quadrotor2D, lo, hi, first, second, switch,
     return out_lo, out_hi
 
 
-def next_measurement_box(model: Quadrotor2D, lo, hi, command, pending, latency: float,
-                         lam_lo: float, lam_hi: float, drag_max: float, wind_max):  # fmt: skip
+def next_measurement_box(
+    model: Quadrotor2D,
+    lo,
+    hi,
+    command,
+    pending,
+    latency: float,
+    lam_lo: float,
+    lam_hi: float,
+    drag_max: float,
+    wind_max,
+):
     """The box of true states at the next measurement (one ``dt`` after the measurement box
     ``[lo, hi]``) if ``command`` is returned now: with a latency ``l <= dt`` the newest pending
     command acts until ``l``, then ``command``; with ``dt < l <= 2 dt`` the two pending commands

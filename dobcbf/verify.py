@@ -33,6 +33,7 @@ from dobcbf.controllers import (
 from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 from dobcbf.robust import DisturbanceClass, RobustQuadrotorFilter, filter_inputs
+from dobcbf.verify_deployed import OUT_OF_CLASS
 
 MODELS = ("quadrotor2d", "unicycle")
 POLICIES = ("random", "outward", "tracking")
@@ -349,7 +350,12 @@ def register(sub) -> None:
     )
     p.add_argument("--model", choices=MODELS, default="quadrotor2d")
     p.add_argument("--samples", type=int, default=1000, help="rollouts per config and policy")
-    p.add_argument("--policy", choices=(*POLICIES, "all"), default="all")
+    p.add_argument(
+        "--policy",
+        choices=(*POLICIES, "flip", "all"),
+        default="all",
+        help="flip: one rotor full, the other off (deployed-loop sweeps only)",
+    )
     p.add_argument("--config", choices=(*CONFIGS, "all"), default="all")
     p.add_argument("--steps", type=int, default=400, help="steps per rollout")
     p.add_argument("--seed", type=int, default=0)
@@ -366,7 +372,56 @@ def register(sub) -> None:
     p.add_argument("--no-sweep", action="store_true", help="only --check-barrier")
     p.add_argument("--merge", action="store_true",
                    help="combine the per-run summaries in --out")  # fmt: skip
+    g = p.add_argument_group(
+        "the loop as deployed (robust quadrotor)",
+        "any of these runs dobcbf.verify_deployed: each rollout has its own constant latency in "
+        "[--latency-min, --latency] (both ends included), measurements off by up to "
+        "--state-error, and a class member or a named --disturbance outside the class",
+    )
+    g.add_argument(
+        "--latency",
+        type=float,
+        default=None,
+        help="s from measurement to the command acting, at most 2 dt (0.02)",
+    )
+    g.add_argument(
+        "--latency-min",
+        type=float,
+        default=0.0,
+        help="s, the least latency the loop can have (= --latency: a known delay)",
+    )
+    g.add_argument(
+        "--state-error",
+        type=_floats,
+        default=None,
+        help="per-state bound on |measured - true|: six comma-separated numbers",
+    )
+    g.add_argument(
+        "--disturbance",
+        choices=sorted(OUT_OF_CLASS),
+        default=None,
+        help="a named disturbance outside the class (with and without recovery)",
+    )
+    g.add_argument(
+        "--adversarial",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also search N command sequences (cross-entropy) for the worst case",
+    )
     p.set_defaults(func=_main)
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers, got {text!r}"
+        ) from None
+    if len(vals) != 6:
+        raise argparse.ArgumentTypeError(f"expected six numbers (one per state), got {len(vals)}")
+    return vals
 
 
 GRIDS = {
@@ -400,7 +455,57 @@ def merge_summaries(out: Path, model: str) -> Path:
     return path
 
 
+def _deployed_main(args) -> int:
+    """The deployed-loop sweeps (:mod:`dobcbf.verify_deployed`)."""
+    from dobcbf.verify_deployed import adversarial_search, format_deployed_row, run_deployed_sweep
+
+    if args.model != "quadrotor2d":
+        raise ValueError(
+            "--latency/--state-error/--disturbance/--adversarial apply to the robust "
+            "quadrotor filter; the unicycle has no deployed-loop certificate yet"
+        )
+    if args.config not in ("robust", "all"):
+        raise ValueError("the deployed-loop sweeps run the robust configuration (--config robust)")
+    latency = 0.0 if args.latency is None else args.latency
+    loop = {"latency": latency, "latency_min": args.latency_min, "state_error": args.state_error}
+    args.out.mkdir(parents=True, exist_ok=True)
+    policies = (*POLICIES, "flip") if args.policy == "all" else (args.policy,)
+    out = {"model": args.model, "loop": loop, "results": []}
+    for policy in policies:
+        for rec in (False, True) if args.disturbance else (True,):
+            s = run_deployed_sweep(
+                policy,
+                args.samples,
+                args.steps,
+                args.seed,
+                disturbance=args.disturbance,
+                recovery=rec,
+                **loop,
+            )
+            print(format_deployed_row(s), flush=True)
+            out["results"].append(s)
+    if args.adversarial:
+        adv = adversarial_search(args.adversarial, seed=args.seed, steps=args.steps, **loop)
+        print(
+            f"adversarial search: {adv['sequences']} sequences, {adv['violations']} violating, "
+            f"worst h {adv['worst_h']:+.4f}, relaxed steps {adv['relaxed_steps']}"
+        )
+        out["adversarial"] = adv
+    tag = f"deployed-l{latency:g}-lmin{args.latency_min:g}"
+    tag += "-err" if args.state_error else ""
+    tag += f"-{args.disturbance}" if args.disturbance else ""
+    path = args.out / f"summary-{args.model}-{tag}-{args.policy}.json"
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
 def _main(args) -> int:
+    if args.policy == "flip" and args.latency is None and args.state_error is None:
+        args.latency = 0.0  # the flip policy is a deployed-loop sweep
+    deployed = args.latency is not None or args.state_error is not None
+    if (deployed or args.disturbance or args.adversarial) and not args.merge:
+        return _deployed_main(args)
     if args.merge:
         path = merge_summaries(args.out, args.model)
         print(f"wrote {path} and {args.out / f'worst-{args.model}.png'}")

@@ -33,15 +33,22 @@ def test_hold_box_contains_every_simulated_state():
     """Random boxes, commands, class members and hold times inside the window: every state
     reached from a state of the box lies in the computed box."""
     model, rng, n = Quadrotor2D(), np.random.default_rng(3), 4000
-    c = np.column_stack([rng.uniform(-0.8, 0.8, (n, 2)), rng.uniform(-0.5, 0.5, n),
-                         rng.uniform(-3, 3, (n, 2)), rng.uniform(-15, 15, n)])  # fmt: skip
+    c = np.column_stack(
+        [
+            rng.uniform(-0.8, 0.8, (n, 2)),
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(-3, 3, (n, 2)),
+            rng.uniform(-15, 15, n),
+        ]
+    )
     e = rng.uniform(0, 1, (n, 6)) * np.array([0.01, 0.01, 0.05, 0.1, 0.1, 2.0])
     u = rng.uniform(0, 2, (n, 2))
     T, M = u.sum(1), u[:, 1] - u[:, 0]
     members = _members(rng, n)
     dc = DisturbanceClass()
-    lo, hi = hold_box(model, c - e, c + e, T, M, (0.0, 2 * DT), 0.0, dc.thrust_loss_max,
-                      dc.drag_max, dc.wind_max)  # fmt: skip
+    lo, hi = hold_box(
+        model, c - e, c + e, T, M, (0.0, 2 * DT), 0.0, dc.thrust_loss_max, dc.drag_max, dc.wind_max
+    )
     for s in (2 * DT, DT, 0.37 * DT):
         x0 = c + e * rng.uniform(-1, 1, (n, 6))
         x1 = simulate_step(model, x0, u, dt=s, disturbance=quadrotor_disturbance(model, members))
@@ -51,16 +58,32 @@ def test_hold_box_contains_every_simulated_state():
 def test_two_phase_box_contains_every_simulated_state():
     """A command switched at any time in the window, the next measurement exactly one dt on."""
     model, rng, n = Quadrotor2D(), np.random.default_rng(4), 4000
-    c = np.column_stack([rng.uniform(-0.8, 0.8, (n, 2)), rng.uniform(-0.5, 0.5, n),
-                         rng.uniform(-3, 3, (n, 2)), rng.uniform(-15, 15, n)])  # fmt: skip
+    c = np.column_stack(
+        [
+            rng.uniform(-0.8, 0.8, (n, 2)),
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(-3, 3, (n, 2)),
+            rng.uniform(-15, 15, n),
+        ]
+    )
     e = rng.uniform(0, 1, (n, 6)) * np.array([0.01, 0.01, 0.05, 0.1, 0.1, 2.0])
     u1, u2 = rng.uniform(0, 2, (n, 2)), rng.uniform(0, 2, (n, 2))
     members = _members(rng, n)
     dist = quadrotor_disturbance(model, members)
     dc = DisturbanceClass()
     tm = [(u.sum(1), u[:, 1] - u[:, 0]) for u in (u1, u2)]
-    lo, hi = two_phase_box(model, c - e, c + e, tm[0], tm[1], (0.0, DT), 0.0,
-                           dc.thrust_loss_max, dc.drag_max, dc.wind_max)  # fmt: skip
+    lo, hi = two_phase_box(
+        model,
+        c - e,
+        c + e,
+        tm[0],
+        tm[1],
+        (0.0, DT),
+        0.0,
+        dc.thrust_loss_max,
+        dc.drag_max,
+        dc.wind_max,
+    )
     for ell in (0.0, 0.5 * DT, DT):
         x0 = c + e * rng.uniform(-1, 1, (n, 6))
         x1 = delayed_step(model, x0, (u2, u1, u1), ell, dist)
@@ -77,8 +100,9 @@ def test_box_successor_bounds_every_state_of_the_box():
     u = rng.uniform(0, 2, (n, 2))
     T, M = cert.inputs_to_tm(u)
     box = cert.successor_value(c, T, M, err=e)
-    assert np.array_equal(cert.successor_value(c, T, M, err=np.zeros_like(e)),
-                          cert.successor_value(c, T, M))  # fmt: skip
+    assert np.array_equal(
+        cert.successor_value(c, T, M, err=np.zeros_like(e)), cert.successor_value(c, T, M)
+    )
     for _ in range(4):
         x = c + e * rng.choice([-1.0, 1.0], (n, 6))  # the corners are the hardest
         point = cert.successor_value(x, T, M)
@@ -141,8 +165,9 @@ def _closed_loop(filt, model, x0, policy, latencies, steps, rng, state_error=Non
         for ell in np.unique(latencies):
             j = np.nonzero(latencies == ell)[0]
             sub = {key: v[j] for key, v in members.items()}
-            nxt[j] = delayed_step(model, x[j], [c[j] for c in cmds], float(ell),
-                                  quadrotor_disturbance(model, sub))  # fmt: skip
+            nxt[j] = delayed_step(
+                model, x[j], [c[j] for c in cmds], float(ell), quadrotor_disturbance(model, sub)
+            )
         x = nxt
         r = model.safe_radius
         worst = min(worst, float(np.min(0.5 * (r * r - x[:, 0] ** 2 - x[:, 1] ** 2))))
@@ -206,8 +231,9 @@ def test_measurement_error_at_its_bound_keeps_the_circle():
     err = np.array([1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-2])
     filt = robust_filter(model, state_error=err)
     x0 = filt.sample_certified(rng, 24)
-    worst, relaxed, _ = _closed_loop(filt, model, x0, _random(rng, 24), np.zeros(24), 150, rng,
-                                     state_error=err)  # fmt: skip
+    worst, relaxed, _ = _closed_loop(
+        filt, model, x0, _random(rng, 24), np.zeros(24), 150, rng, state_error=err
+    )
     assert worst >= 0.0
     assert relaxed <= 0.01 * 24 * 150
 
@@ -222,7 +248,7 @@ def test_certified_set_shrinks_with_the_loop():
         robust_filter(model, state_error=[1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-2]),
     ):
         mask = filt.certified_mask(xs)
-        assert 0.3 < mask.mean() < 1.0  # fmt: skip
+        assert 0.3 < mask.mean() < 1.0
         assert filt.certified_set(xs[np.argmax(mask)])
 
 
@@ -256,8 +282,11 @@ def test_monitor_is_quiet_inside_the_class():
     rng = np.random.default_rng(13)
     flagged, total = 0, 0
     for _ in range(6):
-        model = Quadrotor2D(thrust_loss=rng.uniform(0, 0.25), drag=rng.uniform(0, 0.3),
-                            wind=tuple(rng.uniform(-1, 1, 2)))  # fmt: skip
+        model = Quadrotor2D(
+            thrust_loss=rng.uniform(0, 0.25),
+            drag=rng.uniform(0, 0.3),
+            wind=tuple(rng.uniform(-1, 1, 2)),
+        )
         flags, statuses = _monitored_flight(model, 150, rng)
         flagged, total = flagged + flags.sum(), total + flags.size
         assert "out_of_class" not in statuses
@@ -272,3 +301,41 @@ def test_monitor_flags_a_large_thrust_loss_within_0_3_s():
         flags, statuses = _monitored_flight(Quadrotor2D(thrust_loss=0.45), 60, rng)
         assert flags[:30].any()
         assert "out_of_class" in statuses[:33]
+
+
+def test_verify_cli_runs_the_deployed_loop_and_names_bad_input(tmp_path):
+    """``dobcbf verify --latency`` sweeps the robust filter in the delayed loop (flip commands,
+    known latency) and writes its summary; bad loop arguments are refused by name."""
+    import json
+    import subprocess
+    import sys
+
+    cmd = [
+        sys.executable,
+        "-m",
+        "dobcbf.cli",
+        "verify",
+        "--samples",
+        "10",
+        "--steps",
+        "60",
+        "--policy",
+        "flip",
+        "--latency",
+        "0.01",
+        "--latency-min",
+        "0.01",
+        "--out",
+        str(tmp_path),
+    ]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    (summary,) = tmp_path.glob("summary-*.json")
+    res = json.loads(summary.read_text())["results"][0]
+    assert res["violations"] == 0 and res["latency"] == [0.01, 0.01]
+    bad = subprocess.run(cmd[:-2] + ["--state-error", "1,2,3"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "six numbers" in bad.stderr
+    bad = subprocess.run(
+        cmd[:4] + ["--model", "unicycle", "--latency", "0.2"], capture_output=True, text=True
+    )
+    assert bad.returncode != 0 and "unicycle" in bad.stderr

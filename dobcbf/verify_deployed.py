@@ -1,0 +1,349 @@
+"""``dobcbf verify`` in the loop as deployed: the robust quadrotor filter under latency,
+measurement error and disturbances outside its class, with random, scripted and adversarial
+command sequences.
+
+A sweep runs a batch of rollouts from random states of the (shrunken) certified set. Each
+rollout has its own constant latency, spread over ``[latency_min, latency]`` with both ends
+included, its own class member (or a named out-of-class disturbance) and, with ``state_error``,
+measurements off by up to the bound (at the bound's edge half the time). In-class sweeps decide
+for the whole batch at once (:func:`dobcbf.robust.filter_inputs`); out-of-class sweeps step one
+filter per rollout, because the class monitor lives in each filter's observer.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from dobcbf.controllers import quadrotor_reference
+from dobcbf.deployed import delayed_step, measure
+from dobcbf.models import Quadrotor2D, simulate_step
+from dobcbf.robust import DisturbanceClass, filter_inputs, robust_filter
+
+# Named disturbances outside the declared class (loss <= 25 %, drag <= 0.3, |wind| <= 1 m/s^2).
+OUT_OF_CLASS = {
+    "loss45": "45 % thrust loss on both rotors",
+    "loss60": "60 % thrust loss on both rotors",
+    "wind2": "2 m/s^2 of wind, random direction",
+    "gust5": "5 m/s^2 outward gust for 0.3 s, starting at a random time in the first 2 s",
+    "rotor25": "25 % thrust loss on one rotor (thrust and moment)",
+}
+LATENCY_LEVELS = 5  # distinct latencies per sweep, both ends of the window included
+
+
+def flip_policy(n: int):
+    """One rotor full, the other off, the side alternating by rollout: the fastest tumble."""
+    u = np.zeros((n, 2))
+    u[::2, 0] = 2.0
+    u[1::2, 1] = 2.0
+    return lambda t, x: u.copy()
+
+
+def disturbance_members(model: Quadrotor2D, name: str | None, rng, n: int) -> dict:
+    """Per-rollout parameters: a random class member, or the named out-of-class case."""
+    dc = DisturbanceClass()
+    m = dc.sample(rng, n)
+    m.update(rotor=np.zeros(n), gust=np.zeros(n), gust_start=np.full(n, np.inf))
+    if name is None:
+        return m
+    if name not in OUT_OF_CLASS:
+        raise ValueError(f"unknown disturbance {name!r}; choose one of {', '.join(OUT_OF_CLASS)}")
+    if name.startswith("loss"):
+        m["thrust_loss"][:] = int(name[4:]) / 100.0
+    elif name == "wind2":
+        ang = rng.uniform(0, 2 * math.pi, n)
+        m["wind"] = 2.0 * np.column_stack([np.cos(ang), np.sin(ang)])
+    elif name == "gust5":
+        m["gust"][:] = 5.0
+        m["gust_start"] = rng.uniform(0.0, 2.0, n)
+    elif name == "rotor25":
+        m["thrust_loss"][:] = 0.0
+        m["rotor"][:] = 0.25
+    return m
+
+
+def batch_disturbance(model: Quadrotor2D, m: dict, rows, t: float):
+    """``d(x, u)`` of rollouts ``rows`` at time ``t``: thrust loss, one-rotor loss (rotor 1),
+    drag, wind, and an outward gust while it blows."""
+    lam, rot, drag, wind = (
+        m["thrust_loss"][rows],
+        m["rotor"][rows],
+        m["drag"][rows],
+        m["wind"][rows],
+    )
+    gust = np.where(
+        (t >= m["gust_start"][rows]) & (t < m["gust_start"][rows] + 0.3), m["gust"][rows], 0.0
+    )
+    k = model.arm / model.inertia
+
+    def d(x, u):
+        out = np.zeros_like(x)
+        l1, l2 = (lam + rot) * u[..., 0], lam * u[..., 1]
+        loss = -(l1 + l2) / model.mass
+        th, vx, vz = x[..., 2], x[..., 3], x[..., 4]
+        r = np.maximum(np.hypot(x[..., 0], x[..., 1]), 1e-9)
+        out[..., 3] = (
+            -np.sin(th) * loss - drag * vx * np.abs(vx) + wind[:, 0] + gust * x[..., 0] / r
+        )
+        out[..., 4] = np.cos(th) * loss - drag * vz * np.abs(vz) + wind[:, 1] + gust * x[..., 1] / r
+        out[..., 5] = -(l2 - l1) * k
+        return out
+
+    return d
+
+
+def _latencies(n, latency, latency_min):
+    levels = np.linspace(latency_min, latency, LATENCY_LEVELS if latency > latency_min else 1)
+    return levels[np.arange(n) % len(levels)]
+
+
+def run_deployed_sweep(
+    policy: str,
+    samples: int,
+    steps: int = 400,
+    seed: int = 0,
+    latency: float = 0.0,
+    latency_min: float = 0.0,
+    state_error=None,
+    disturbance: str | None = None,
+    recovery: bool = True,
+    progress: bool = True,
+) -> dict:
+    """One sweep of the robust quadrotor filter in the deployed loop; returns its summary."""
+    from dobcbf.verify import batch_policy
+
+    model, rng, n = Quadrotor2D(), np.random.default_rng(seed), int(samples)
+    if n < 1 or steps < 1:
+        raise ValueError(f"samples and steps must be >= 1, got {samples!r}, {steps!r}")
+    loop = {"latency": latency, "latency_min": latency_min, "state_error": state_error}
+    filt = robust_filter(model, recovery=recovery, **loop)
+    x = filt.sample_certified(rng, n)
+    members = disturbance_members(model, disturbance, rng, n)
+    lat = _latencies(n, latency, latency_min)
+    pol = flip_policy(n) if policy == "flip" else batch_policy(model, policy, n, rng)
+    per_instance = disturbance is not None  # the class monitor needs each rollout's observer
+    filters = []
+    if per_instance:
+        for i in range(n):
+            f = robust_filter(model, recovery=recovery, **loop)
+            f.reset(x[i])
+            filters.append(f)
+    hover = np.full((n, 2), model.hover_thrust)
+    cmds = [hover, hover, hover]  # returned commands, newest first
+    r = model.safe_radius
+    min_h = 0.5 * (r * r - x[:, 0] ** 2 - x[:, 1] ** 2)
+    first_flag = np.full(n, np.inf)
+    violation_time = np.full(n, np.inf)
+    counts = {"changed": 0, "relaxed": 0, "out_of_class": 0, "left_S_at_switch": 0}
+    track, active_steps = 0.0, 0
+    t0 = time.perf_counter()
+    it = range(steps)
+    if progress:
+        from dobcbf.progress import progress as progress_bar
+
+        it = progress_bar(it, desc=f"deployed {policy}", unit="step")
+    for k in it:
+        t = k * model.dt
+        u_rl = pol(t, x)
+        xm = measure(x, state_error, rng)
+        if per_instance:
+            u = np.empty_like(u_rl)
+            status = np.empty(n, object)
+            for i, f in enumerate(filters):
+                u[i], info = f.step(xm[i], u_rl[i])
+                status[i] = info["status"]
+                if not info["disturbance_in_class"] and not math.isfinite(first_flag[i]):
+                    first_flag[i] = t
+        elif filt.deployed:
+            boxes = filt.deployed_boxes(xm, cmds[:2])
+            u, status, _ = filter_inputs(filt, boxes.centre, u_rl, boxes=boxes)
+        else:
+            u, status, _ = filter_inputs(filt, xm, u_rl)
+        counts["changed"] += int(np.sum(status != "unchanged"))
+        counts["relaxed"] += int(np.sum(status == "infeasible_relaxed"))
+        counts["out_of_class"] += int(np.sum(status == "out_of_class"))
+        cmds = [u, cmds[0], cmds[1]]
+        nxt, at_switch = np.empty_like(x), np.empty_like(x)
+        for ell in np.unique(lat):
+            j = np.nonzero(lat == ell)[0]
+            d = batch_disturbance(model, members, j, t)
+            nxt[j], at_switch[j] = delayed_step(
+                model, x[j], [c[j] for c in cmds], float(ell), d, return_switch=True
+            )
+        x = nxt
+        counts["left_S_at_switch"] += int(np.sum(~filt.cert.contains(at_switch)))
+        h = 0.5 * (r * r - x[:, 0] ** 2 - x[:, 1] ** 2)
+        violation_time = np.where((h < 0) & ~np.isfinite(violation_time), t, violation_time)
+        min_h = np.minimum(min_h, h)
+        if policy == "tracking":
+            p_ref, _, _ = quadrotor_reference(t + model.dt)
+            track += float(np.sum(np.hypot(x[:, 0] - p_ref[0], x[:, 1] - p_ref[1])))
+        active_steps += n
+    violated = min_h < 0
+    summary = {
+        "model": "quadrotor2d",
+        "config": "robust",
+        "policy": policy,
+        "rollouts": n,
+        "steps": steps,
+        "seed": seed,
+        "latency": [latency_min, latency],
+        "state_error": None if state_error is None else list(map(float, state_error)),
+        "disturbance": disturbance or "class (random member)",
+        "recovery": recovery,
+        "violations": int(np.sum(violated)),
+        "worst_h": float(np.min(min_h)),
+        "intervention_rate": counts["changed"] / active_steps,
+        "relaxed_steps": counts["relaxed"],
+        "out_of_class_steps": counts["out_of_class"],
+        "left_certified_set_at_switch": counts["left_S_at_switch"],
+        "sweep_seconds": time.perf_counter() - t0,
+    }
+    if policy == "tracking":
+        summary["tracking_error_mean_m"] = track / active_steps
+    if per_instance:
+        flagged = np.isfinite(first_flag)
+        summary["flagged_rollouts"] = int(np.sum(flagged))
+        summary["flag_time_median_s"] = (
+            float(np.median(first_flag[flagged])) if flagged.any() else None
+        )
+        before = np.isfinite(violation_time) & (first_flag <= violation_time)
+        summary["violations_flagged_first"] = int(np.sum(before))
+    return summary
+
+
+def format_deployed_row(s: dict) -> str:
+    lat = s["latency"]
+    extra = (
+        f"  track err {s['tracking_error_mean_m']:.3f} m" if "tracking_error_mean_m" in s else ""
+    )
+    flags = ""
+    if "flagged_rollouts" in s:
+        ft = s["flag_time_median_s"]
+        flags = f"  flagged {s['flagged_rollouts']}/{s['rollouts']}" + (
+            f" (median {ft:.2f} s)" if ft is not None else ""
+        )
+    return (
+        f"{s['policy']:9s} latency [{lat[0]:.3f}, {lat[1]:.3f}] s  {s['disturbance']:22s} "
+        f"recovery {'on ' if s['recovery'] else 'off'}  violations {s['violations']}/"
+        f"{s['rollouts']}  worst h {s['worst_h']:+.4f}  interventions "
+        f"{100 * s['intervention_rate']:.1f} %  relaxed {s['relaxed_steps']}{flags}{extra}"
+    )
+
+
+def adversarial_search(
+    sequences: int = 2000,
+    generations: int = 5,
+    segments: int = 8,
+    steps: int = 400,
+    seed: int = 0,
+    latency: float = 0.0,
+    latency_min: float = 0.0,
+    state_error=None,
+    progress: bool = True,
+) -> dict:
+    """Cross-entropy search over piecewise-constant rotor commands (``segments`` pieces over the
+    rollout) for the sequence that brings the vehicle closest to leaving, against the filter in
+    the deployed loop. At every step the disturbance is the worst of the class's extreme members
+    for that step (loss 0 or max, wind at a corner, drag 0 or max: the member whose successor lies
+    farthest out), a stronger adversary than any constant member. Returns the worst found."""
+    model, rng = Quadrotor2D(), np.random.default_rng(seed)
+    filt = robust_filter(model, latency=latency, latency_min=latency_min, state_error=state_error)
+    dc = filt.params.disturbance
+    extremes = [
+        (lam, c, wx, wz)
+        for lam in (0.0, dc.thrust_loss_max)
+        for c in (0.0, dc.drag_max)
+        for wx in (-dc.wind_max[0], dc.wind_max[0])
+        for wz in (-dc.wind_max[1], dc.wind_max[1])
+    ]
+    pop = max(int(sequences) // int(generations), 8)
+    mean, std = np.full(2 * segments, 1.0), np.full(2 * segments, 0.8)
+    worst = {"h": math.inf}
+    x0 = filt.sample_certified(rng, pop)  # fixed starts: the search is over commands
+    lat = _latencies(pop, latency, latency_min)
+    gens = range(int(generations))
+    if progress:
+        from dobcbf.progress import progress as progress_bar
+
+        gens = progress_bar(gens, desc="adversarial search", unit="generation")
+    total, violations, relaxed = 0, 0, 0
+    for _ in gens:
+        genes = np.clip(mean + std * rng.standard_normal((pop, 2 * segments)), 0.0, 2.0)
+        h_min, rel = _rollout_worst_member(
+            model, filt, x0, genes, segments, steps, lat, extremes, state_error, rng
+        )
+        total += pop
+        violations += int(np.sum(h_min < 0))
+        relaxed += rel
+        i = int(np.argmin(h_min))
+        if h_min[i] < worst["h"]:
+            worst = {
+                "h": float(h_min[i]),
+                "commands": genes[i].reshape(segments, 2).tolist(),
+                "x0": x0[i].tolist(),
+            }
+        elite = genes[np.argsort(h_min)[: max(pop // 10, 2)]]
+        mean, std = elite.mean(0), np.maximum(elite.std(0), 0.05)
+    return {
+        "sequences": total,
+        "violations": violations,
+        "worst_h": worst["h"],
+        "relaxed_steps": relaxed,
+        "latency": [latency_min, latency],
+        "state_error": None if state_error is None else list(map(float, state_error)),
+        "worst": worst,
+    }
+
+
+def _rollout_worst_member(model, filt, x0, genes, segments, steps, lat, extremes, state_error, rng):
+    n, x = len(x0), x0.copy()
+    hover = np.full((n, 2), model.hover_thrust)
+    cmds = [hover, hover, hover]
+    r = model.safe_radius
+    h_min = 0.5 * (r * r - x[:, 0] ** 2 - x[:, 1] ** 2)
+    seg_len = max(steps // segments, 1)
+    relaxed = 0
+    for k in range(steps):
+        s = min(k // seg_len, segments - 1)
+        u_rl = genes[:, 2 * s : 2 * s + 2]
+        xm = measure(x, state_error, rng)
+        if filt.deployed:
+            boxes = filt.deployed_boxes(xm, cmds[:2])
+            u, status, _ = filter_inputs(filt, boxes.centre, u_rl, boxes=boxes)
+        else:
+            u, status, _ = filter_inputs(filt, xm, u_rl)
+        relaxed += int(np.sum(status == "infeasible_relaxed"))
+        cmds = [u, cmds[0], cmds[1]]
+        best, best_w = x, np.full(n, -np.inf)
+        for lam, c, wx, wz in extremes:
+            m = {
+                "thrust_loss": np.full(n, lam),
+                "drag": np.full(n, c),
+                "wind": np.tile([wx, wz], (n, 1)),
+                "rotor": np.zeros(n),
+                "gust": np.zeros(n),
+                "gust_start": np.full(n, np.inf),
+            }
+            nxt = np.empty_like(x)
+            for ell in np.unique(lat):
+                j = np.nonzero(lat == ell)[0]
+                nxt[j] = delayed_step(
+                    model,
+                    x[j],
+                    [cc[j] for cc in cmds],
+                    float(ell),
+                    batch_disturbance(model, m, j, 0.0),
+                )
+            w = filt.cert.value(nxt)
+            pick = w > best_w
+            best = np.where(pick[:, None], nxt, best)
+            best_w = np.where(pick, w, best_w)
+        x = best
+        h_min = np.minimum(h_min, 0.5 * (r * r - x[:, 0] ** 2 - x[:, 1] ** 2))
+    return h_min, relaxed
+
+
+__all__ = ["OUT_OF_CLASS", "adversarial_search", "run_deployed_sweep", "simulate_step"]
