@@ -247,18 +247,16 @@ def adversarial_search(
     """Cross-entropy search over piecewise-constant rotor commands (``segments`` pieces over the
     rollout) for the sequence that brings the vehicle closest to leaving, against the filter in
     the deployed loop. At every step the disturbance is the worst of the class's extreme members
-    for that step (loss 0 or max, wind at a corner, drag 0 or max: the member whose successor lies
-    farthest out), a stronger adversary than any constant member. Returns the worst found."""
+    for that step (loss 0 or max, drag 0 or max, wind at the box's outward corner: the member whose
+    successor has the largest ``W``), a stronger adversary than any constant member (the
+    certificate bounds every step over the whole class, so it covers a member that changes).
+    Returns the worst found."""
     model, rng = Quadrotor2D(), np.random.default_rng(seed)
     filt = robust_filter(model, latency=latency, latency_min=latency_min, state_error=state_error)
     dc = filt.params.disturbance
-    extremes = [
-        (lam, c, wx, wz)
-        for lam in (0.0, dc.thrust_loss_max)
-        for c in (0.0, dc.drag_max)
-        for wx in (-dc.wind_max[0], dc.wind_max[0])
-        for wz in (-dc.wind_max[1], dc.wind_max[1])
-    ]
+    # the member pushing outward hardest: loss 0 or max, drag 0 or max, wind at the corner of
+    # the box pointing away from the centre (chosen per rollout and step)
+    extremes = [(lam, c) for lam in (0.0, dc.thrust_loss_max) for c in (0.0, dc.drag_max)]
     pop = max(int(sequences) // int(generations), 8)
     mean, std = np.full(2 * segments, 1.0), np.full(2 * segments, 0.8)
     worst = {"h": math.inf}
