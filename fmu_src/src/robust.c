@@ -1,9 +1,11 @@
-/* Port of dobcbf/robust.py (BrakingCertificate, _candidate_inputs, filter_inputs) for one state. */
+/* Port of dobcbf/robust.py (BrakingCertificate, _candidate_inputs, filter_inputs) for one state,
+ * and of RobustQuadrotorFilter's deployed loop (boxes, look-ahead, class monitor, recovery). */
 #include "robust.h"
 
 #include <math.h>
 #include <string.h>
 
+#include "loop_bounds.h"
 #include "qp.h"
 
 #define PI 3.14159265358979323846
@@ -228,15 +230,17 @@ static double ride_time(const RobustCertificate *cert, int i, double u) {
  * plan reaches the arc's edge: accelerate at alpha_rot until the rate meets the plan curve (the
  * envelope's braking curve u(psi) minus rate_band), then ride that curve; a state above the plan
  * curve rides it from where it is. */
-static double rotation_time(const RobustCertificate *cert, int i, double theta, double omega) {
+static double rotation_time(const RobustCertificate *cert, int i, double theta, double omega,
+                            double e_theta, double e_omega) {
     const double a = cert->p.alpha_rot, sd = cert->side[i], L = cert->env[i];
     const double beta = cert->rate_band;
     double psi, w, e0, u, u_s, t;
     if (sd == 0.0) {
         return 0.0;
     }
-    psi = sd * (theta - cert->edge[i]);
-    w = sd * omega;
+    /* e_theta, e_omega: half-widths of an attitude box; its worst corner lowers both. */
+    psi = sd * (theta - cert->edge[i]) - e_theta;
+    w = sd * omega - e_omega;
     if (psi >= 0 && psi + w * fabs(w) / (2 * a) >= 0) {
         return 0.0;
     }
@@ -302,7 +306,7 @@ double robust_value(const RobustCertificate *cert, const double *x) {
         const double ix = max2(0.0, -sign_of(n[0]) * x[3]);
         const double iz = max2(0.0, -sign_of(n[1]) * x[4]);
         w = max2(w, facet_bound(cert, i, offset(cert, i, x[0], x[1]), x[3] * n[0] + x[4] * n[1],
-                                rotation_time(cert, i, x[2], x[5]), ix, iz));
+                                rotation_time(cert, i, x[2], x[5], 0.0, 0.0), ix, iz));
     }
     return w;
 }
@@ -367,12 +371,12 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
         /* The facet's ingredients at the first node, then piece by piece to the next. */
         double y_a = offset(cert, i, node[0][0], node[0][1]);
         double v_a = node[0][3] * n[0] + node[0][4] * n[1];
-        double t_a = rotation_time(cert, i, node[0][2], node[0][5]);
+        double t_a = rotation_time(cert, i, node[0][2], node[0][5], 0.0, 0.0);
         for (k = 0; k < K; k++) {
             const double *a = node[k], *b = node[k + 1];
             const double y_b = offset(cert, i, b[0], b[1]);
             const double v_b = b[3] * n[0] + b[4] * n[1];
-            const double t_b = rotation_time(cert, i, b[2], b[5]);
+            const double t_b = rotation_time(cert, i, b[2], b[5], 0.0, 0.0);
             const double vx_lo = min2(a[3], b[3]) - dv, vx_hi = max2(a[3], b[3]) + dv;
             const double vz_lo = min2(a[4], b[4]) - dv, vz_hi = max2(a[4], b[4]) + dv;
             /* Inward speeds over the piece (drag while rotating) and over the step (the
@@ -498,4 +502,506 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
         return DOBCBF_STATUS_INFEASIBLE_RELAXED;
     }
     return DOBCBF_STATUS_SOLVED;
+}
+
+/* ---- the loop as deployed ------------------------------------------------------------------ */
+
+/* LOOKAHEAD_FAIL of robust.py: what an input failing the look-ahead counts as above rho. */
+#define LOOKAHEAD_FAIL 1e-6
+
+void robust_loop_defaults(RobustLoop *loop) {
+    memset(loop, 0, sizeof(*loop));
+    loop->attitude_box_max[0] = 0.03;
+    loop->attitude_box_max[1] = 2.0;
+    loop->monitor_steps = 3;
+    loop->recovery = 1;
+}
+
+int robust_loop_check(const RobustCertificate *cert, const RobustLoop *loop, const char **why) {
+    int j;
+    *why = NULL;
+    if (!(loop->latency >= 0.0) || loop->latency > 2.0 * cert->p.dt * (1 + 1e-12)) {
+        *why = "latency must be in [0, 2 dt] (two commands in the pipeline at most)";
+        return -1;
+    }
+    if (!(loop->latency_min >= 0.0) || loop->latency_min > loop->latency) {
+        *why = "latency_min must be in [0, latency]";
+        return -1;
+    }
+    for (j = 0; j < 6; j++) {
+        if (!(loop->state_error[j] >= 0.0) || !isfinite(loop->state_error[j])) {
+            *why = "state_error must be finite and >= 0 per state";
+            return -1;
+        }
+    }
+    if (!(loop->attitude_box_max[0] > 0.0) || !(loop->attitude_box_max[1] > 0.0)) {
+        *why = "attitude_box_max must be two positive half-widths";
+        return -1;
+    }
+    if (loop->monitor_steps < 1) {
+        *why = "monitor_steps must be >= 1";
+        return -1;
+    }
+    return 0;
+}
+
+int robust_loop_deployed(const RobustLoop *loop) {
+    int j, any = loop->latency > 0.0;
+    for (j = 0; j < 6; j++) {
+        any |= loop->state_error[j] > 0.0;
+    }
+    return any;
+}
+
+void robust_loop_reset(RobustLoopState *st, const double *u0) {
+    int k;
+    memset(st, 0, sizeof(*st));
+    for (k = 0; k < 3; k++) {
+        st->applied[k][0] = u0[0];
+        st->applied[k][1] = u0[1];
+    }
+}
+
+/* round() of Python 3: halves to even. */
+static int round_half_even(double v) {
+    const double f = floor(v), d = v - f;
+    int r = (int)f;
+    if (d > 0.5 || (d == 0.5 && (r % 2) != 0)) {
+        r++;
+    }
+    return r;
+}
+
+const double *robust_observed_input(const RobustCertificate *cert, const RobustLoop *loop,
+                                    const RobustLoopState *st) {
+    int lag = 0;
+    if (!st->started) {
+        return NULL;
+    }
+    if (robust_loop_deployed(loop)) {
+        lag = round_half_even(loop->latency / cert->p.dt);
+        lag = lag > 2 ? 2 : (lag < 0 ? 0 : lag);
+    }
+    return st->applied[lag];
+}
+
+double robust_box_envelope(const RobustCertificate *cert, double theta, double omega,
+                           double e_theta, double e_omega) {
+    const double a2 = 2 * cert->p.alpha_rot;
+    const double lo_t = theta - e_theta, hi_t = theta + e_theta;
+    const double lo_w = omega - e_omega, hi_w = omega + e_omega;
+    const double s_lo = lo_t + lo_w * fabs(lo_w) / a2, s_hi = hi_t + hi_w * fabs(hi_w) / a2;
+    const double tilt = max2(fabs(lo_t), fabs(hi_t));
+    return max2(tilt, max2(fabs(s_lo), fabs(s_hi))) - cert->p.tilt_max;
+}
+
+int robust_box_contains(const RobustCertificate *cert, const double *x, const double *err) {
+    double w = -HUGE_VAL;
+    int i;
+    for (i = 0; i < cert->p.facets; i++) {
+        const double *n = cert->normal[i];
+        const double ax = fabs(n[0]), az = fabs(n[1]);
+        const double y = offset(cert, i, x[0], x[1]) + ax * err[0] + az * err[1];
+        const double vn = x[3] * n[0] + x[4] * n[1] + ax * err[3] + az * err[4];
+        const double ix = max2(0.0, -sign_of(n[0]) * x[3] + err[3]);
+        const double iz = max2(0.0, -sign_of(n[1]) * x[4] + err[4]);
+        const double t = rotation_time(cert, i, x[2], x[5], err[2], err[5]);
+        const double wi = facet_bound(cert, i, y, vn, t, ix, iz);
+        w = (wi > w || wi != wi) ? wi : w;
+    }
+    return w <= cert->rho && robust_box_envelope(cert, x[2], x[5], err[2], err[5]) <= 0;
+}
+
+/* The successor bound over the box x +- err: offsets and speeds are affine in the initial
+ * position and velocity; the attitude successor moves by at most e_theta + s e_omega at time s
+ * and the thrust direction's projection is 1-Lipschitz in it (see robust.py). */
+double robust_box_successor_value(const RobustCertificate *cert, const double *x,
+                                  const double *err, double T, double M) {
+    const RobustParams *prm = &cert->p;
+    const double dt = prm->dt, g = prm->gravity;
+    const double th = x[2], om = x[5], vx = x[3], vz = x[4];
+    const double e_px = err[0], e_pz = err[1], e_th = err[2];
+    const double e_vx = err[3], e_vz = err[4], e_om = err[5];
+    const double e_th1 = e_th + dt * e_om, e_thh = e_th + 0.5 * dt * e_om;
+    const int K = prm->loss_intervals;
+    const double step = prm->thrust_loss_max / K;
+    const double km = prm->k_rot * M;
+    double node[ROBUST_MAX_LOSS_INTERVALS + 1][6];
+    double dir_v[ROBUST_MAX_LOSS_INTERVALS + 1], dir_p[ROBUST_MAX_LOSS_INTERVALS + 1];
+    double s0, c0, c_h, c_1, curv_h, curv_1, f0, w2, dp, dv, worst = -HUGE_VAL;
+    int k, i;
+    for (k = 0; k <= K; k++) {
+        const double alpha = km * (1.0 - step * k);
+        node[k][2] = th + om * dt + 0.5 * dt * dt * alpha;
+        node[k][5] = om + alpha * dt;
+    }
+    if (!(robust_box_envelope(cert, node[0][2], node[0][5], e_th1, e_om) <= -ENVELOPE_MARGIN) ||
+        !(robust_box_envelope(cert, node[K][2], node[K][5], e_th1, e_om) <= -ENVELOPE_MARGIN)) {
+        return HUGE_VAL + prm->integration_margin;
+    }
+    s0 = sin(th);
+    c0 = cos(th);
+    f0 = max2(T, 0.0) / prm->mass;
+    for (k = 0; k <= K; k++) {
+        const double lamf = 1.0 - step * k;
+        const double alpha = km * lamf, th1 = node[k][2];
+        const double thh = th + 0.5 * om * dt + 0.125 * dt * dt * alpha;
+        const double f = f0 * lamf;
+        const double sh = sin(thh), ch = cos(thh), s1 = sin(th1), c1 = cos(th1);
+        const double k1 = f * (dt / 6.0), k2 = f * (dt * dt / 6.0);
+        node[k][0] = x[0] + vx * dt - k2 * (s0 + 2.0 * sh);
+        node[k][1] = x[1] + vz * dt + k2 * (c0 + 2.0 * ch) - 0.5 * g * dt * dt;
+        node[k][3] = vx - k1 * (s0 + 4.0 * sh + s1);
+        node[k][4] = vz + k1 * (c0 + 4.0 * ch + c1) - g * dt;
+        /* How far the thrust's contribution along any direction can move over the box. */
+        dir_v[k] = k1 * (e_th + 4.0 * e_thh + e_th1);
+        dir_p[k] = k2 * (e_th + 2.0 * e_thh);
+    }
+    c_h = fabs(km) * (0.125 * dt * dt);
+    c_1 = fabs(km) * (0.5 * dt * dt);
+    curv_h = 2.0 * c_h + c_h * c_h;
+    curv_1 = 2.0 * c_1 + c_1 * c_1;
+    w2 = step * step / 8.0;
+    dv = f0 * (dt / 6.0) * (4.0 * curv_h + curv_1) * w2;
+    dp = f0 * (dt * dt / 6.0) * (2.0 * curv_h) * w2;
+    for (i = 0; i < prm->facets; i++) {
+        const double *n = cert->normal[i];
+        const double sx = sign_of(n[0]), sz = sign_of(n[1]);
+        const double ax = fabs(n[0]), az = fabs(n[1]);
+        const double y_box = ax * (e_px + dt * e_vx) + az * (e_pz + dt * e_vz);
+        const double v_box = ax * e_vx + az * e_vz;
+        double y_a = offset(cert, i, node[0][0], node[0][1]) + (y_box + dir_p[0]);
+        double v_a = node[0][3] * n[0] + node[0][4] * n[1] + (v_box + dir_v[0]);
+        double t_a = rotation_time(cert, i, node[0][2], node[0][5], e_th1, e_om);
+        for (k = 0; k < K; k++) {
+            const double *a = node[k], *b = node[k + 1];
+            const double y_b = offset(cert, i, b[0], b[1]) + (y_box + dir_p[k + 1]);
+            const double v_b = b[3] * n[0] + b[4] * n[1] + (v_box + dir_v[k + 1]);
+            const double t_b = rotation_time(cert, i, b[2], b[5], e_th1, e_om);
+            const double ex_p = max2(e_vx + dir_v[k], e_vx + dir_v[k + 1]);
+            const double ez_p = max2(e_vz + dir_v[k], e_vz + dir_v[k + 1]);
+            const double vx_lo = min2(a[3], b[3]) - dv - ex_p, vx_hi = max2(a[3], b[3]) + dv + ex_p;
+            const double vz_lo = min2(a[4], b[4]) - dv - ez_p, vz_hi = max2(a[4], b[4]) + dv + ez_p;
+            const double ix = max2(0.0, max2(-sx * vx_lo, -sx * vx_hi));
+            const double iz = max2(0.0, max2(-sz * vz_lo, -sz * vz_hi));
+            const double qx = max2(ix, -sx * vx + e_vx), qz = max2(iz, -sz * vz + e_vz);
+            const double d_n = cert->wind_n[i] + prm->drag_max * (ax * qx * qx + az * qz * qz);
+            const double y = max2(y_a, y_b) + dp + 0.5 * dt * dt * d_n;
+            const double vn = max2(v_a, v_b) + dv + dt * d_n;
+            const double wi = facet_bound(cert, i, y, vn, max2(t_a, t_b), ix, iz);
+            worst = (wi > worst || wi != wi) ? wi : worst;
+            y_a = y_b;
+            v_a = v_b;
+            t_a = t_b;
+        }
+    }
+    return worst + prm->integration_margin;
+}
+
+/* One deployed decision's fixed inputs (DeployedBoxes for one row). */
+typedef struct {
+    const RobustCertificate *cert;
+    const RobustLoop *loop;
+    LoopBounds lb;
+    double centre[6], half[6], meas_lo[6], meas_hi[6];
+    double pending[2][2]; /* (T, M), newest first */
+} Deployed;
+
+static void loop_bounds_of(const RobustCertificate *cert, LoopBounds *lb) {
+    lb->mass = cert->p.mass;
+    lb->gravity = cert->p.gravity;
+    lb->k_rot = cert->p.k_rot;
+    lb->dt = cert->p.dt;
+    lb->lam_lo = 0.0;
+    lb->lam_hi = cert->p.thrust_loss_max;
+    lb->drag_max = cert->p.drag_max;
+    lb->wind_max[0] = cert->p.wind_max[0];
+    lb->wind_max[1] = cert->p.wind_max[1];
+}
+
+static void deployed_setup(Deployed *d, const RobustCertificate *cert, const RobustLoop *loop,
+                           const double *x, const double pending[2][2]) {
+    double s_lo[6], s_hi[6];
+    int j;
+    d->cert = cert;
+    d->loop = loop;
+    loop_bounds_of(cert, &d->lb);
+    for (j = 0; j < 6; j++) {
+        d->meas_lo[j] = x[j] - loop->state_error[j];
+        d->meas_hi[j] = x[j] + loop->state_error[j];
+    }
+    for (j = 0; j < 2; j++) {
+        d->pending[j][0] = pending[j][0] + pending[j][1];
+        d->pending[j][1] = pending[j][1] - pending[j][0];
+    }
+    lb_command_start_box(&d->lb, d->meas_lo, d->meas_hi, (const double(*)[2])d->pending,
+                         loop->latency_min, loop->latency, s_lo, s_hi);
+    lb_box_centre(s_lo, s_hi, d->centre, d->half);
+}
+
+void robust_command_box(const RobustCertificate *cert, const RobustLoop *loop, const double *x,
+                        const double pending[2][2], double *centre, double *half) {
+    Deployed d;
+    deployed_setup(&d, cert, loop, x, pending);
+    memcpy(centre, d.centre, sizeof(d.centre));
+    memcpy(half, d.half, sizeof(d.half));
+}
+
+/* lookahead_ok: after (T, M), the box the next command starts from lies in S, and the box one
+ * next measurement gives has attitude half-widths within attitude_box_max. */
+static int lookahead_ok(const Deployed *d, double T, double M) {
+    const RobustLoop *loop = d->loop;
+    const double *se = loop->state_error;
+    double n_lo[6], n_hi[6], s_lo[6], s_hi[6], cc[6], ee[6], c_lo[6], c_hi[6];
+    double pend[2][2];
+    int j;
+    lb_next_measurement_box(&d->lb, d->meas_lo, d->meas_hi, T, M,
+                            (const double(*)[2])d->pending, loop->latency_min, loop->latency,
+                            n_lo, n_hi);
+    pend[0][0] = T;
+    pend[0][1] = M;
+    pend[1][0] = d->pending[0][0];
+    pend[1][1] = d->pending[0][1];
+    for (j = 0; j < 6; j++) {
+        double nc;
+        n_lo[j] = n_lo[j] - se[j];
+        n_hi[j] = n_hi[j] + se[j];
+        nc = 0.5 * (n_lo[j] + n_hi[j]);
+        c_lo[j] = nc - se[j];
+        c_hi[j] = nc + se[j];
+    }
+    /* The next step's own box grows from one measurement (the centre), not from the spread of
+     * all possible next measurements, which only the containment must cover. */
+    lb_command_start_box(&d->lb, c_lo, c_hi, (const double(*)[2])pend, loop->latency_min,
+                         loop->latency, s_lo, s_hi);
+    lb_box_centre(s_lo, s_hi, cc, ee);
+    if (!(ee[2] <= loop->attitude_box_max[0]) || !(ee[5] <= loop->attitude_box_max[1])) {
+        return 0;
+    }
+    lb_command_start_box(&d->lb, n_lo, n_hi, (const double(*)[2])pend, loop->latency_min,
+                         loop->latency, s_lo, s_hi);
+    lb_box_centre(s_lo, s_hi, cc, ee);
+    return robust_box_contains(d->cert, cc, ee);
+}
+
+/* succ of filter_inputs with boxes: the box successor, an input failing the look-ahead just
+ * above rho. exact = 0: the look-ahead only where it can change the verdict (w <= rho). */
+static double deployed_value(const Deployed *d, const double *u, int exact) {
+    const double T = u[0] + u[1], M = u[1] - u[0], rho = d->cert->rho;
+    const double w = robust_box_successor_value(d->cert, d->centre, d->half, T, M);
+    if (d->loop->latency == 0.0 || (!exact && !(w <= rho)) || !(w < HUGE_VAL)) {
+        return w; /* latency 0: the next box is the next measurement's error box alone */
+    }
+    return lookahead_ok(d, T, M) ? w : max2(w, rho) + LOOKAHEAD_FAIL;
+}
+
+int robust_filter_deployed(const RobustCertificate *cert, const RobustLoop *loop,
+                           const double *x, const double pending[2][2], const double *u_rl,
+                           double *u_safe, double *slack) {
+    const RobustParams *p = &cert->p;
+    const int in_box = u_rl[0] >= p->u_min[0] && u_rl[0] <= p->u_max[0] &&
+                       u_rl[1] >= p->u_min[1] && u_rl[1] <= p->u_max[1];
+    double target[2], lo[2], a_lo = 0.0, a_hi = 1.0, least_w = HUGE_VAL;
+    int c, k, best = -1, least = 0, has;
+    Deployed d;
+
+    deployed_setup(&d, cert, loop, x, pending);
+    *slack = 0.0;
+    if (in_box && deployed_value(&d, u_rl, 0) <= cert->rho) {
+        u_safe[0] = u_rl[0];
+        u_safe[1] = u_rl[1];
+        return DOBCBF_STATUS_UNCHANGED;
+    }
+    target[0] = clip(u_rl[0], p->u_min[0], p->u_max[0]);
+    target[1] = clip(u_rl[1], p->u_min[1], p->u_max[1]);
+    {
+        /* Nearest first, stopping at the first certified candidate (filter_inputs' choice). */
+        double dist[ROBUST_MAX_CANDIDATES];
+        int order[ROBUST_MAX_CANDIDATES], o, q;
+        for (c = 0; c < cert->n_candidates; c++) {
+            const double *u = cert->candidate[c];
+            const double d0 = u[0] - target[0], d1 = u[1] - target[1];
+            dist[c] = d0 * (p->P[0] * d0 + p->P[1] * d1) + d1 * (p->P[2] * d0 + p->P[3] * d1);
+            for (q = c; q > 0 && dist[order[q - 1]] > dist[c]; q--) {
+                order[q] = order[q - 1];
+            }
+            order[q] = c;
+        }
+        for (o = 0; o < cert->n_candidates && best < 0; o++) {
+            if (deployed_value(&d, cert->candidate[order[o]], 0) <= cert->rho) {
+                best = order[o];
+            }
+        }
+        if (best < 0) { /* none certified: the least W, look-ahead included, over all */
+            for (c = 0; c < cert->n_candidates; c++) {
+                const double wc = deployed_value(&d, cert->candidate[c], 1);
+                if (wc < least_w) {
+                    least_w = wc;
+                    least = c;
+                }
+            }
+        }
+    }
+    has = best >= 0;
+    lo[0] = cert->candidate[has ? best : least][0];
+    lo[1] = cert->candidate[has ? best : least][1];
+    if (!has) {
+        const double gstep = 2.0 / (REFINE_GRID - 1);
+        double span = REFINE_SPAN * p->u_max[0];
+        int r, gi, gj;
+        for (r = 0; r < p->refine_rounds && !has; r++) {
+            double wk = HUGE_VAL, ck[2] = {0.0, 0.0};
+            for (gi = 0; gi < REFINE_GRID; gi++) {
+                const double oz = gi == REFINE_GRID - 1 ? 1.0 : gi * gstep + -1.0;
+                for (gj = 0; gj < REFINE_GRID; gj++) {
+                    const double ox = gj == REFINE_GRID - 1 ? 1.0 : gj * gstep + -1.0;
+                    double cand[2], w;
+                    cand[0] = clip(lo[0] + span * ox, p->u_min[0], p->u_max[0]);
+                    cand[1] = clip(lo[1] + span * oz, p->u_min[1], p->u_max[1]);
+                    w = deployed_value(&d, cand, 1);
+                    if (w < wk) {
+                        wk = w;
+                        ck[0] = cand[0];
+                        ck[1] = cand[1];
+                    }
+                }
+            }
+            if (wk < least_w) {
+                lo[0] = ck[0];
+                lo[1] = ck[1];
+                least_w = wk;
+            }
+            has = least_w <= cert->rho;
+            span *= 0.5;
+        }
+    }
+    if (has && !in_box && deployed_value(&d, target, 0) <= cert->rho) {
+        a_lo = 1.0;
+    }
+    for (k = 0; k < p->bisection_steps && has && a_lo < 1.0; k++) {
+        const double mid = 0.5 * (a_lo + a_hi);
+        double um[2];
+        um[0] = lo[0] + mid * (target[0] - lo[0]);
+        um[1] = lo[1] + mid * (target[1] - lo[1]);
+        if (deployed_value(&d, um, 0) <= cert->rho) {
+            a_lo = mid;
+        } else {
+            a_hi = mid;
+        }
+    }
+    u_safe[0] = clip(lo[0] + a_lo * (target[0] - lo[0]), p->u_min[0], p->u_max[0]);
+    u_safe[1] = clip(lo[1] + a_lo * (target[1] - lo[1]), p->u_min[1], p->u_max[1]);
+    if (!has) {
+        *slack = least_w - cert->rho;
+        return DOBCBF_STATUS_INFEASIBLE_RELAXED;
+    }
+    return DOBCBF_STATUS_SOLVED;
+}
+
+static void sort2(double a, double b, double *lo, double *hi) {
+    *lo = a <= b ? a : b;
+    *hi = a <= b ? b : a;
+}
+
+int robust_class_consistency(const RobustCertificate *cert, const double *x, const double *d_hat,
+                             const double *u_obs, const double *gam, double *loss_lo,
+                             double *loss_hi) {
+    const RobustParams *p = &cert->p;
+    const double T = u_obs[0] + u_obs[1], M = u_obs[1] - u_obs[0];
+    const double th = x[2], vx = x[3], vz = x[4], cd = p->drag_max;
+    double dx[2], dz[2], rows[3][5], lo = 0.0, hi = p->thrust_loss_max;
+    int r;
+    /* Each disturbed channel is affine in the loss lambda: d = lambda a + (drag + wind). */
+    sort2(0.0, -cd * vx * fabs(vx), &dx[0], &dx[1]);
+    sort2(0.0, -cd * vz * fabs(vz), &dz[0], &dz[1]);
+    rows[0][0] = T * sin(th) / p->mass;
+    rows[0][1] = dx[0] - p->wind_max[0];
+    rows[0][2] = dx[1] + p->wind_max[0];
+    rows[1][0] = -T * cos(th) / p->mass;
+    rows[1][1] = dz[0] - p->wind_max[1];
+    rows[1][2] = dz[1] + p->wind_max[1];
+    rows[2][0] = -p->k_rot * M;
+    rows[2][1] = 0.0;
+    rows[2][2] = 0.0;
+    for (r = 0; r < 3; r++) {
+        const double a = rows[r][0], d = d_hat[3 + r], g = gam[3 + r];
+        const double r_lo = d - rows[r][2] - g, r_hi = d - rows[r][1] + g;
+        double l1, l2;
+        if (fabs(a) < 1e-12) {
+            if (!(r_lo <= 0.0 && 0.0 <= r_hi)) {
+                *loss_lo = *loss_hi = NAN;
+                return 0;
+            }
+            continue;
+        }
+        sort2(r_lo / a, r_hi / a, &l1, &l2);
+        lo = lo >= l1 ? lo : l1;
+        hi = hi <= l2 ? hi : l2;
+    }
+    if (lo <= hi) {
+        *loss_lo = lo;
+        *loss_hi = hi;
+        return 1;
+    }
+    *loss_lo = *loss_hi = NAN;
+    return 0;
+}
+
+void robust_recovery(const RobustCertificate *cert, const double *x, const double *u_rl,
+                     double *u_safe, double *slack) {
+    const RobustParams *p = &cert->p;
+    double target[2], best_w = HUGE_VAL;
+    const double *best = NULL;
+    int c;
+    target[0] = clip(u_rl[0], p->u_min[0], p->u_max[0]);
+    target[1] = clip(u_rl[1], p->u_min[1], p->u_max[1]);
+    for (c = 0; c <= cert->n_candidates; c++) {
+        const double *u = c < cert->n_candidates ? cert->candidate[c] : target;
+        const double w = robust_successor_value(cert, x, u[0] + u[1], u[1] - u[0]);
+        if (best == NULL || w < best_w) {
+            best = u;
+            best_w = w;
+        }
+    }
+    u_safe[0] = best[0];
+    u_safe[1] = best[1];
+    *slack = best_w - cert->rho;
+}
+
+int robust_step(const RobustCertificate *cert, const RobustLoop *loop, RobustLoopState *st,
+                const double *x, const double *u_rl, const double *d_hat, const double *gam,
+                const double *u_obs, double *u_safe, double *slack, RobustStepInfo *info) {
+    int status, k;
+    info->in_class = 1;
+    info->loss_lo = 0.0;
+    info->loss_hi = cert->p.thrust_loss_max;
+    if (d_hat != NULL) { /* the observer as class monitor */
+        if (u_obs != NULL) {
+            info->in_class = robust_class_consistency(cert, x, d_hat, u_obs, gam, &info->loss_lo,
+                                                      &info->loss_hi);
+        }
+        st->outside_run = info->in_class ? 0 : st->outside_run + 1;
+        if (st->outside_run >= loop->monitor_steps) {
+            st->out_of_class = 1; /* latched until reset: an operator's decision */
+        }
+    }
+    if (robust_loop_deployed(loop)) {
+        status = robust_filter_deployed(cert, loop, x, (const double(*)[2])st->applied, u_rl,
+                                        u_safe, slack);
+    } else {
+        status = robust_filter(cert, x, u_rl, u_safe, slack);
+    }
+    if (st->out_of_class && loop->recovery) {
+        robust_recovery(cert, x, u_rl, u_safe, slack);
+        status = ROBUST_STATUS_OUT_OF_CLASS;
+    }
+    for (k = 2; k > 0; k--) {
+        st->applied[k][0] = st->applied[k - 1][0];
+        st->applied[k][1] = st->applied[k - 1][1];
+    }
+    st->applied[0][0] = u_safe[0];
+    st->applied[0][1] = u_safe[1];
+    st->started = 1;
+    info->out_of_class = st->out_of_class;
+    return status;
 }

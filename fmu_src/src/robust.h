@@ -64,4 +64,90 @@ DOBCBF_QP_API double robust_successor_value(const RobustCertificate *cert, const
 DOBCBF_QP_API int robust_filter(const RobustCertificate *cert, const double *x, const double *u_rl,
                   double *u_safe, double *slack);
 
+/* ---- the loop as deployed (RobustQuadrotorFilter with latency / state_error) ------------- */
+
+/* Status of a step in recovery mode (info["status"] == "out_of_class"). */
+#define ROBUST_STATUS_OUT_OF_CLASS 4
+
+/* How the filter is deployed: the command returned for a measurement starts acting a latency
+ * in [latency_min, latency] (s, at most 2 dt) after it; |measured - true| <= state_error per
+ * state. The class monitor flags the disturbance out of class after monitor_steps consecutive
+ * inconsistent estimates (latched until reset) and, with recovery set, then applies the input
+ * with the least worst-case successor. */
+typedef struct {
+    double latency, latency_min;
+    double state_error[6];
+    double attitude_box_max[2]; /* look-ahead: largest attitude half-widths (rad, rad/s) */
+    int monitor_steps;
+    int recovery;
+} RobustLoop;
+
+/* What the filter remembers between steps: the returned commands, newest first (the two
+ * pending in the actuators and the one before, for the observer's input lag), the monitor. */
+typedef struct {
+    double applied[3][2];
+    int started; /* a command has been returned since the reset */
+    int outside_run;
+    int out_of_class;
+} RobustLoopState;
+
+typedef struct {
+    int in_class;      /* info["disturbance_in_class"] */
+    int out_of_class;  /* info["out_of_class"] (latched) */
+    double loss_lo, loss_hi; /* thrust-loss interval explaining the estimate (in class only) */
+} RobustStepInfo;
+
+/* Default loop: the ideal one (no latency, exact state), attitude_box_max (0.03, 2.0),
+ * monitor_steps 3, recovery on. */
+DOBCBF_QP_API void robust_loop_defaults(RobustLoop *loop);
+/* 0 if the loop's parameters are valid for cert (latency in [0, 2 dt], latency_min in
+ * [0, latency], state_error >= 0, ...); otherwise -1 and *why names the parameter at fault. */
+DOBCBF_QP_API int robust_loop_check(const RobustCertificate *cert, const RobustLoop *loop,
+                                    const char **why);
+/* Latency or measurement error: commands are certified from boxes of states. */
+DOBCBF_QP_API int robust_loop_deployed(const RobustLoop *loop);
+/* Start a run with u0 held by the actuators (reset(x0, u_applied)). */
+DOBCBF_QP_API void robust_loop_reset(RobustLoopState *st, const double *u0);
+/* The command that acted over the last sampling period (_observed_input); NULL before the first
+ * returned command. */
+DOBCBF_QP_API const double *robust_observed_input(const RobustCertificate *cert,
+                                                  const RobustLoop *loop,
+                                                  const RobustLoopState *st);
+
+/* Worst W one step after any state of the box x +- err (_box_successor_value). */
+DOBCBF_QP_API double robust_box_successor_value(const RobustCertificate *cert, const double *x,
+                                                const double *err, double T, double M);
+/* Whether the whole box x +- err lies in the certified set (box_contains). */
+DOBCBF_QP_API int robust_box_contains(const RobustCertificate *cert, const double *x,
+                                      const double *err);
+/* The worst envelope value over an attitude box (box_envelope). */
+DOBCBF_QP_API double robust_box_envelope(const RobustCertificate *cert, double theta,
+                                         double omega, double e_theta, double e_omega);
+/* The box a command computed from the measurement x starts acting from (deployed_boxes):
+ * centre, half-widths; pending: the two commands in the pipeline as (u_1, u_2), newest first. */
+DOBCBF_QP_API void robust_command_box(const RobustCertificate *cert, const RobustLoop *loop,
+                                      const double *x, const double pending[2][2],
+                                      double *centre, double *half);
+/* filter_inputs with boxes for one measurement x (look-ahead included). */
+DOBCBF_QP_API int robust_filter_deployed(const RobustCertificate *cert, const RobustLoop *loop,
+                                         const double *x, const double pending[2][2],
+                                         const double *u_rl, double *u_safe, double *slack);
+/* class_consistency: 1 if d_hat (made under u_obs) is explained by the class within the
+ * per-channel bound gam; writes the thrust-loss interval that explains it. */
+DOBCBF_QP_API int robust_class_consistency(const RobustCertificate *cert, const double *x,
+                                           const double *d_hat, const double *u_obs,
+                                           const double *gam, double *loss_lo,
+                                           double *loss_hi);
+/* _recovery_command: the input (candidates and the box-projected command) with the least
+ * worst-case successor; *slack = its W - rho. */
+DOBCBF_QP_API void robust_recovery(const RobustCertificate *cert, const double *x,
+                                   const double *u_rl, double *u_safe, double *slack);
+/* One step of RobustQuadrotorFilter.step after the observer's update: the class monitor (d_hat
+ * NULL: no observer; u_obs NULL: the first measurement), the decision (ideal or deployed),
+ * recovery; updates st. Returns DOBCBF_STATUS_* or ROBUST_STATUS_OUT_OF_CLASS. */
+DOBCBF_QP_API int robust_step(const RobustCertificate *cert, const RobustLoop *loop,
+                              RobustLoopState *st, const double *x, const double *u_rl,
+                              const double *d_hat, const double *gam, const double *u_obs,
+                              double *u_safe, double *slack, RobustStepInfo *info);
+
 #endif

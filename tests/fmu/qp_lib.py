@@ -170,3 +170,185 @@ class CRobust:
             self.cert, _ptr(CQp._arr(x)), _ptr(CQp._arr(u_rl)), _ptr(u), ctypes.byref(slack)
         )
         return STATUS_NAMES[st], u, slack.value
+
+
+class RobustLoop(ctypes.Structure):
+    """Mirror of ``RobustLoop`` in fmu_src/src/robust.h."""
+
+    _fields_ = [
+        ("latency", ctypes.c_double),
+        ("latency_min", ctypes.c_double),
+        ("state_error", ctypes.c_double * 6),
+        ("attitude_box_max", ctypes.c_double * 2),
+        ("monitor_steps", ctypes.c_int),
+        ("recovery", ctypes.c_int),
+    ]
+
+
+class LoopBounds(ctypes.Structure):
+    """Mirror of ``LoopBounds`` in fmu_src/src/loop_bounds.h."""
+
+    _fields_ = [
+        ("mass", ctypes.c_double),
+        ("gravity", ctypes.c_double),
+        ("k_rot", ctypes.c_double),
+        ("dt", ctypes.c_double),
+        ("lam_lo", ctypes.c_double),
+        ("lam_hi", ctypes.c_double),
+        ("drag_max", ctypes.c_double),
+        ("wind_max", ctypes.c_double * 2),
+    ]
+
+
+def _pending(pending) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(pending, float).reshape(2, 2))
+
+
+class CRobustDeployed(CRobust):
+    """The deployed loop of the C port (robust.c, loop_bounds.c) for a Python
+    ``RobustQuadrotorFilter`` built with ``latency`` / ``latency_min`` / ``state_error``."""
+
+    def __init__(self, library: Path, filt):
+        super().__init__(library, filt)
+        lib = self.lib
+        lib.robust_box_successor_value.restype = ctypes.c_double
+        lib.robust_box_successor_value.argtypes = [ctypes.c_void_p, _dp, _dp, ctypes.c_double,
+                                                   ctypes.c_double]  # fmt: skip
+        lib.robust_box_envelope.restype = ctypes.c_double
+        lib.robust_box_envelope.argtypes = [ctypes.c_void_p] + [ctypes.c_double] * 4
+        se = np.zeros(6) if filt.state_error is None else filt.state_error
+        self.loop = RobustLoop(filt.latency, filt.latency_min, (ctypes.c_double * 6)(*se),
+                               (ctypes.c_double * 2)(*filt.attitude_box_max),
+                               filt.monitor_steps, int(filt.recovery))  # fmt: skip
+        why = ctypes.c_char_p()
+        if lib.robust_loop_check(self.cert, ctypes.byref(self.loop), ctypes.byref(why)) != 0:
+            raise ValueError(why.value.decode())
+        d = filt.params.disturbance
+        m = filt.model
+        self.bounds = LoopBounds(m.mass, m.gravity, m.arm / m.inertia, m.dt, 0.0,
+                                 d.thrust_loss_max, d.drag_max,
+                                 (ctypes.c_double * 2)(*d.wind_max))  # fmt: skip
+
+    def box_successor_value(self, x, err, thrust: float, moment: float) -> float:
+        return self.lib.robust_box_successor_value(
+            self.cert, _ptr(CQp._arr(x)), _ptr(CQp._arr(err)), thrust, moment
+        )
+
+    def box_contains(self, x, err) -> bool:
+        return bool(self.lib.robust_box_contains(self.cert, _ptr(CQp._arr(x)), _ptr(CQp._arr(err))))
+
+    def box_envelope(self, theta, omega, e_theta, e_omega) -> float:
+        return self.lib.robust_box_envelope(self.cert, theta, omega, e_theta, e_omega)
+
+    def command_box(self, x, pending):
+        """Centre and half-widths of the box the next command starts from (``pending``: two
+        commands as ``(u_1, u_2)``, newest first)."""
+        c, h = np.zeros(6), np.zeros(6)
+        self.lib.robust_command_box(self.cert, ctypes.byref(self.loop), _ptr(CQp._arr(x)),
+                                    _ptr(_pending(pending)), _ptr(c), _ptr(h))  # fmt: skip
+        return c, h
+
+    def filter_deployed(self, x, pending, u_rl):
+        u = np.zeros(2)
+        slack = ctypes.c_double(0.0)
+        st = self.lib.robust_filter_deployed(
+            self.cert, ctypes.byref(self.loop), _ptr(CQp._arr(x)), _ptr(_pending(pending)),
+            _ptr(CQp._arr(u_rl)), _ptr(u), ctypes.byref(slack),
+        )  # fmt: skip
+        return STATUS_NAMES[st], u, slack.value
+
+    def class_consistency(self, x, d_hat, u_obs, gam):
+        lo, hi = ctypes.c_double(), ctypes.c_double()
+        ok = self.lib.robust_class_consistency(
+            self.cert, _ptr(CQp._arr(x)), _ptr(CQp._arr(d_hat)), _ptr(CQp._arr(u_obs)),
+            _ptr(CQp._arr(gam)), ctypes.byref(lo), ctypes.byref(hi),
+        )  # fmt: skip
+        return bool(ok), ((lo.value, hi.value) if ok else None)
+
+    def recovery(self, x, u_rl):
+        u = np.zeros(2)
+        slack = ctypes.c_double(0.0)
+        self.lib.robust_recovery(self.cert, _ptr(CQp._arr(x)), _ptr(CQp._arr(u_rl)), _ptr(u),
+                                 ctypes.byref(slack))  # fmt: skip
+        return u, slack.value
+
+    def _box(self, name, lo, hi, *args):
+        out_lo, out_hi = np.zeros(6), np.zeros(6)
+        fn = getattr(self.lib, name)
+        fn(ctypes.byref(self.bounds), _ptr(CQp._arr(lo)), _ptr(CQp._arr(hi)), *args,
+           _ptr(out_lo), _ptr(out_hi))  # fmt: skip
+        return out_lo, out_hi
+
+    def hold_box(self, lo, hi, thrust, moment, durations):
+        d = ctypes.c_double
+        return self._box("lb_hold_box", lo, hi, d(thrust), d(moment), d(durations[0]),
+                         d(durations[1]))  # fmt: skip
+
+    def two_phase_box(self, lo, hi, first, second, switch):
+        d = ctypes.c_double
+        return self._box("lb_two_phase_box", lo, hi, d(first[0]), d(first[1]), d(second[0]),
+                         d(second[1]), d(switch[0]), d(switch[1]))  # fmt: skip
+
+    def command_start_box(self, lo, hi, pending_tm, latency):
+        d = ctypes.c_double
+        return self._box("lb_command_start_box", lo, hi, _ptr(_pending(pending_tm)),
+                         d(latency[0]), d(latency[1]))  # fmt: skip
+
+    def next_measurement_box(self, lo, hi, command_tm, pending_tm, latency):
+        d = ctypes.c_double
+        return self._box("lb_next_measurement_box", lo, hi, d(command_tm[0]), d(command_tm[1]),
+                         _ptr(_pending(pending_tm)), d(latency[0]), d(latency[1]))  # fmt: skip
+
+
+class RobustLoopState(ctypes.Structure):
+    """Mirror of ``RobustLoopState`` in fmu_src/src/robust.h."""
+
+    _fields_ = [
+        ("applied", (ctypes.c_double * 2) * 3),
+        ("started", ctypes.c_int),
+        ("outside_run", ctypes.c_int),
+        ("out_of_class", ctypes.c_int),
+    ]
+
+
+class RobustStepInfo(ctypes.Structure):
+    _fields_ = [
+        ("in_class", ctypes.c_int),
+        ("out_of_class", ctypes.c_int),
+        ("loss_lo", ctypes.c_double),
+        ("loss_hi", ctypes.c_double),
+    ]
+
+
+class CRobustStepper:
+    """``robust_step`` of the C port with its loop state: one filter step after the observer's
+    update (the estimate and its bound come from the caller)."""
+
+    STATUS = {**STATUS_NAMES, 4: "out_of_class"}
+
+    def __init__(self, deployed: CRobustDeployed, u0):
+        self.c = deployed
+        self.state = RobustLoopState()
+        u0 = CQp._arr(u0)
+        deployed.lib.robust_loop_reset(ctypes.byref(self.state), _ptr(u0))
+
+    def observed_input(self):
+        lib = self.c.lib
+        lib.robust_observed_input.restype = _dp
+        p = lib.robust_observed_input(self.c.cert, ctypes.byref(self.c.loop),
+                                      ctypes.byref(self.state))  # fmt: skip
+        return None if not p else np.array([p[0], p[1]])
+
+    def step(self, x, u_rl, d_hat, gam, u_obs):
+        u = np.zeros(2)
+        slack = ctypes.c_double(0.0)
+        info = RobustStepInfo()
+        st = self.c.lib.robust_step(
+            self.c.cert, ctypes.byref(self.c.loop), ctypes.byref(self.state), _ptr(CQp._arr(x)),
+            _ptr(CQp._arr(u_rl)), _ptr(CQp._arr(d_hat)), _ptr(CQp._arr(gam)),
+            None if u_obs is None else _ptr(CQp._arr(u_obs)), _ptr(u), ctypes.byref(slack),
+            ctypes.byref(info),
+        )  # fmt: skip
+        return u, {"status": self.STATUS[st], "slack": slack.value,
+                   "disturbance_in_class": bool(info.in_class),
+                   "out_of_class": bool(info.out_of_class)}  # fmt: skip
