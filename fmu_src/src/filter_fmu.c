@@ -62,6 +62,17 @@ static int build_config(ModelInstance *inst, FilterConfig *cfg, Dyn *dyn) {
     if (rc >= STATUS_ERROR) {
         return rc;
     }
+    robust_loop_defaults(&inst->state.data.loop);
+    if (filter_model_loop(inst, &inst->state.data.loop) >= STATUS_ERROR) {
+        return STATUS_ERROR;
+    }
+    if ((int)V(VR_CONFIG) != CONFIG_ROBUST && robust_loop_deployed(&inst->state.data.loop)) {
+        model_log(inst, STATUS_ERROR, LOG_ERROR,
+                  "latency = %g s / state_error: only the robust configuration (config = 3) "
+                  "certifies the loop as deployed; set them to 0 or config = robust",
+                  inst->state.data.loop.latency);
+        return STATUS_ERROR;
+    }
     if ((int)V(VR_CONFIG) == CONFIG_ROBUST) {
         ModelData *data = &inst->state.data;
         RobustParams params;
@@ -84,6 +95,13 @@ static int build_config(ModelInstance *inst, FilterConfig *cfg, Dyn *dyn) {
             data->robust_ready = 1;
         }
         cfg->robust = &data->robust;
+        {
+            const char *why = NULL;
+            if (robust_loop_check(&data->robust, &data->loop, &why) != 0) {
+                model_log(inst, STATUS_ERROR, LOG_ERROR, "robust configuration: %s", why);
+                return STATUS_ERROR;
+            }
+        }
     }
     return rc;
 }
@@ -101,7 +119,100 @@ int model_initialize(ModelInstance *inst) {
     inst->state.data.has_u_prev = 0;
     inst->state.data.interval = 0.0;
     inst->state.data.warned_interval = 0;
+    inst->state.data.held = 0;
+    inst->state.data.computed = 0;
+    {
+        /* The actuators hold hover until the first u_safe arrives (reset(x0) of the reference). */
+        const double hover[2] = {0.5 * dyn.mass * dyn.gravity, 0.5 * dyn.mass * dyn.gravity};
+        robust_loop_reset(&inst->state.data.loop_committed, hover);
+        inst->state.data.loop_pending = inst->state.data.loop_committed;
+    }
     return STATUS_OK;
+}
+
+static double masked_norm(int n, const double *v, const double *mask) {
+    double s = 0.0;
+    int i;
+    for (i = 0; i < n; i++) {
+        double w = v[i] * mask[i];
+        s += w * w;
+    }
+    return sqrt(s);
+}
+
+/* The robust configuration's step (RobustQuadrotorFilter.step): the observer fed the command
+ * that acted over the last period (lagged by the latency), then robust_step (class monitor,
+ * ideal or deployed decision, recovery). The same operations as filter_step for the ideal loop. */
+static int robust_fmu_step(ModelInstance *inst, const FilterConfig *cfg, const Dyn *dyn,
+                           const double *x, const double *u_rl, FilterOutput *out,
+                           RobustStepInfo *info) {
+    ModelData *data = &inst->state.data;
+    const RobustCertificate *cert = cfg->robust;
+    const int n = cfg->n;
+    const double *u_obs;
+    double delta[DOBCBF_MAX_STATES] = {0.0}, d_hat[DOBCBF_MAX_STATES] = {0.0};
+    double u[DOBCBF_MAX_INPUTS], slack = 0.0, bound = 0.0, h0, h1;
+    int i, k, status;
+    data->loop_pending = data->loop_committed;
+    u_obs = robust_observed_input(cert, &data->loop, &data->loop_pending);
+    if (cfg->use_observer) {
+        const double *vec;
+        if (!data->pending.started || u_obs == NULL) {
+            obs_first(&data->pending, n, x);
+        } else {
+            obs_update(&data->pending, dyn, &cfg->obs, x, u_obs, data->interval);
+        }
+        memcpy(d_hat, data->pending.d_hat, (size_t)n * sizeof(double));
+        vec = data->pending.steps == 0 ? cfg->theta : cfg->gamma;
+        for (i = 0; i < n; i++) {
+            delta[i] = vec[i] * cfg->obs.mask[i];
+        }
+        bound = masked_norm(n, delta, cfg->obs.mask);
+    }
+    h0 = barrier_h(&cfg->barriers[0], x);
+    h1 = cert->rho - robust_value(cert, x);
+    status = robust_step(cert, &data->loop, &data->loop_pending, x, u_rl,
+                         cfg->use_observer ? d_hat : NULL, delta, u_obs, u, &slack, info);
+    if (slack == HUGE_VAL) {
+        slack = DOBCBF_SLACK_OUTSIDE_ENVELOPE; /* as filter_step: a finite sentinel */
+    }
+    if (!isfinite(slack) || !isfinite(u[0]) || !isfinite(u[1]) || !isfinite(h0) ||
+        !isfinite(h1) || !isfinite(bound)) {
+        return DOBCBF_STATUS_ERROR;
+    }
+    for (i = 0; i < n; i++) {
+        if (!isfinite(d_hat[i])) {
+            return DOBCBF_STATUS_ERROR;
+        }
+    }
+    memcpy(out->u_safe, u, (size_t)cfg->m * sizeof(double));
+    memcpy(out->d_hat, d_hat, (size_t)n * sizeof(double));
+    for (k = 0; k < DOBCBF_MAX_BARRIERS; k++) {
+        out->h[k] = 0.0;
+    }
+    out->h[0] = h0;
+    out->h[1] = h1;
+    out->bound = bound;
+    out->slack = slack;
+    out->status = status;
+    out->n_rows = 0;
+    return status;
+}
+
+/* No new measurement since the committed decision: the same inputs after a doStep. */
+static int same_inputs(const ModelData *data, const double *x, const double *u_rl, int n, int m) {
+    int i;
+    for (i = 0; i < n; i++) {
+        if (x[i] != data->decided_x[i]) {
+            return 0;
+        }
+    }
+    for (i = 0; i < m; i++) {
+        if (u_rl[i] != data->decided_u_rl[i]) {
+            return 0;
+        }
+    }
+    return 1;
 }
 
 int model_compute_outputs(ModelInstance *inst) {
@@ -122,9 +233,27 @@ int model_compute_outputs(ModelInstance *inst) {
     for (i = 0; i < cfg.m; i++) {
         u_rl[i] = V(VR_URL + i);
     }
+    if (data->has_u_prev && !data->computed && same_inputs(data, x, u_rl, cfg.n, cfg.m)) {
+        /* A master that exchanges the previous step's outputs (Jacobi) reads u_safe after doStep
+         * before it sets the new measurement: the outputs hold the decision made for it. */
+        data->held = 1;
+        return STATUS_OK;
+    }
+    data->held = 0;
+    data->computed = 1;
+    memcpy(data->pending_x, x, (size_t)cfg.n * sizeof(double));
+    memcpy(data->pending_u_rl, u_rl, (size_t)cfg.m * sizeof(double));
     data->pending = data->committed;
-    status = filter_step(&cfg, &dyn, &data->pending, x, data->has_u_prev ? data->u_prev : NULL,
-                         data->interval, u_rl, &out);
+    if (cfg.robust != NULL) {
+        RobustStepInfo info;
+        status = robust_fmu_step(inst, &cfg, &dyn, x, u_rl, &out, &info);
+        if (status != DOBCBF_STATUS_ERROR) {
+            filter_model_monitor_outputs(inst, &info);
+        }
+    } else {
+        status = filter_step(&cfg, &dyn, &data->pending, x,
+                             data->has_u_prev ? data->u_prev : NULL, data->interval, u_rl, &out);
+    }
     if (status == DOBCBF_STATUS_ERROR) {
         V(VR_STATUS) = DOBCBF_STATUS_ERROR;
         model_log(inst, STATUS_ERROR, LOG_ERROR,
@@ -155,6 +284,10 @@ int model_compute_outputs(ModelInstance *inst) {
         model_log(inst, STATUS_OK, LOG_FILTER,
                   "t = %g: QP infeasible under the input limits, rows relaxed by %g (status %d)",
                   inst->state.time, out.slack, status);
+    } else if (status == ROBUST_STATUS_OUT_OF_CLASS) {
+        model_log(inst, STATUS_OK, LOG_FILTER,
+                  "t = %g: disturbance out of its class: recovery, u_rl (%g, %g) -> (%g, %g)",
+                  inst->state.time, u_rl[0], u_rl[1], out.u_safe[0], out.u_safe[1]);
     } else if (status == DOBCBF_STATUS_SOLVED) {
         model_log(inst, STATUS_OK, LOG_FILTER, "t = %g: intervened, u_rl (%g, %g) -> (%g, %g)",
                   inst->state.time, u_rl[0], u_rl[1], out.u_safe[0], out.u_safe[1]);
@@ -176,7 +309,17 @@ int model_do_step(ModelInstance *inst, double h) {
         data->warned_interval = 1;
         rc = STATUS_WARNING;
     }
+    if (data->held) {
+        /* No new measurement this step: u_safe keeps acting, the observer's next update spans
+         * this step too. */
+        data->interval += h;
+        return rc;
+    }
     data->committed = data->pending;
+    data->loop_committed = data->loop_pending;
+    memcpy(data->decided_x, data->pending_x, sizeof(data->decided_x));
+    memcpy(data->decided_u_rl, data->pending_u_rl, sizeof(data->decided_u_rl));
+    data->computed = 0;
     for (i = 0; i < VR_DHAT - VR_USAFE; i++) {
         data->u_prev[i] = V(VR_USAFE + i);
     }

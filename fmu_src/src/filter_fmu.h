@@ -14,5 +14,11 @@ void filter_model_dynamics(const ModelInstance *inst, Dyn *dyn);
 int filter_model_barriers(ModelInstance *inst, FilterConfig *cfg);
 /* Parameters of the robust configuration (quadrotor only); returns 0 if the model has none. */
 int filter_model_robust(const ModelInstance *inst, RobustParams *params);
+/* The deployed loop's parameters (latency, latency_min, state_error, monitor) into loop, from
+ * robust_loop_defaults. Returns a status and logs the parameter at fault (a model without a
+ * latency-aware certificate rejects a non-zero latency). */
+int filter_model_loop(ModelInstance *inst, RobustLoop *loop);
+/* The class monitor's outputs (models with a robust configuration). */
+void filter_model_monitor_outputs(ModelInstance *inst, const RobustStepInfo *info);
 
 #endif

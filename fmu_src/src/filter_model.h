@@ -16,6 +16,17 @@ typedef struct {
     int robust_ready;
     RobustParams robust_key;
     RobustCertificate robust;
+    /* The loop as deployed (latency, state_error, class monitor) and its state: the returned
+     * commands and the monitor, before / after the current communication point. */
+    RobustLoop loop;
+    RobustLoopState loop_committed, loop_pending;
+    /* The inputs of the pending and the committed decision: the committed one's inputs, unchanged
+     * after a doStep, bring no new measurement, so the outputs hold (no second decision on the
+     * same measurement). */
+    double pending_x[DOBCBF_MAX_STATES], pending_u_rl[DOBCBF_MAX_INPUTS];
+    double decided_x[DOBCBF_MAX_STATES], decided_u_rl[DOBCBF_MAX_INPUTS];
+    int computed; /* a decision has been computed since the last commit */
+    int held;     /* the outputs of the current communication point are held */
 } ModelData;
 
 #endif

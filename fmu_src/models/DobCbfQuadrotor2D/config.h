@@ -69,8 +69,9 @@
       "u_safe differs from u_rl (the QP was solved)")                                              \
     X(VR_SLACK, "slack", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "",                         \
       "Largest barrier-row violation of u_safe (0 unless qp_status = 2)")                          \
-    X(VR_STATUS, "qp_status", T_INTEGER, C_OUTPUT, V_DISCRETE, 0, -1, 3, "",                       \
-      "0 unchanged, 1 solved, 2 infeasible_relaxed, 3 solver_failed, -1 error")                    \
+    X(VR_STATUS, "qp_status", T_INTEGER, C_OUTPUT, V_DISCRETE, 0, -1, 4, "",                       \
+      "0 unchanged, 1 solved, 2 infeasible_relaxed, 3 solver_failed, 4 out_of_class (robust "      \
+      "recovery), -1 error")                                                                       \
     X(VR_BOUND, "bound", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "",                         \
       "Norm of the observer error bound in force (0 for the nominal configuration)")               \
     X(VR_CONFIG, "config", T_ENUM, C_PARAMETER, V_FIXED, 3, 1, 3, "",                              \
@@ -168,7 +169,32 @@
     X(VR_R_WX, "robust.wind_max_x", T_REAL, C_PARAMETER, V_TUNABLE, 1.0, 0, 1e6, "m/s2",           \
       "Robust disturbance class: largest wind acceleration along x")                               \
     X(VR_R_WZ, "robust.wind_max_z", T_REAL, C_PARAMETER, V_TUNABLE, 1.0, 0, 1e6, "m/s2",           \
-      "Robust disturbance class: largest wind acceleration along z")
+      "Robust disturbance class: largest wind acceleration along z")                               \
+    X(VR_LATENCY, "latency", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1, "s",                            \
+      "Robust: largest delay from the measurement x to u_safe acting on the plant (<= 2 dob.T); "  \
+      "a Jacobi master's is one communication step (Gauss-Seidel: 0)")                            \
+    X(VR_LATENCY_MIN, "latency_min", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1, "s",                    \
+      "Robust: smallest such delay (<= latency; = latency for a fixed-step Jacobi master)")        \
+    X(VR_SE, "state_error.p_x", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1e3, "m",                      \
+      "Robust: bound on |measured - true| of p_x")                                                 \
+    X(VR_SE_PZ, "state_error.p_z", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1e3, "m",                   \
+      "Robust: bound on |measured - true| of p_z")                                                 \
+    X(VR_SE_TH, "state_error.theta", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1e3, "rad",               \
+      "Robust: bound on |measured - true| of theta")                                               \
+    X(VR_SE_VX, "state_error.v_x", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1e3, "m/s",                 \
+      "Robust: bound on |measured - true| of v_x")                                                 \
+    X(VR_SE_VZ, "state_error.v_z", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1e3, "m/s",                 \
+      "Robust: bound on |measured - true| of v_z")                                                 \
+    X(VR_SE_OM, "state_error.omega", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1e3, "rad/s",             \
+      "Robust: bound on |measured - true| of omega")                                               \
+    X(VR_R_MONITOR, "robust.monitor_steps", T_INTEGER, C_PARAMETER, V_FIXED, 3, 1, 1000000, "",    \
+      "Robust: consecutive steps the estimate must leave the class before out_of_class latches")  \
+    X(VR_R_RECOVERY, "robust.recovery", T_BOOLEAN, C_PARAMETER, V_FIXED, 1, 0, 1, "",              \
+      "Robust: once out_of_class, apply the input with the least worst-case successor W")          \
+    X(VR_IN_CLASS, "disturbance_in_class", T_BOOLEAN, C_OUTPUT, V_DISCRETE, 1, 0, 1, "",           \
+      "Robust: the observer's estimate is explained by the declared class within its bound")      \
+    X(VR_OUT_OF_CLASS, "out_of_class", T_BOOLEAN, C_OUTPUT, V_DISCRETE, 0, 0, 1, "",               \
+      "Robust: the estimate left the class for robust.monitor_steps steps (latched; recovery)")
 
 #include "filter_model.h"
 

@@ -50,3 +50,31 @@ int filter_model_robust(const ModelInstance *inst, RobustParams *p) {
     p->center[1] = V(VR_CENTER_Z);
     return 1;
 }
+
+int filter_model_loop(ModelInstance *inst, RobustLoop *loop) {
+    int j;
+    loop->latency = V(VR_LATENCY);
+    loop->latency_min = V(VR_LATENCY_MIN);
+    for (j = 0; j < 6; j++) {
+        loop->state_error[j] = V(VR_SE + j);
+    }
+    loop->monitor_steps = (int)V(VR_R_MONITOR);
+    loop->recovery = V(VR_R_RECOVERY) != 0.0;
+    if (loop->latency > 2.0 * V(VR_T) * (1 + 1e-12)) {
+        model_log(inst, STATUS_ERROR, LOG_ERROR,
+                  "latency = %g s must be at most 2 dob.T = %g s (two commands in the pipeline)",
+                  loop->latency, 2.0 * V(VR_T));
+        return STATUS_ERROR;
+    }
+    if (loop->latency_min > loop->latency) {
+        model_log(inst, STATUS_ERROR, LOG_ERROR, "latency_min = %g s must not exceed latency = %g s",
+                  loop->latency_min, loop->latency);
+        return STATUS_ERROR;
+    }
+    return STATUS_OK;
+}
+
+void filter_model_monitor_outputs(ModelInstance *inst, const RobustStepInfo *info) {
+    V(VR_IN_CLASS) = info->in_class ? 1.0 : 0.0;
+    V(VR_OUT_OF_CLASS) = info->out_of_class ? 1.0 : 0.0;
+}

@@ -169,6 +169,9 @@
     X(VR_P22, "P[2,2]", T_REAL, C_PARAMETER, V_TUNABLE, 1.0, -1e6, 1e6, "",                                        \
       "QP weight (symmetric positive definite)") \
     X(VR_CBF_POWER, "cbf.power", T_REAL, C_PARAMETER, V_TUNABLE, 3.0, 1e-9, 1e6, "",                                        \
-      "Class-K exponent of the barrier rows (> 0; 1 linear; default 3 with cbf.gamma = 20: the authors' draft code's 20 h^3)")
+      "Class-K exponent of the barrier rows (> 0; 1 linear; default 3 with cbf.gamma = 20: the authors' draft code's 20 h^3)") \
+    X(VR_LATENCY, "latency", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1, "s",                           \
+      "Delay from the measurement x to u_safe acting on the plant. The unicycle has no "           \
+      "latency-aware certificate: only 0 is accepted (a Jacobi master needs the quadrotor's)")
 
 #endif

@@ -37,3 +37,21 @@ int filter_model_robust(const ModelInstance *inst, RobustParams *params) {
     (void)params;
     return 0; /* no robust configuration for the unicycle */
 }
+
+int filter_model_loop(ModelInstance *inst, RobustLoop *loop) {
+    loop->latency = V(VR_LATENCY);
+    if (loop->latency != 0.0) {
+        model_log(inst, STATUS_ERROR, LOG_ERROR,
+                  "latency = %g s: DobCbfUnicycle has no latency-aware certificate, so it cannot "
+                  "honour a latency; only 0 is accepted (use a Gauss-Seidel master: the filter "
+                  "after the plant, outputs of the same step)",
+                  loop->latency);
+        return STATUS_ERROR;
+    }
+    return STATUS_OK;
+}
+
+void filter_model_monitor_outputs(ModelInstance *inst, const RobustStepInfo *info) {
+    (void)inst;
+    (void)info; /* no class monitor for the unicycle */
+}
