@@ -5,12 +5,14 @@ The task of the paper's section 4.1 with the authors' draft-code settings (paper
 commands in ``[-1, 1]^2`` (the filter may use the model's wider ``[-1.5, 1.5]^2``).
 Arena (``arena=``, :mod:`dobcbf.sim.unicycle_arena`): ``three`` (default, the paper's three
 obstacles at our positions) or ``draft`` (the draft code's five discs,
-``dobcbf/UnicycleDraft-v0``).
+``dobcbf/UnicycleDraft-v0``). ``reward_scale`` multiplies the reward (default: the arena's,
+10 for ``three``, 1 for ``draft``; docs/rl.md says why).
 
 Reward: progress toward the goal each step (``last_dist - dist``), plus 1.0 and the end of the
-episode when the goal is reached. With ``terminate_outside_arena=True`` the episode also ends
-(without a bonus) when the vehicle leaves the arena square; off by default, as in the draft code,
-so that early random episodes are not cut to a few steps.
+episode when the goal is reached, all times ``reward_scale``. With
+``terminate_outside_arena=True`` the episode also ends (without a bonus) when the vehicle leaves
+the arena square; off by default, as in the draft code, so that early random episodes are not cut
+to a few steps.
 Safe set: outside every obstacle disc (true radius, no CBF margin).
 Observation: ``[p_x, p_y, cos theta, sin theta, goal_x - p_x, goal_y - p_y]``.
 """
@@ -20,7 +22,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from dobcbf.sim.envs_common import PlantEnv
-from dobcbf.sim.unicycle_arena import arena_obstacles
+from dobcbf.sim.unicycle_arena import REWARD_SCALES, arena_obstacles
 
 from dobcbf.barriers import KeepOutDisc
 from dobcbf.models import Unicycle
@@ -36,6 +38,7 @@ class UnicycleEnv(PlantEnv):
         terminate_outside_arena: bool = False,
         render_mode: str | None = None,
         arena: str | None = None,
+        reward_scale: float | None = None,
         **model_params,
     ):
         if model is None:
@@ -55,6 +58,11 @@ class UnicycleEnv(PlantEnv):
             raise ValueError(f"start_noise must be a finite number >= 0, got {start_noise!r}")
         self.start_noise = float(start_noise)
         self.terminate_outside_arena = bool(terminate_outside_arena)
+        if reward_scale is None:
+            reward_scale = REWARD_SCALES["three" if arena is None else arena]
+        if not np.isfinite(reward_scale) or reward_scale <= 0:
+            raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale!r}")
+        self.reward_scale = float(reward_scale)
         self.policy_low = np.array([-1.0, -1.0])
         self.policy_high = np.array([1.0, 1.0])
         # Safe-set functions of the true obstacles (the filter adds its own margin).
@@ -98,12 +106,13 @@ class UnicycleEnv(PlantEnv):
         dist = self._goal_distance()
         reward = self._last_dist - dist
         self._last_dist = dist
+        k = self.reward_scale
         if dist <= self.model.goal_radius:
-            return reward + 1.0, True, "goal"
+            return k * (reward + 1.0), True, "goal"
         outside = np.any(np.abs(self.state[:2]) > self.model.x_max[:2])
         if self.terminate_outside_arena and outside:
-            return reward, True, "left_arena"
-        return reward, False, ""
+            return k * reward, True, "left_arena"
+        return k * reward, False, ""
 
     def _safe_set_values(self, x) -> np.ndarray:
         return np.array([bar.h(x) for bar in self._hazards])

@@ -1,17 +1,20 @@
-"""The unicycle arenas (obstacle layouts of ``dobcbf/Unicycle-v0`` and the draft one) and the
-figure that documents them (``python -m dobcbf.sim.unicycle_arena docs/fig_unicycle_arenas.png``).
+"""The unicycle arenas (obstacle layouts of ``dobcbf/Unicycle-v0`` and the draft one), their
+reward scales, and the figure that documents them
+(``python -m dobcbf.sim.unicycle_arena docs/fig_unicycle_arenas.png``).
 
-``three``: the paper's three obstacles (section 4.1; their positions are ours): one disc on the
-straight route from start ``(-2.5, -2.5)`` to goal ``(2.5, 2.5)``, two beside it on the
-anti-diagonal. Each gap between 1.2x margins is 0.96 m, so the route passes through one with room
-to spare for the DOB-CBF filter's stand-off (the robust term holds the look-ahead point at about
-``h = 0.26`` outside a margin, 0.27-0.34 m here). Along a circle round the central disc the
-distance to the goal falls monotonically either way from the point facing the start, so the
-progress reward leads round it; heading straight at the goal stops in front of it (the filter's
-dead point on the diagonal), which the policy has to learn to avoid.
+``three``: the paper's three obstacles (section 4.1; their positions are ours): a disc of radius
+0.7 whose 1.2x margin cuts the straight route from start ``(-2.5, -2.5)`` to goal ``(2.5, 2.5)``
+(its centre 0.64 m off the route, inside the 0.84 m margin), and two of radius 0.5 beside it on
+the anti-diagonal. The gaps between 1.2x margins are 1.18 m (upper) and 0.89 m (lower), so the
+route passes with room to spare for the DOB-CBF filter's stand-off (the robust term holds the
+look-ahead point at about ``h = 0.26`` outside a margin, 0.27-0.34 m here). The central disc
+sits off the route so that the vehicle meets its margin obliquely, where moving along the margin
+already brings it closer to the goal; heading straight at the goal still stops in front of it,
+which the policy has to learn to avoid. Reward scale 10 (docs/rl.md says why).
 
 ``draft``: the authors' draft code, five unit discs whose margins overlap and close the diagonal
-(``dobcbf.models.Unicycle``'s default, kept for comparison as ``dobcbf/UnicycleDraft-v0``).
+(``dobcbf.models.Unicycle``'s default, kept for comparison as ``dobcbf/UnicycleDraft-v0``), with
+the paper's reward unscaled, as before.
 """
 
 from __future__ import annotations
@@ -23,15 +26,17 @@ import numpy as np
 
 # Obstacle discs (x, y, radius) in metres; None: the model's default (the draft code's five discs).
 ARENAS: dict[str, tuple | None] = {
-    "three": ((0.0, 0.0, 0.7), (-1.7, 1.7, 0.5), (1.7, -1.7, 0.5)),
+    "three": ((0.45, -0.45, 0.7), (-1.4, 1.4, 0.5), (2.1, -2.1, 0.5)),
     "draft": None,
 }
+# The reward's scale per arena: the paper's reward (progress, +1 at the goal) times this.
+REWARD_SCALES = {"three": 10.0, "draft": 1.0}
 
-# Waypoints through each gap of the ``three`` arena (the centre of the gap, then the goal):
-# what a scripted follower takes through the DOB-CBF filter (tested in tests/sim).
+# Waypoints through each gap of the ``three`` arena (before the centre of the gap, the centre,
+# then on to the goal): what a scripted follower takes through the DOB-CBF filter (tested).
 GAP_ROUTES = {
-    "upper gap": ((-1.18, 0.68), (-0.93, 0.93), (0.0, 1.4), (2.5, 2.5)),
-    "lower gap": ((0.68, -1.18), (0.93, -0.93), (1.4, 0.0), (2.5, 2.5)),
+    "upper gap": ((-0.81, 0.31), (-0.56, 0.56), (0.3, 1.1), (2.5, 2.5)),
+    "lower gap": ((1.11, -1.61), (1.36, -1.36), (1.7, -0.5), (2.5, 2.5)),
 }
 
 

@@ -94,7 +94,21 @@ def test_unicycle_arenas_three_discs_by_default_and_the_draft_kept_under_its_own
     for i in range(3):
         for j in range(i + 1, 3):
             ci, cj = three.obstacles[i], three.obstacles[j]
-            assert np.hypot(*(ci[:2] - cj[:2])) - 1.2 * (ci[2] + cj[2]) > 0.9
+            assert np.hypot(*(ci[:2] - cj[:2])) - 1.2 * (ci[2] + cj[2]) > 0.85
+
+
+def test_unicycle_reward_is_the_papers_times_the_arenas_scale():
+    """Same step in both arenas (no disc nearby): the three-disc arena pays 10x the draft's."""
+    rewards = {}
+    for env_id in ("dobcbf/Unicycle-v0", "dobcbf/UnicycleDraft-v0"):
+        env = gym.make(env_id, disturbance=False).unwrapped
+        env.reset(options={"state": [-2.5, -2.5, np.pi / 4]})
+        _, rewards[env_id], *_ = env.step(np.array([1.0, 0.0]))
+    assert rewards["dobcbf/UnicycleDraft-v0"] == pytest.approx(0.2)  # 1 m/s for 0.2 s, at goal
+    assert rewards["dobcbf/Unicycle-v0"] == pytest.approx(2.0)
+    assert UnicycleEnv(reward_scale=1.0).reward_scale == 1.0
+    with pytest.raises(ValueError, match="reward_scale"):
+        UnicycleEnv(reward_scale=0.0)
 
 
 def test_unicycle_bad_arena_is_rejected():
