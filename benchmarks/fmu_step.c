@@ -1,13 +1,17 @@
 /* Times one filter step through a built FMU's FMI 2.0 interface: set the inputs, read the
  * outputs (this runs the observer update and the QP), doStep. Driven by benchmarks/fmu_step.py.
  *
- *   fmu_step_bench BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS [INT_PARAMS]
+ *   fmu_step_bench BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS [INT_PARAMS
+ *                  [REAL_PARAMS]]
  *
  * INPUTS.csv: one row per step, the input values in the order of IN_VRS (comma-separated value
  * references, like OUT_VRS). INT_PARAMS: "vr=value,..." set with fmi2SetInteger before
  * initialization (e.g. the configuration enumeration). Each pass replays the trace from a fresh
  * initialization.
  * Prints: "steps <n> median_ns <..> p99_ns <..> mean_ns <..> min_ns <..>".
+ * REAL_PARAMS ("vr=value,...", fmi2SetReal): a second instance with them set as well is stepped
+ * on the same rows, interleaved step by step with the first in this process, and a second line
+ * "variant steps <n> ..." gives its times (e.g. the latency-aware step against today's).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -51,6 +55,51 @@ static int parse_vrs(const char *text, fmi2ValueReference *vrs) {
     return n;
 }
 
+static int compare_long(const void *a, const void *b) {
+    long x = *(const long *)a, y = *(const long *)b;
+    return (x > y) - (x < y);
+}
+
+/* "vr=value,..." applied with fmi2SetInteger (real = 0) or fmi2SetReal (real = 1). */
+static int apply_params(fmi2Component c, const char *p, int real, fmi2SetIntegerTYPE *set_int,
+                        fmi2SetRealTYPE *set_real) {
+    while (*p) {
+        char *end;
+        fmi2ValueReference vr = (fmi2ValueReference)strtoul(p, &end, 10);
+        fmi2Status st;
+        if (*end != '=') {
+            fprintf(stderr, "PARAMS: expected vr=value at '%s'\n", p);
+            return 2;
+        }
+        if (real) {
+            fmi2Real value = strtod(end + 1, &end);
+            st = set_real(c, &vr, 1, &value);
+        } else {
+            fmi2Integer value = (fmi2Integer)strtol(end + 1, &end, 10);
+            st = set_int(c, &vr, 1, &value);
+        }
+        if (st > fmi2Warning) {
+            fprintf(stderr, "setting parameter %u failed\n", vr);
+            return 1;
+        }
+        p = (*end == ',') ? end + 1 : end;
+    }
+    return 0;
+}
+
+static void report(const char *label, long *samples, long n_samples, double total) {
+    double mean = 0.0;
+    long i;
+    qsort(samples, (size_t)n_samples, sizeof(long), compare_long);
+    for (i = 0; i < n_samples; i++) {
+        mean += (double)samples[i];
+    }
+    mean /= (double)n_samples;
+    printf("%ssteps %ld median_ns %ld p99_ns %ld mean_ns %.0f min_ns %ld checksum %.6g\n", label,
+           n_samples, samples[n_samples / 2], samples[(long)(0.99 * (double)(n_samples - 1))], mean,
+           samples[0], total);
+}
+
 static double *read_rows(const char *path, int width, int *rows) {
     FILE *f = fopen(path, "r");
     double *data = NULL;
@@ -89,10 +138,6 @@ static double *read_rows(const char *path, int width, int *rows) {
     return data;
 }
 
-static int compare_long(const void *a, const void *b) {
-    long x = *(const long *)a, y = *(const long *)b;
-    return (x > y) - (x < y);
-}
 
 static long now_ns(void) {
     struct timespec ts;
@@ -112,18 +157,20 @@ int main(int argc, char **argv) {
     fmi2ValueReference in_vrs[MAX_VRS], out_vrs[MAX_VRS];
     fmi2Real out[MAX_VRS];
     fmi2CallbackFunctions callbacks = {quiet_logger, calloc, free, NULL, NULL};
-    int n_in, n_out, rows = 0, passes, pass, k;
-    double h, *inputs, total = 0.0;
-    long *samples;
-    long n_samples = 0;
+    int n_in, n_out, rows = 0, passes, pass, k, j, n_inst;
+    double h, *inputs, total[2] = {0.0, 0.0};
+    long *samples[2] = {NULL, NULL};
+    long n_samples[2] = {0, 0};
     void *lib;
 
-    if (argc != 8 && argc != 9) {
+    if (argc < 8 || argc > 10) {
         fprintf(stderr,
-                "usage: %s BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS [INT_PARAMS]\n",
+                "usage: %s BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS [INT_PARAMS "
+                "[REAL_PARAMS]]\n",
                 argv[0]);
         return 2;
     }
+    n_inst = argc == 10 ? 2 : 1;
     h = strtod(argv[4], NULL);
     passes = atoi(argv[5]);
     n_in = parse_vrs(argv[6], in_vrs);
@@ -152,71 +199,66 @@ int main(int argc, char **argv) {
         LOAD(fmi2DoStep)
         LOAD(fmi2Reset)
         LOAD(fmi2FreeInstance)
-        fmi2Component c = fmi2Instantiate("bench", fmi2CoSimulation, argv[2], "", &callbacks,
-                                          fmi2False, fmi2False);
-        if (c == NULL) {
-            fprintf(stderr, "fmi2Instantiate failed (GUID?)\n");
-            return 1;
-        }
-        samples = (long *)malloc(sizeof(long) * (size_t)rows * (size_t)passes);
-        if (samples == NULL) {
-            return 1;
+        fmi2Component c[2] = {NULL, NULL};
+        for (j = 0; j < n_inst; j++) {
+            c[j] = fmi2Instantiate(j == 0 ? "bench" : "variant", fmi2CoSimulation, argv[2], "",
+                                   &callbacks, fmi2False, fmi2False);
+            if (c[j] == NULL) {
+                fprintf(stderr, "fmi2Instantiate failed (GUID?)\n");
+                return 1;
+            }
+            samples[j] = (long *)malloc(sizeof(long) * (size_t)rows * (size_t)passes);
+            if (samples[j] == NULL) {
+                return 1;
+            }
         }
         for (pass = 0; pass < passes; pass++) {
             double t = 0.0;
-            if (pass > 0) {
-                fmi2Reset(c);
-            }
-            fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
-            if (argc == 9) {
-                const char *p = argv[8];
-                while (*p) {
-                    char *end;
-                    fmi2ValueReference vr = (fmi2ValueReference)strtoul(p, &end, 10);
-                    fmi2Integer value;
-                    if (*end != '=') {
-                        fprintf(stderr, "INT_PARAMS: expected vr=value at '%s'\n", p);
-                        return 2;
-                    }
-                    value = (fmi2Integer)strtol(end + 1, &end, 10);
-                    if (fmi2SetInteger(c, &vr, 1, &value) > fmi2Warning) {
-                        fprintf(stderr, "fmi2SetInteger(%u) failed\n", vr);
-                        return 1;
-                    }
-                    p = (*end == ',') ? end + 1 : end;
+            for (j = 0; j < n_inst; j++) {
+                int rc;
+                if (pass > 0) {
+                    fmi2Reset(c[j]);
                 }
-            }
-            fmi2EnterInitializationMode(c);
-            fmi2ExitInitializationMode(c);
-            for (k = 0; k < rows; k++) {
-                long t0 = now_ns(), t1;
-                if (fmi2SetReal(c, in_vrs, (size_t)n_in, inputs + k * n_in) > fmi2Warning ||
-                    fmi2GetReal(c, out_vrs, (size_t)n_out, out) > fmi2Warning ||
-                    fmi2DoStep(c, t, h, fmi2True) > fmi2Warning) {
-                    fprintf(stderr, "FMI call failed at step %d\n", k);
+                fmi2SetupExperiment(c[j], fmi2False, 0.0, 0.0, fmi2False, 0.0);
+                if (argc >= 9 &&
+                    (rc = apply_params(c[j], argv[8], 0, fmi2SetInteger, fmi2SetReal)) != 0) {
+                    return rc;
+                }
+                if (j == 1 && (rc = apply_params(c[j], argv[9], 1, fmi2SetInteger, fmi2SetReal)) != 0) {
+                    return rc;
+                }
+                if (fmi2EnterInitializationMode(c[j]) > fmi2Warning ||
+                    fmi2ExitInitializationMode(c[j]) > fmi2Warning) {
+                    fprintf(stderr, "initialization failed\n");
                     return 1;
                 }
-                t1 = now_ns();
-                samples[n_samples++] = t1 - t0;
-                total += out[0];
+            }
+            for (k = 0; k < rows; k++) {
+                for (j = 0; j < n_inst; j++) {
+                    long t0 = now_ns(), t1;
+                    if (fmi2SetReal(c[j], in_vrs, (size_t)n_in, inputs + k * n_in) > fmi2Warning ||
+                        fmi2GetReal(c[j], out_vrs, (size_t)n_out, out) > fmi2Warning ||
+                        fmi2DoStep(c[j], t, h, fmi2True) > fmi2Warning) {
+                        fprintf(stderr, "FMI call failed at step %d\n", k);
+                        return 1;
+                    }
+                    t1 = now_ns();
+                    samples[j][n_samples[j]++] = t1 - t0;
+                    total[j] += out[0];
+                }
                 t += h;
             }
         }
-        fmi2FreeInstance(c);
-    }
-    qsort(samples, (size_t)n_samples, sizeof(long), compare_long);
-    {
-        double mean = 0.0;
-        long i;
-        for (i = 0; i < n_samples; i++) {
-            mean += (double)samples[i];
+        for (j = 0; j < n_inst; j++) {
+            fmi2FreeInstance(c[j]);
         }
-        mean /= (double)n_samples;
-        printf("steps %ld median_ns %ld p99_ns %ld mean_ns %.0f min_ns %ld checksum %.6g\n",
-               n_samples, samples[n_samples / 2], samples[(long)(0.99 * (double)(n_samples - 1))],
-               mean, samples[0], total);
     }
-    free(samples);
+    report("", samples[0], n_samples[0], total[0]);
+    if (n_inst == 2) {
+        report("variant ", samples[1], n_samples[1], total[1]);
+    }
+    free(samples[0]);
+    free(samples[1]);
     free(inputs);
     return 0;
 }

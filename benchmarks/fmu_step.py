@@ -8,6 +8,11 @@ The inputs are a closed loop of the Python reference (quadrotor: PD tracking of 
 reference under an updraft, with the default "robust" configuration and with "paper"; unicycle:
 full speed at the obstacles, it intervenes on every step); the C harness (fmu_step.c) replays
 the same (x, u_rl) sequence. Target: C median <= 2 us for the quadrotor.
+
+The second table times the latency-aware robust step (``latency = latency_min = dt``: a Jacobi
+master's one step) against today's ideal-loop step, two instances of the same FMU stepped
+alternately in one process on the same rows: the tracking trace and a trace of random commands
+(uniform over the input box, so most steps intervene). Target: within 2x.
 """
 
 from __future__ import annotations
@@ -27,6 +32,23 @@ from dobcbf.controllers import QuadrotorPdTracker, UnicycleAdversarial
 from dobcbf.filter import DobCbfFilter
 from dobcbf.fmu_build import build
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
+
+
+def random_command_trace(steps: int = 400, seed: int = 0):
+    """Closed loop of the ideal-loop robust filter under random commands (uniform over the
+    input box, a new one every step); returns the model and the (x, u_rl) rows."""
+    model = Quadrotor2D()
+    rng = np.random.default_rng(seed)
+    filt = DobCbfFilter.for_model(model, config="robust")
+    x = np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0])
+    filt.reset(x)
+    rows = []
+    for _ in range(steps):
+        u_rl = rng.uniform(model.u_min, model.u_max)
+        u, _ = filt.step(x, u_rl)
+        rows.append([*x, *u_rl])
+        x = simulate_step(model, x, u)
+    return model, np.array(rows)
 
 
 def python_trace(system: str, passes: int, config: str | None = None):
@@ -58,7 +80,10 @@ def python_trace(system: str, passes: int, config: str | None = None):
     return model, np.array(inputs), np.array(times), share
 
 
-def c_step_times(fmu_build, system, model, inputs, passes: int, config: str | None) -> dict:
+def c_step_times(fmu_build, system, model, inputs, passes: int, config: str | None,
+                 variant: dict | None = None) -> dict:  # fmt: skip
+    """The C harness's figures; with ``variant`` (real parameters by name) also those of a
+    second instance with them set, stepped alternately in the same process (key "variant")."""
     name = "DobCbfQuadrotor2D" if system == "quadrotor" else "DobCbfUnicycle"
     md = read_model_description(str(fmu_build.fmu(name, 2)))
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -83,11 +108,20 @@ def c_step_times(fmu_build, system, model, inputs, passes: int, config: str | No
             ",".join(str(vr[n]) for n in out_names),
             f"{vr['config']}={codes[config]}",
         ]
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split()
+        if variant:
+            cmd.append(",".join(f"{vr[k]}={float(v)!r}" for k, v in variant.items()))
+        lines = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()
     finally:
         os.unlink(csv_path)
-    fields = dict(zip(out[::2], out[1::2]))
-    return {k: float(v) for k, v in fields.items()}
+
+    def fields(line):
+        out = line.split()
+        return {k: float(v) for k, v in zip(out[::2], out[1::2])}
+
+    result = fields(lines[0])
+    if variant:
+        result["variant"] = fields(lines[1].removeprefix("variant "))
+    return result
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,6 +147,20 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{label:<17} {c_med:>9.2f} {c_p99:>8.2f} {py_med:>10.1f} {py_p99:>8.1f} "
             f"{py_med / c_med:>6.0f}x  ({share:.0%}; {int(c['steps'])} C steps)"
+        )
+    print()
+    print(f"{'quadrotor robust':<17} {'today med':>9} {'p99':>8} {'latency med':>11} {'p99':>8} "
+          f"{'ratio med':>9} {'ratio p99':>9}  (us per step, C, same process)")  # fmt: skip
+    jacobi = {"latency": Quadrotor2D().dt, "latency_min": Quadrotor2D().dt}
+    tracking = python_trace("quadrotor", 1, "robust")
+    for label, (model, inputs) in (("tracking", (tracking[0], tracking[1])),
+                                   ("random commands", random_command_trace())):  # fmt: skip
+        c = c_step_times(fmu_build, "quadrotor", model, inputs, args.c_passes, "robust", jacobi)
+        a, b = c, c["variant"]
+        print(
+            f"{label:<17} {a['median_ns'] / 1e3:>9.2f} {a['p99_ns'] / 1e3:>8.2f} "
+            f"{b['median_ns'] / 1e3:>11.2f} {b['p99_ns'] / 1e3:>8.2f} "
+            f"{b['median_ns'] / a['median_ns']:>8.2f}x {b['p99_ns'] / a['p99_ns']:>8.2f}x"
         )
     return 0
 
