@@ -2,7 +2,7 @@
  * outputs (this runs the observer update and the QP), doStep. Driven by benchmarks/fmu_step.py.
  *
  *   fmu_step_bench BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS [INT_PARAMS
- *                  [REAL_PARAMS]]
+ *                  [REAL_PARAMS [INPUTS2.csv]]]
  *
  * INPUTS.csv: one row per step, the input values in the order of IN_VRS (comma-separated value
  * references, like OUT_VRS). INT_PARAMS: "vr=value,..." set with fmi2SetInteger before
@@ -12,6 +12,7 @@
  * REAL_PARAMS ("vr=value,...", fmi2SetReal): a second instance with them set as well is stepped
  * on the same rows, interleaved step by step with the first in this process, and a second line
  * "variant steps <n> ..." gives its times (e.g. the latency-aware step against today's).
+ * INPUTS2.csv: the variant's own rows (as many as INPUTS.csv), e.g. its own closed loop.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -158,19 +159,19 @@ int main(int argc, char **argv) {
     fmi2Real out[MAX_VRS];
     fmi2CallbackFunctions callbacks = {quiet_logger, calloc, free, NULL, NULL};
     int n_in, n_out, rows = 0, passes, pass, k, j, n_inst;
-    double h, *inputs, total[2] = {0.0, 0.0};
+    double h, *inputs, *inputs2, total[2] = {0.0, 0.0};
     long *samples[2] = {NULL, NULL};
     long n_samples[2] = {0, 0};
     void *lib;
 
-    if (argc < 8 || argc > 10) {
+    if (argc < 8 || argc > 11) {
         fprintf(stderr,
                 "usage: %s BINARY.so GUID INPUTS.csv STEP_SIZE PASSES IN_VRS OUT_VRS [INT_PARAMS "
-                "[REAL_PARAMS]]\n",
+                "[REAL_PARAMS [INPUTS2.csv]]]\n",
                 argv[0]);
         return 2;
     }
-    n_inst = argc == 10 ? 2 : 1;
+    n_inst = argc >= 10 ? 2 : 1;
     h = strtod(argv[4], NULL);
     passes = atoi(argv[5]);
     n_in = parse_vrs(argv[6], in_vrs);
@@ -182,6 +183,15 @@ int main(int argc, char **argv) {
     inputs = read_rows(argv[3], n_in, &rows);
     if (inputs == NULL || rows == 0) {
         return 1;
+    }
+    inputs2 = inputs;
+    if (argc == 11) {
+        int rows2 = 0;
+        inputs2 = read_rows(argv[10], n_in, &rows2);
+        if (inputs2 == NULL || rows2 != rows) {
+            fprintf(stderr, "INPUTS2.csv must have as many rows as INPUTS.csv\n");
+            return 1;
+        }
     }
     lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
     if (lib == NULL) {
@@ -224,7 +234,8 @@ int main(int argc, char **argv) {
                     (rc = apply_params(c[j], argv[8], 0, fmi2SetInteger, fmi2SetReal)) != 0) {
                     return rc;
                 }
-                if (j == 1 && (rc = apply_params(c[j], argv[9], 1, fmi2SetInteger, fmi2SetReal)) != 0) {
+                if (j == 1 &&
+                    (rc = apply_params(c[j], argv[9], 1, fmi2SetInteger, fmi2SetReal)) != 0) {
                     return rc;
                 }
                 if (fmi2EnterInitializationMode(c[j]) > fmi2Warning ||
@@ -236,7 +247,8 @@ int main(int argc, char **argv) {
             for (k = 0; k < rows; k++) {
                 for (j = 0; j < n_inst; j++) {
                     long t0 = now_ns(), t1;
-                    if (fmi2SetReal(c[j], in_vrs, (size_t)n_in, inputs + k * n_in) > fmi2Warning ||
+                    const double *row = (j == 0 ? inputs : inputs2) + k * n_in;
+                    if (fmi2SetReal(c[j], in_vrs, (size_t)n_in, row) > fmi2Warning ||
                         fmi2GetReal(c[j], out_vrs, (size_t)n_out, out) > fmi2Warning ||
                         fmi2DoStep(c[j], t, h, fmi2True) > fmi2Warning) {
                         fprintf(stderr, "FMI call failed at step %d\n", k);
@@ -259,6 +271,9 @@ int main(int argc, char **argv) {
     }
     free(samples[0]);
     free(samples[1]);
+    if (inputs2 != inputs) {
+        free(inputs2);
+    }
     free(inputs);
     return 0;
 }

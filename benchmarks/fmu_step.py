@@ -11,8 +11,11 @@ the same (x, u_rl) sequence. Target: C median <= 2 us for the quadrotor.
 
 The second table times the latency-aware robust step (``latency = latency_min = dt``: a Jacobi
 master's one step) against today's ideal-loop step, two instances of the same FMU stepped
-alternately in one process on the same rows: the tracking trace and a trace of random commands
-(uniform over the input box, so most steps intervene). Target: within 2x.
+alternately in one process, each on the rows of its own closed loop (the ideal loop; the loop
+with one step of latency, ``dobcbf.deployed.delayed_step``) with the in-class plant: PD tracking
+and random commands (uniform over the input box, a new one every step). Replaying one loop's
+states to the other filter would be no loop at all: its observer would see motion its commands
+do not explain and its class monitor would (rightly) switch to recovery. Target: within 2x.
 """
 
 from __future__ import annotations
@@ -34,20 +37,30 @@ from dobcbf.fmu_build import build
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 
 
-def random_command_trace(steps: int = 400, seed: int = 0):
-    """Closed loop of the ideal-loop robust filter under random commands (uniform over the
-    input box, a new one every step); returns the model and the (x, u_rl) rows."""
+def loop_trace(policy: str, latency: float, steps: int = 400, seed: int = 0):
+    """Closed loop of the robust filter with ``latency = latency_min`` (0: the ideal loop) in the
+    loop it certifies, in-class plant; ``policy``: "tracking" (PD tracker) or "random" (uniform
+    over the input box every step). Returns the model and the (x, u_rl) rows."""
+    from dobcbf.deployed import delayed_step
+    from dobcbf.robust import robust_filter
+
     model = Quadrotor2D()
     rng = np.random.default_rng(seed)
-    filt = DobCbfFilter.for_model(model, config="robust")
-    x = np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0])
+    filt = robust_filter(model, latency=latency, latency_min=latency)
+    tracker = QuadrotorPdTracker(model)
+    x = np.array([0.05, 0.1, 0.0, 0.0, 0.0, 0.0])
     filt.reset(x)
+    cmds = [np.full(2, model.hover_thrust)] * 3
     rows = []
-    for _ in range(steps):
-        u_rl = rng.uniform(model.u_min, model.u_max)
+    for k in range(steps):
+        if policy == "tracking":
+            u_rl = np.asarray(tracker(k * model.dt, x), dtype=float)
+        else:
+            u_rl = rng.uniform(model.u_min, model.u_max)
         u, _ = filt.step(x, u_rl)
         rows.append([*x, *u_rl])
-        x = simulate_step(model, x, u)
+        cmds = [u, cmds[0], cmds[1]]
+        x = delayed_step(model, x, cmds, latency)
     return model, np.array(rows)
 
 
@@ -81,7 +94,7 @@ def python_trace(system: str, passes: int, config: str | None = None):
 
 
 def c_step_times(fmu_build, system, model, inputs, passes: int, config: str | None,
-                 variant: dict | None = None) -> dict:  # fmt: skip
+                 variant: dict | None = None, variant_inputs=None) -> dict:  # fmt: skip
     """The C harness's figures; with ``variant`` (real parameters by name) also those of a
     second instance with them set, stepped alternately in the same process (key "variant")."""
     name = "DobCbfQuadrotor2D" if system == "quadrotor" else "DobCbfUnicycle"
@@ -110,9 +123,16 @@ def c_step_times(fmu_build, system, model, inputs, passes: int, config: str | No
         ]
         if variant:
             cmd.append(",".join(f"{vr[k]}={float(v)!r}" for k, v in variant.items()))
+        if variant_inputs is not None:
+            with tempfile.NamedTemporaryFile("w", suffix=".csv", delete=False) as f:
+                for row in variant_inputs:
+                    f.write(",".join(repr(float(v)) for v in row) + "\n")
+                cmd.append(f.name)
         lines = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()
     finally:
         os.unlink(csv_path)
+        if variant_inputs is not None:
+            os.unlink(cmd[-1])
 
     def fields(line):
         out = line.split()
@@ -151,11 +171,13 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(f"{'quadrotor robust':<17} {'today med':>9} {'p99':>8} {'latency med':>11} {'p99':>8} "
           f"{'ratio med':>9} {'ratio p99':>9}  (us per step, C, same process)")  # fmt: skip
-    jacobi = {"latency": Quadrotor2D().dt, "latency_min": Quadrotor2D().dt}
-    tracking = python_trace("quadrotor", 1, "robust")
-    for label, (model, inputs) in (("tracking", (tracking[0], tracking[1])),
-                                   ("random commands", random_command_trace())):  # fmt: skip
-        c = c_step_times(fmu_build, "quadrotor", model, inputs, args.c_passes, "robust", jacobi)
+    dt = Quadrotor2D().dt
+    jacobi = {"latency": dt, "latency_min": dt}
+    for label, policy in (("tracking", "tracking"), ("random commands", "random")):
+        model, inputs = loop_trace(policy, 0.0)
+        _, lagged = loop_trace(policy, dt)
+        c = c_step_times(fmu_build, "quadrotor", model, inputs, args.c_passes, "robust", jacobi,
+                         lagged)  # fmt: skip
         a, b = c, c["variant"]
         print(
             f"{label:<17} {a['median_ns'] / 1e3:>9.2f} {a['p99_ns'] / 1e3:>8.2f} "
