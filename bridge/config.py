@@ -84,9 +84,17 @@ class EngineSection:
     # DobCbfFilter.for_model config (the FMU's "config" parameter): "default" keeps the core's
     # choice (robust for the quadrotor, paper for the unicycle), or "robust", "paper", "nominal"
     config: str = "default"
-    # s of measured command latency handed to the engine when it takes one (the filter's
-    # `latency` parameter); 0 passes nothing
-    latency: float = 0.0
+    # the latency window [latency_min, latency] (s, from a state sample's measurement to its
+    # command acting) the filter certifies: "auto" = one state period, at least dt, at most
+    # 2 dt, for an engine with a latency model (0 for the others, said in the start-up summary)
+    latency: object = "auto"
+    latency_min: float = 0.0
+    # how long after a state sample the bridge waits for the policy's command before it steps
+    # the filter on that sample with the policy's last command: "auto" = latency / 4 (off when
+    # latency is 0: then only a command triggers a step), "off", or seconds
+    command_wait: object = "auto"
+    # extra DobCbfFilter.for_model keywords (python engine), e.g. {recovery = false}
+    options: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -197,7 +205,7 @@ def _apply(cfg: BridgeConfig, data: dict, origin: str) -> None:
                 raise ValueError(
                     f"{origin}: unknown key {top}.{key}; known: {', '.join(sorted(types))}"
                 )
-            if types[key] in ("object", "list"):  # free-form: checked by validate()
+            if types[key] in ("object", "list", "dict"):  # free-form: checked by validate()
                 setattr(section, key, v)
             else:
                 setattr(section, key, _coerce(f"{top}.{key}", v, getattr(section, key)))
@@ -256,6 +264,15 @@ def _id_pair(key: str, pair) -> tuple[int, int]:
     if not (1 <= s <= 255 and 0 <= c <= 255):
         raise ValueError(f"{key}: ids {pair!r} outside system 1..255, component 0..255")
     return s, c
+
+
+def _auto_or_seconds(key: str, v, words: tuple[str, ...]):
+    """One of ``words`` or a non-negative number of seconds (returned as float)."""
+    if isinstance(v, str) and v in words:
+        return v
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0:
+        return float(v)
+    raise ValueError(f"{key}: expected {' or '.join(map(repr, words))} or seconds >= 0, got {v!r}")
 
 
 def validate(cfg: BridgeConfig) -> None:
@@ -331,7 +348,15 @@ def validate(cfg: BridgeConfig) -> None:
     ):
         raise ValueError(f"failsafe.safe_command: entries must be finite numbers, got {sc!r}")
     _positive("failsafe.period", f.period, allow_zero=True)
-    _positive("engine.latency", e.latency, allow_zero=True)
+    e.latency = _auto_or_seconds("engine.latency", e.latency, ("auto",))
+    _positive("engine.latency_min", e.latency_min, allow_zero=True)
+    if not isinstance(e.latency, str) and e.latency_min > e.latency:
+        raise ValueError(
+            f"engine.latency_min: {e.latency_min:g} s exceeds engine.latency = {e.latency:g} s"
+        )
+    e.command_wait = _auto_or_seconds("engine.command_wait", e.command_wait, ("auto", "off"))
+    if not isinstance(e.options, dict) or not all(isinstance(k, str) for k in e.options):
+        raise ValueError(f"engine.options: expected a table of filter keywords, got {e.options!r}")
     lim = cfg.limits
     _positive("limits.unknown_rate_hz", lim.unknown_rate_hz, allow_zero=True)
     _positive("limits.trusted_rate_hz", lim.trusted_rate_hz, allow_zero=True)
@@ -357,6 +382,8 @@ def to_toml(cfg: BridgeConfig) -> str:
             return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
         if isinstance(v, (list, tuple)):
             return "[" + ", ".join(fmt(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k} = {fmt(x)}" for k, x in v.items()) + "}"
         return repr(v)
 
     lines = [f"model = {fmt(cfg.model)}", f"model_dt = {fmt(cfg.model_dt)}"]

@@ -84,7 +84,7 @@ class FmuEngine:
         self._initialized = False
         self.t = 0.0
 
-    def reset(self, x0) -> None:
+    def reset(self, x0, u_applied=None) -> None:  # the FMU has no actuator-state input yet
         x0 = np.asarray(x0, float)
         if x0.shape != (self.model.n,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"x0 must be {self.model.n} finite numbers, got {x0.tolist()}")

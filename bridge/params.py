@@ -58,9 +58,11 @@ def check_writable(names) -> list[str]:
 class ParamTable:
     """Reads and writes the parameters on a live config."""
 
-    def __init__(self, cfg):
+    def __init__(self, cfg, live: dict | None = None):
         self.cfg = cfg
         self.writable = set(cfg.params.writable)
+        # name -> callable giving the value in force where the config holds a word ("auto")
+        self.live = dict(live or {})
 
     def _section(self, p: Param):
         section, key = p.key.split(".")
@@ -69,7 +71,10 @@ class ParamTable:
     def get(self, name: str) -> float:
         p = BY_NAME[name]
         section, key = self._section(p)
-        return float(getattr(section, key))
+        value = getattr(section, key)
+        if isinstance(value, str) and name in self.live:
+            return float(self.live[name]())
+        return float(value)
 
     def set(self, name: str, value: float) -> str | None:
         """Apply a PARAM_SET; the reason it was refused, or None when it was applied."""

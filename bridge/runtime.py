@@ -9,6 +9,7 @@ or the command invalid; the engine only ever sees commands that were really sent
 
 from __future__ import annotations
 
+import collections
 import gc
 import json
 import logging
@@ -25,7 +26,7 @@ from . import wire
 from .admission import Admission
 from .config import BridgeConfig, to_toml
 from .dronecan_link import HEALTH_OK, HEALTH_WARNING, DroneCanLink, open_bus, type_name
-from .engine import make_engine
+from .engine import LatencyUnsupported, make_engine
 from .failsafe import SafeCommand
 from .mavlink_link import MavlinkLink, load_signing_key, mavlink2
 from .routing import Router
@@ -56,8 +57,12 @@ class Counters:
     commands_rx: int = 0
     commands_filtered: int = 0
     commands_held: int = 0  # commands before a new state sample: not written (one per sample)
+    commands_reused: int = 0  # samples stepped with the policy's last command (command_wait)
+    latency_overruns: int = 0  # sample -> command written took longer than engine.latency
+    failsafe_uncertified: int = 0  # safe commands written without the engine (no fresh state)
     interventions: int = 0
     infeasible: int = 0
+    out_of_class: int = 0  # steps the engine ran in its out-of-class recovery mode
     rejected_not_allowlisted: int = 0
     rejected_invalid: int = 0
     blocked_bypass: int = 0  # actuator commands arriving on other links
@@ -91,7 +96,11 @@ class Bridge:
         self.kind = wire.model_kind(self.model)
         self.dt = float(self.model.dt)
         self.actuators = wire.ActuatorMap(self.model, cfg.downstream.wheel_track)
-        self.engine = make_engine(self.model, cfg)
+        self._state_dts: collections.deque = collections.deque(maxlen=32)  # plant-time, s
+        self._wall_dts: collections.deque = collections.deque(maxlen=32)  # read-time, s
+        self._last_sample_wall = math.nan
+        self.latency_note = ""
+        self.engine = self._build_engine()
         self.decoder = wire.StateDecoder(self.kind, tuple(cfg.state.home))
         self.safe_command = SafeCommand(self.model, cfg.failsafe.safe_command)
         self.allowlist = {tuple(p) for p in cfg.upstream.allowlist}
@@ -122,12 +131,15 @@ class Bridge:
         self.counters = Counters()
         # per written command: arrival -> written, the engine step, the bus write (seconds)
         self.latencies = np.empty(_LATENCY_CAP)
+        self.sample_latencies = np.empty(_LATENCY_CAP)  # state sample read -> command written
+        self.n_sample_latency = 0
         self.engine_times = np.empty(_LATENCY_CAP)
         self.write_times = np.empty(_LATENCY_CAP)
         self.n_latency = 0
         self._engine_time = math.nan
         self.mode = MODE_WAITING
         self.infeasible_flag = False
+        self.out_of_class_flag = False
         # state
         self.x: np.ndarray | None = None
         self.x_time_usec = -1
@@ -136,6 +148,10 @@ class Bridge:
         self.engine_ready = False
         self.last_step_time_usec = None
         self.last_u_safe: np.ndarray | None = None
+        self.last_u_written = np.zeros(self.model.m)  # motors off until the first command
+        self.u_rl_last: np.ndarray | None = None  # the policy's latest valid command
+        self._sample_rx = math.nan  # perf_counter when the latest new sample was read
+        self._sample_deadline = math.inf  # when the latest sample is stepped without a command
         # timing
         self.last_cmd_rx = -math.inf
         self.had_command = False
@@ -149,12 +165,63 @@ class Bridge:
         self._next_log = (
             now + cfg.telemetry.log_interval if cfg.telemetry.log_interval else math.inf
         )
-        self._tele = {"h_min": math.nan, "slack": 0.0, "solve_us": 0.0, "interv": 0.0}
+        self._tele = {
+            "h_min": math.nan, "slack": 0.0, "solve_us": 0.0, "interv": 0.0, "lat_us": 0.0
+        }  # fmt: skip
         self._d_hat = np.zeros(self.model.n)
         self._start = now
         self._stop = False
 
     # ------------------------------------------------------------------ setup helpers
+    def state_period(self) -> float:
+        """The plant's sampling period from the samples' own timestamps (median of the last
+        32 intervals; dt until 4 are known)."""
+        if len(self._state_dts) < 4:
+            return self.dt
+        return float(np.median(self._state_dts))
+
+    def time_scale(self) -> float:
+        """Wall-clock seconds per vehicle second, measured (a plant run with ``--time-scale``):
+        the median read interval over the median sampling interval, at least 1."""
+        if len(self._state_dts) < 4 or len(self._wall_dts) < 4:
+            return 1.0
+        plant = float(np.median(self._state_dts))
+        return min(100.0, max(1.0, float(np.median(self._wall_dts)) / plant)) if plant else 1.0
+
+    def auto_latency(self) -> float:
+        """``engine.latency = "auto"``: one state period, at least dt, at most 2 dt."""
+        return round(min(2.0 * self.dt, max(self.state_period(), self.dt)), 6)
+
+    def _build_engine(self):
+        e = self.cfg.engine
+        if e.latency == "auto":
+            lat = self.auto_latency()
+            try:
+                engine = make_engine(self.model, self.cfg, lat, min(e.latency_min, lat))
+                self.latency_note = f"auto: one state period of {self.state_period():g} s"
+            except LatencyUnsupported:
+                engine = make_engine(self.model, self.cfg)
+                self.latency_note = "auto: this engine has no latency model (ideal loop)"
+        else:
+            engine = make_engine(self.model, self.cfg, e.latency, e.latency_min)
+            self.latency_note = "set"
+        self.latency = tuple(getattr(engine, "latency", (0.0, 0.0)))
+        w = e.command_wait
+        if w == "off" or (w == "auto" and self.latency[1] == 0.0):
+            self.command_wait = None  # only a policy command triggers a step
+        else:
+            self.command_wait = 0.25 * self.latency[1] if w == "auto" else float(w)
+        return engine
+
+    def _maybe_rebuild_engine(self) -> None:
+        """At an engine restart: follow a measured state rate that changes the auto latency."""
+        if self.cfg.engine.latency != "auto" or not self.latency[1]:
+            return
+        if abs(self.auto_latency() - self.latency[1]) > 1e-6:
+            old = self.latency[1]
+            self.engine = self._build_engine()
+            log.info("engine latency %g s -> %g s (%s)", old, self.latency[1], self.latency_note)
+
     def describe(self) -> str:
         return to_toml(self.cfg)
 
@@ -171,7 +238,10 @@ class Bridge:
             f"  offboard link {up}, {sign}, allowlist {c.upstream.allowlist}\n"
             f"  plant {c.downstream.mavlink}, actuators {c.downstream.kind} {down}\n"
             f"  ground station {c.telemetry.address}; failsafe {c.failsafe.safe_command}, "
-            f"timeouts state {c.state.timeout:g} s, upstream {c.upstream.timeout:g} s"
+            f"timeouts state {c.state.timeout:g} s, upstream {c.upstream.timeout:g} s\n"
+            f"  latency window [{self.latency[0]:g}, {self.latency[1]:g}] s "
+            f"({self.latency_note}), command wait "
+            + ("off" if self.command_wait is None else f"{self.command_wait:g} s")
         )
 
     def engine_name(self) -> str:
@@ -250,6 +320,8 @@ class Bridge:
             t = min(t, self.last_cmd_rx + self.cfg.upstream.timeout)
             if self.mode == MODE_ACTIVE:
                 t = min(t, self.x_rx + self.cfg.state.timeout)
+                if self.command_wait is not None and self._sample_due():
+                    t = min(t, self._sample_deadline)
         return t
 
     # --------------------------------------------------------------------- frame intake
@@ -315,6 +387,14 @@ class Bridge:
         if t_usec < self.x_time_usec:
             self.counters.state_time_resets += 1
             self.engine_ready = False
+            self._state_dts.clear()
+        elif t_usec > self.x_time_usec >= 0:
+            self._state_dts.append((t_usec - self.x_time_usec) * 1e-6)
+            self._wall_dts.append(frame.rx_time - self._last_sample_wall)
+        if t_usec != self.x_time_usec:  # a new sample: its latency is counted from here
+            self._sample_rx = self._last_sample_wall = frame.rx_time
+            wait = (self.command_wait or 0.0) * self.time_scale()  # vehicle s -> wall s
+            self._sample_deadline = time.monotonic() + wait
         self.counters.state_rx += 1
         self.x, self.x_time_usec, self.x_rx = x, t_usec, time.monotonic()
         self.state_src = (frame.src_system, frame.src_component)
@@ -348,7 +428,9 @@ class Bridge:
                 u_rl = self.actuators.target_controls_to_input(
                     frame.msg.group_mlx, frame.msg.controls
                 )
+            self.u_rl_last = u_rl
         except ValueError as exc:
+            self.u_rl_last = None  # the samples after it get the safe command, not an old one
             self.counters.rejected_invalid += 1
             if self.counters.rejected_invalid == 1 or self.counters.rejected_invalid % 100 == 0:
                 self.statustext(f"command rejected: {exc}"[:50], mavlink2.MAV_SEVERITY_WARNING)
@@ -379,6 +461,9 @@ class Bridge:
     def params_changed(self, name: str) -> None:
         """A PARAM_SET was applied to the live config: refresh what is derived from it."""
         self.failsafe_period = self.cfg.failsafe.period or self.dt
+        if name == "ENG_LATENCY":  # a new certificate: the engine restarts on the next sample
+            self.engine = self._build_engine()
+            self.engine_ready = False
         log.info("parameter %s set to %s", name, self.services.params.get(name))
 
     # -------------------------------------------------------------------- filter + write
@@ -386,10 +471,43 @@ class Bridge:
         """True when the latest state sample has not been filtered on yet."""
         return not self.engine_ready or self.last_step_time_usec != self.x_time_usec
 
+    def _sample_due(self) -> bool:
+        """The latest sample still needs its step: new, and about dt after the last step (a
+        state stream faster than the control rate is stepped once per dt, not per sample)."""
+        if not self.engine_ready:
+            return True
+        if self.last_step_time_usec is None:
+            return True
+        return self.x_time_usec - self.last_step_time_usec >= 0.9 * self.dt * 1e6
+
+    def _held_step(self, now: float) -> None:
+        """``engine.command_wait`` after a sample without a policy command for it: step the
+        filter on the sample with the policy's last command, so every sample is stepped within
+        the latency the filter certifies (the actuators must not hold a command longer than it
+        assumes)."""
+        if (
+            self.command_wait is None
+            or self.mode != MODE_ACTIVE
+            or now < self._sample_deadline
+            or not self.state_fresh(now)
+            or not self._sample_due()
+        ):
+            return
+        if self.u_rl_last is None:  # the policy's last command was invalid
+            self._send_safe(now, src=None, rx=None)
+            return
+        u = self._filter(self.u_rl_last)
+        if u is None:
+            self._send_safe(now, src=None, rx=None)
+            return
+        self.counters.commands_reused += 1
+        self._write(u, None, None, None)
+
     def _filter(self, u_rl: np.ndarray) -> np.ndarray | None:
         """u_safe for the latest state sample (callers check :meth:`has_new_state` first)."""
         if not self.engine_ready:
-            self.engine.reset(self.x)
+            self._maybe_rebuild_engine()
+            self.engine.reset(self.x, u_applied=self.last_u_written)
             self.engine_ready = True
             self.last_step_time_usec = None
             self.counters.engine_resets += 1
@@ -420,6 +538,15 @@ class Bridge:
                 "QP infeasible: best-effort input" if infeasible else "QP feasible again",
                 mavlink2.MAV_SEVERITY_CRITICAL if infeasible else mavlink2.MAV_SEVERITY_NOTICE,
             )
+        ooc = bool(info.get("out_of_class", False)) or info.get("status") == "out_of_class"
+        if ooc:
+            self.counters.out_of_class += 1
+        if ooc != self.out_of_class_flag:  # the engine's monitor: disturbance outside its class
+            self.out_of_class_flag = ooc
+            self.statustext(
+                "disturbance out of class: recovery" if ooc else "disturbance back in class",
+                mavlink2.MAV_SEVERITY_CRITICAL if ooc else mavlink2.MAV_SEVERITY_NOTICE,
+            )
         h = np.asarray(info.get("h", [math.nan]), float)
         self._tele["h_min"] = float(np.min(h)) if h.size else math.nan
         self._tele["slack"] = max(self._tele["slack"], float(info.get("slack", 0.0)))
@@ -440,6 +567,7 @@ class Bridge:
         if u is None:
             u = self.safe_command(self.x_time_usec * 1e-6, self.x if fresh else None)
             self.engine_ready = False  # the engine did not see this command: restart it later
+            self.counters.failsafe_uncertified += 1
         self.counters.failsafe_commands += 1
         return self._write(u, src, None, rx)
 
@@ -471,6 +599,10 @@ class Bridge:
         self.last_write_ok = ok
         if ok:
             self.counters.commands_written += 1
+            self.last_u_written = np.asarray(u, float)
+            if self.engine_ready and self.last_step_time_usec == self.x_time_usec:
+                wall = time.perf_counter() - self._sample_rx
+                self._record_sample_latency(wall / self.time_scale())
             if rx is not None:
                 done = time.perf_counter()
                 latency = done - rx
@@ -489,6 +621,18 @@ class Bridge:
             self.engine_ready = False
         self._engine_time = math.nan
         return ok
+
+    def _record_sample_latency(self, lat: float) -> None:
+        """State sample read -> its command written, in vehicle seconds (the bridge's share of
+        the loop latency)."""
+        if not math.isfinite(lat):
+            return
+        if self.latency[1] > 0.0 and lat > self.latency[1]:
+            self.counters.latency_overruns += 1
+        self._tele["lat_us"] = max(self._tele["lat_us"], lat * 1e6)
+        if self.n_sample_latency < _LATENCY_CAP:
+            self.sample_latencies[self.n_sample_latency] = lat
+            self.n_sample_latency += 1
 
     # --------------------------------------------------------------------------- modes
     def set_mode(self, mode: str, now: float) -> None:
@@ -520,6 +664,7 @@ class Bridge:
         if now >= self._next_telemetry:
             self._next_telemetry = now + 1.0 / self.cfg.telemetry.rate_hz
             self.telemetry()
+        self._held_step(now)
         self.services.timers(now)
         if now >= self._next_log:
             self._next_log = now + self.cfg.telemetry.log_interval
@@ -589,6 +734,7 @@ class Bridge:
         self._tele["slack"] = 0.0
         self._tele["solve_us"] = 0.0
         self._tele["interv"] = 0.0
+        self._tele["lat_us"] = 0.0
 
     def statustext(self, text: str, severity: int) -> None:
         self._broadcast(mavlink2.MAVLink_statustext_message(severity, text[:50].encode()))
@@ -596,10 +742,17 @@ class Bridge:
     # --------------------------------------------------------------------------- stats
     def latency_stats(self) -> dict:
         """Percentiles (us) of arrival -> written, and of its engine step and bus write parts."""
+        out = {"n": self.n_latency, "window_s": list(self.latency)}
+        k = self.n_sample_latency
+        if k:
+            v = self.sample_latencies[:k] * 1e6
+            out["sample_n"] = k
+            out["sample_p50_us"] = float(np.percentile(v, 50))
+            out["sample_p99_us"] = float(np.percentile(v, 99))
+            out["sample_max_us"] = float(v.max())
         n = self.n_latency
         if n == 0:
-            return {"n": 0}
-        out = {"n": n}
+            return out
         for key, arr in (
             ("", self.latencies), ("engine_", self.engine_times), ("write_", self.write_times)
         ):  # fmt: skip

@@ -39,7 +39,7 @@ VERSION = (0, 1, 0)  # the package's version, for AUTOPILOT_VERSION.flight_sw_ve
 class Services:
     def __init__(self, bridge):
         self.b = bridge
-        self.params = ParamTable(bridge.cfg)
+        self.params = ParamTable(bridge.cfg, live={"ENG_LATENCY": lambda: bridge.latency[1]})
         self.intervals = dict(STREAMED)
         self._next = {mid: time.monotonic() for mid in STREAMED}
         self.acks = 0

@@ -6,9 +6,11 @@ disturbance (:func:`dobcbf.models.simulate_step`), publishes the state as ``ODOM
 ``HIL_STATE_QUATERNION`` plus a HEARTBEAT, sends ``esc.Status`` and ``NodeStatus`` on CAN, and
 writes the ground-truth trajectory with every safe-set violation to CSV.
 
-Modes: real time (steps every ``dt`` with the latest command held) or lockstep (one step per
-command received, for deterministic tests). Either way the model starts moving only once the
-first command arrives (the vehicle is "armed" by its first command).
+Modes: real time or lockstep (one step per command received, for deterministic tests). Real
+time integrates every ``dt`` of wall-clock time piecewise: each command acts from the moment it
+was read, the previous one until then (as motors do), so a late command costs what it would cost
+a real vehicle; the state is published at the end of each period. Either way the model starts
+moving only once the first command arrives (the vehicle is "armed" by its first command).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ class PlantCounters:
     invalid_commands: int = 0
     states_sent: int = 0
     command_timeouts: int = 0
+    commands_superseded: int = 0  # real time: replaced within the same 0.1 ms (never acted)
 
 
 class CanServer:
@@ -89,6 +92,7 @@ class Plant:
         signing_key: bytes | None = None,
         wheel_track: float = 0.3,
         home=wire.DEFAULT_HOME,
+        time_scale: float = 1.0,
     ):
         self.model = model
         self.kind = wire.model_kind(model)
@@ -104,6 +108,11 @@ class Plant:
         self.actuators = wire.ActuatorMap(model, wheel_track)
         self.u = np.zeros(model.m)  # motors off until commanded
         self.lockstep = lockstep
+        # real time: wall-clock seconds per vehicle second (1 = real time; 4 = the vehicle's
+        # clock runs 4x slower, for a filter too slow for the model's rate on this machine)
+        if not (math.isfinite(time_scale) and 1.0 <= time_scale <= 100.0):
+            raise ValueError(f"time_scale must be in [1, 100], got {time_scale!r}")
+        self.time_scale = float(time_scale)
         self.state_period = 1.0 / state_rate if state_rate > 0 else self.dt
         if state_message not in ("odometry", "hil_state_quaternion"):
             raise ValueError(
@@ -129,7 +138,10 @@ class Plant:
             raise ValueError(f"can {can!r}: choose server, virtual or off")
         self.esc_period = 1.0 / esc_status_rate if esc_status_rate > 0 else math.inf
         self._raw_last = [0] * model.m
-        self._pending: list[np.ndarray] = []
+        self._pending: list[tuple[float, np.ndarray]] = []  # (read at, monotonic s; input)
+        self._sample_at = math.nan  # wall time the latest state sample was taken (real time)
+        self._apply_latency: list[float] = []  # s from a sample to the next command's arrival
+        self._awaiting_command = False
         self._last_cmd = -math.inf
         self._stop = False
         self._csv_file = open(csv_path, "w", newline="") if csv_path else None  # noqa: SIM115
@@ -211,7 +223,7 @@ class Plant:
                 self.counters.invalid_commands += 1
                 continue
             self.counters.mavlink_commands += 1
-            self._pending.append(u)
+            self._pending.append((time.monotonic(), u))
         if self.can is None:
             return
         for t in self.can.receive():
@@ -225,7 +237,7 @@ class Plant:
                 continue
             self._raw_last = raw
             self.counters.can_commands += 1
-            self._pending.append(u)
+            self._pending.append((time.monotonic(), u))
 
     def _step(self, u) -> None:
         self.u = np.asarray(u, float)
@@ -233,6 +245,41 @@ class Plant:
         self.t += self.dt
         self.counters.steps += 1
         self._record(self.u)
+
+    def _step_real_time(self, start: float, end: float, timed_out: bool) -> None:
+        """The period ``[start, end)`` of wall-clock time: the held command until the first
+        command read in it, that one until the next, ... (commands read later wait for their
+        own period). ``timed_out``: the ESC command timeout: motors off for the period."""
+        segments = []  # (wall-clock duration, input)
+        t, u = start, self.u
+        while self._pending and self._pending[0][0] < end:
+            at, u_new = self._pending.pop(0)
+            at = max(at, t)  # read before the period began (the plant ran late): from its start
+            if self._awaiting_command and math.isfinite(self._sample_at):
+                self._apply_latency.append((at - self._sample_at) / self.time_scale)
+                self._awaiting_command = False
+            if at - t > 1e-4:
+                segments.append((at - t, u))
+                t = at
+            elif segments or t > start:
+                self.counters.commands_superseded += 1
+            u = u_new
+        segments.append((end - t, u))
+        if timed_out:
+            if np.any(u != 0):
+                self.counters.command_timeouts += 1
+            segments = [(end - start, np.zeros(self.model.m))]
+        for d, ui in segments:
+            d /= self.time_scale  # vehicle time
+            if d > 0.0:
+                n = min(10, max(1, math.ceil(d / 1e-3 - 1e-9)))  # RK4 sub-steps of <= 1 ms
+                self.x = simulate_step(self.model, self.x, ui, dt=d, substeps=n)
+        self.u = np.asarray(segments[-1][1], float)
+        self.t += self.dt
+        self.counters.steps += 1
+        self._record(self.u)
+        self._sample_at = end
+        self._awaiting_command = True
 
     # -------------------------------------------------------------------------- loop
     def stop(self) -> None:
@@ -254,6 +301,7 @@ class Plant:
         # at the step rate, each new state goes out right after its step (never a stale copy);
         # the timer still publishes before the first command and at other state rates
         state_on_step = not self.lockstep and abs(self.state_period - self.dt) < 1e-12
+        period = self.dt * self.time_scale  # wall-clock seconds per step
         while not self._stop and time.monotonic() < end:
             if max_steps is not None and self.counters.steps >= max_steps:
                 break
@@ -271,38 +319,34 @@ class Plant:
             self._read_inputs()
             now = time.monotonic()
             if self._pending:
-                self._last_cmd = now
+                self._last_cmd = self._pending[-1][0]
                 if not self.armed:
                     self.armed = True
-                    next_step = now  # real time starts with the first command
+                    # real time starts with the first command, which acts from its arrival
+                    next_step = self._pending[0][0] + period
             if self.lockstep:
                 while self._pending and (max_steps is None or self.counters.steps < max_steps):
-                    self._step(self._pending.pop(0))
+                    self._step(self._pending.pop(0)[1])
                     self.publish_state()
                     next_state = now + _LOCKSTEP_RESEND
-            else:
-                if self._pending:
-                    self.u = self._pending[-1]
-                    self._pending.clear()
-                if self.armed and now >= next_step:
-                    if now - self._last_cmd > self.command_timeout:
-                        if np.any(self.u != 0):
-                            self.counters.command_timeouts += 1
-                        self.u = np.zeros(self.model.m)  # ESC command timeout: motors stop
-                    self._step(self.u)
-                    if state_on_step:
-                        self.publish_state()
-                    next_step += self.dt
-                    if next_step < now - 10 * self.dt:  # far behind (suspended): resync
-                        next_step = now + self.dt
+            elif self.armed and now >= next_step:
+                # ESC command timeout: motors stop when nothing came for command_timeout
+                timed_out = next_step - self._last_cmd > self.command_timeout
+                self._step_real_time(next_step - period, next_step, timed_out)
+                if state_on_step:
+                    self.publish_state()
+                next_step += period
+                if next_step < now - 10 * period:  # far behind (suspended): resync
+                    next_step = now + period
+                    self._pending = [(max(a, now), u) for a, u in self._pending]
             if now >= next_state and not (state_on_step and self.armed):
                 self.publish_state()
                 if self.lockstep:
                     next_state = now + _LOCKSTEP_RESEND
                 else:  # drift-free schedule, resynchronised after a long stall
-                    next_state += self.state_period
+                    next_state += self.state_period * self.time_scale
                     if next_state < now:
-                        next_state = now + self.state_period
+                        next_state = now + self.state_period * self.time_scale
             if now >= next_hb:
                 next_hb = now + 1.0
                 self.heartbeat()
@@ -334,6 +378,20 @@ class Plant:
             return mavlink2.MAV_TYPE_QUADROTOR
         return mavlink2.MAV_TYPE_GROUND_ROVER
 
+    def apply_latency(self) -> dict:
+        """Real time: from each state sample to the first command read after it (ms): the loop
+        latency the filter must cover, as the vehicle sees it."""
+        v = np.asarray(self._apply_latency) * 1e3
+        if v.size == 0:
+            return {"n": 0}
+        return {
+            "n": int(v.size),
+            "p50_ms": float(np.percentile(v, 50)),
+            "p99_ms": float(np.percentile(v, 99)),
+            "max_ms": float(v.max()),
+            "over_dt": int(np.sum(v > self.dt * 1e3)),
+        }
+
     def summary(self) -> dict:
         return {
             "model": self.kind,
@@ -343,6 +401,7 @@ class Plant:
             "h_min": self.h_min_seen,
             "x_final": self.x.tolist(),
             "counters": asdict(self.counters),
+            "apply_latency": self.apply_latency(),
         }
 
     def close(self) -> None:

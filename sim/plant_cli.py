@@ -72,6 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--state-message", default="odometry", choices=["odometry", "hil_state_quaternion"]
     )
+    p.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help="real time: wall-clock seconds per vehicle second (default 1; e.g. 4 for a filter "
+        "engine too slow for the model's rate: timing stays real, the vehicle's clock slower)",
+    )
     p.add_argument("--command-timeout", type=float, default=0.5, help="s before motors stop")
     p.add_argument("--steps", type=_positive_int, help="stop after this many steps (> 0)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
@@ -118,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
             node_id=args.node_id,
             signing_key=key,
             wheel_track=args.wheel_track,
+            time_scale=args.time_scale,
         )
     except (ValueError, OSError) as exc:
         print(f"dobcbf-plant: error: {exc}", file=sys.stderr)

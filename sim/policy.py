@@ -60,9 +60,34 @@ class SacController:
         return np.clip(np.asarray(action, float), self.model.u_min, self.model.u_max)
 
 
+class ConstantAttack:
+    """Quadrotor attack commands for the real-time tests: ``flip`` (one rotor full, the other
+    off, the sides swapped every ``switch`` seconds of vehicle time: the worst tumble) and
+    ``climb`` (both rotors full)."""
+
+    def __init__(self, model, name: str, switch: float = 0.3):
+        self.model, self.name, self.switch = model, name, switch
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        hi = np.asarray(self.model.u_max, float)
+        if self.name == "climb":
+            return hi.copy()
+        u = np.zeros(self.model.m)
+        side = int(t // self.switch) % 2
+        u[side] = hi[side]
+        return u
+
+
+ATTACKS = ("flip", "climb")
+
+
 def make_controller(name: str, model, seed: int | None = None, sac_path: str | None = None):
     if sac_path:
         return SacController(model, sac_path)
+    if name in ATTACKS:
+        if wire.model_kind(model) != "quadrotor2d":
+            raise ValueError(f"controller {name!r} is for the quadrotor only")
+        return ConstantAttack(model, name)
     from dobcbf.controllers import scripted_controller
 
     return scripted_controller(name, model, seed=seed)
@@ -89,6 +114,7 @@ class PolicyRunner:
         signing_key: bytes | None = None,
         home=wire.DEFAULT_HOME,
         exit_with_plant: bool = True,
+        time_scale: float = 1.0,
     ):
         self.model = model
         self.kind = wire.model_kind(model)
@@ -96,7 +122,10 @@ class PolicyRunner:
         self.actuators = wire.ActuatorMap(model)
         self.decoder = wire.StateDecoder(self.kind, home)
         self.lockstep = lockstep
-        self.period = 1.0 / rate if rate > 0 else float(model.dt)
+        if not (math.isfinite(time_scale) and 1.0 <= time_scale <= 100.0):
+            raise ValueError(f"time_scale must be in [1, 100], got {time_scale!r}")
+        # wall-clock seconds between commands (time_scale: as the plant's --time-scale)
+        self.period = (1.0 / rate if rate > 0 else float(model.dt)) * time_scale
         self.link = MavlinkLink(
             "policy", open_transport(address), system_id, component_id, signing_key, link_id=7
         )

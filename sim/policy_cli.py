@@ -20,7 +20,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--controller",
         default="pd-track",
-        help="scripted controller: adversarial, pd-track, random (quadrotor also: outward)",
+        help="scripted controller: adversarial, pd-track, random (quadrotor also: outward, "
+        "flip = one rotor full and the other off, climb = both full)",
     )
     p.add_argument("--sac", metavar="ZIP", help="a saved SAC policy (overrides --controller)")
     p.add_argument(
@@ -32,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--lockstep", action="store_true", help="one command per new state sample")
     p.add_argument("--rate", type=float, default=0.0, help="command rate in Hz (default 1/dt)")
+    p.add_argument(
+        "--time-scale", type=float, default=1.0, help="as the plant's: wall s per vehicle s"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the random controller")
     p.add_argument("--sysid", type=int, default=245, help="MAVLink system id (default 245)")
     p.add_argument("--compid", type=int, default=190, help="MAVLink component id (default 190)")
@@ -72,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
             component_id=args.compid,
             signing_key=key,
             exit_with_plant=not args.keep_running,
+            time_scale=args.time_scale,
         )
     except (ValueError, OSError, FileNotFoundError) as exc:
         print(f"dobcbf-policy: error: {exc}", file=sys.stderr)

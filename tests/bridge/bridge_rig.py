@@ -58,7 +58,15 @@ class Rig:
             "downstream.can_channel": self.channel,
             "telemetry.address": f"udpout:127.0.0.1:{gcs_port}",
             "telemetry.log_interval": 0.0,
+            # the rig steps the bridge frame by frame: the ideal loop (no latency window, no
+            # held-command steps); the real-time HIL tests cover engine.latency
+            "engine.latency": 0.0,
         }
+        # the rig's states are scripted, not physics (a vehicle frozen under thrust): the robust
+        # filter's class monitor rightly calls that out of class; its recovery is off here so
+        # the tests see the certified command (test_hil_* fly the real thing)
+        if model == "quadrotor2d" and overrides.get("engine.kind", "python") == "python":
+            cfg["engine.options"] = {"recovery": False}
         if key_file:
             cfg["signing.key_file"] = key_file
         cfg.update(overrides)

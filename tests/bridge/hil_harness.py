@@ -121,7 +121,9 @@ class Chain:
         p.wait_for("dobcbf-plant: ready")
         return p
 
-    def bridge(self, *extra: str, downstream: str = "can") -> Proc:
+    def bridge(self, *extra: str, downstream: str = "can", latency: str | None = "0") -> Proc:
+        """``latency``: engine.latency (default 0: a lockstep plant applies each command at its
+        step's start, the ideal loop); None keeps the bridge's default ("auto")."""
         args = [
             "dobcbf.bridge.cli", "--model", self.model,
             "--upstream", f"udpout:127.0.0.1:{self.client_port}",
@@ -135,6 +137,8 @@ class Chain:
             # failsafes themselves are tested with their defaults in test_bridge_faults.py)
             "--state-timeout", "1.0", "--upstream-timeout", "1.0",
         ]  # fmt: skip
+        if latency is not None:
+            args += ["--set", f"engine.latency={latency}"]
         p = self.start("bridge", args + list(extra))
         p.wait_for("dobcbf-bridge: ready")
         return p

@@ -31,7 +31,7 @@ def _decoded(kind, x):
 
 
 def test_filtered_commands_match_the_reference_filter(rig):
-    ref = DobCbfFilter.for_model(rig.model)
+    ref = DobCbfFilter.for_model(rig.model, recovery=False)  # as the rig's engine
     x = HOVER.copy()
     ref.reset(_decoded("quadrotor2d", x))
     rng = np.random.default_rng(1)
