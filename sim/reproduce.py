@@ -160,7 +160,9 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
     res = {"protocol": protocol.label, "seeds": protocol.seeds, "episodes": protocol.episodes,
            "block": protocol.block, "methods": {}, "paper": an.PAPER_TABLES.get(protocol.system),
            "paper_claims": an.PAPER_CLAIMS.get(protocol.system)}  # fmt: skip
-    curves, errors, times, paths = {}, {}, {}, {}
+    from dobcbf.sim.reproduce_goal import policies
+
+    curves, errors, times, paths, snaps = {}, {}, {}, {}, {}
     for method in protocol.methods:
         runs = _runs(root, protocol, method)
         if not runs:
@@ -207,11 +209,25 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
                 model = run / "checkpoint" / "model.zip"
             if not model.exists():
                 continue
-            rec = evaluate(model, protocol.system, method.filter, episodes=1, seed=1000,
-                           env_params=protocol.env_params,
-                           filter_params=method.filter_params(protocol),
-                           filter_state=learned_filter_state(run, method.filter))[0]  # fmt: skip
+
+            def roll(policy, run=run, method=method):  # one deterministic episode, its filter
+                return evaluate(
+                    policy,
+                    protocol.system,
+                    method.filter,
+                    episodes=1,
+                    seed=1000,
+                    env_params=protocol.env_params,
+                    filter_params=method.filter_params(protocol),
+                    filter_state=learned_filter_state(run, method.filter),
+                )[0]
+
+            rec = roll(model)
             paths.setdefault(method.label, []).append(rec["states"])
+            for name, snap in policies(run).items():  # e.g. the episode-60 policy
+                if name != "final":
+                    states = roll(snap)["states"]
+                    snaps.setdefault(name, {}).setdefault(method.label, []).append(states)
             keys = ("return", "length", "violated", "interventions", "termination")
             entry.setdefault("eval_final", {})[seed] = {k: rec[k] for k in keys}
             if seed == 0:
@@ -243,6 +259,15 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
             figdir / f"fig_{sysname}_trajectories.png",
             title=f"final policies ({'/'.join(map(str, seeds))} seeds), filter on, deterministic",
         ).name
+    for name, snap_paths in snaps.items():
+        env = make_env(TrainConfig(env=sysname), filtered=False).unwrapped
+        seeds = sorted({len(v) for v in snap_paths.values()})
+        figures[f"trajectories_{name}"] = figs.trajectories(
+            sysname, env, snap_paths, protocol.label,
+            figdir / f"fig_{sysname}_trajectories_{name}.png",
+            title=f"policies after {name[2:]} episodes ({'/'.join(map(str, seeds))} seeds), "
+            "filter on, deterministic",
+        ).name  # fmt: skip
     res["figures"] = figures
     gp, dob = res["methods"].get("GP-CBF"), res["methods"].get("DOB-CBF")
     if gp and dob:

@@ -114,7 +114,7 @@ def trajectories(system: str, env, paths: dict[str, np.ndarray], protocol: str, 
     _smoke(ax, protocol)
     ax.set_title(f"{system}: {title}\n{protocol}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")  # the legend sits below the axes
     plt.close(fig)
     return path
 
