@@ -36,7 +36,7 @@ from dobcbf.loop_bounds import (
     command_start_box,
     next_measurement_box,
 )
-from dobcbf.models import Quadrotor2D
+from dobcbf.models import Quadrotor2D, Unicycle
 
 
 @dataclass(frozen=True)
@@ -1274,13 +1274,16 @@ def sample_certified_states(cert: BrakingCertificate, rng: np.random.Generator, 
 def robust_filter(model, **params):
     """Build the robust configuration. Quadrotor: a :class:`RobustQuadrotorFilter`; keyword
     arguments: the :class:`RobustParams` fields, ``P`` (weight of the minimal modification),
-    ``observer`` (``False``: run none). Unicycle: the paper configuration, with the same keyword
-    arguments as ``config="paper"`` (its look-ahead barrier has relative degree 1 in both inputs,
-    but the sideways input is weak: near a disc with a tangent heading the rows can be
-    infeasible; ``certified_set`` excludes such starts, ``dobcbf verify`` measures the rest)."""
+    ``observer`` (``False``: run none), and the deployed loop's ``latency``, ``latency_min``,
+    ``state_error``. Unicycle: :class:`dobcbf.unicycle_robust.RobustUnicycleFilter` (a
+    drift-cancelling, stopping backup certifies any command, with latency up to ``dt``)."""
     from dobcbf.filter import DEFAULT_BOUNDS, DobCbfFilter
     from dobcbf.observer import DisturbanceObserver
 
+    if isinstance(model, Unicycle):
+        from dobcbf.unicycle_robust import robust_unicycle_filter
+
+        return robust_unicycle_filter(model, **params)
     if not isinstance(model, Quadrotor2D):
         return DobCbfFilter.for_model(model, config="paper", **params)
 

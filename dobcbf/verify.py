@@ -147,7 +147,10 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
     rng = np.random.default_rng(seed)
     B = int(samples)
     robust = DobCbfFilter.for_model(model, config=config) if quad and config == "robust" else None
-    X = initial_states(model, rng, B, robust)
+    if not quad and config == "robust":  # the unicycle's certificate has its own set
+        X = DobCbfFilter.for_model(model, config="robust").sample_certified(rng, B)
+    else:
+        X = initial_states(model, rng, B, robust)
     if quad:
         dclass = DisturbanceClass() if robust is None else robust.params.disturbance
         members = dclass.sample(rng, B)
@@ -182,7 +185,7 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
     infeasible_h, infeasible_slack = math.inf, 0.0  # where relaxed steps happened, how badly
     track_err = np.zeros(B)
     certified_left = np.zeros(B, bool)
-    checker = None if quad else DobCbfFilter.for_model(model, config="paper")
+    checker = None if quad else DobCbfFilter.for_model(model, config=config)
     active = np.ones(B, bool)
     paths = np.zeros((steps + 1, B, 2), np.float32)
     paths[0] = X[:, :2]
@@ -460,10 +463,9 @@ def _deployed_main(args) -> int:
     from dobcbf.verify_deployed import adversarial_search, format_deployed_row, run_deployed_sweep
 
     if args.model != "quadrotor2d":
-        raise ValueError(
-            "--latency/--state-error/--disturbance/--adversarial apply to the robust "
-            "quadrotor filter; the unicycle has no deployed-loop certificate yet"
-        )
+        if args.disturbance or args.adversarial:
+            raise ValueError("--disturbance and --adversarial apply to the quadrotor")
+        return _deployed_unicycle_main(args)
     if args.config not in ("robust", "all"):
         raise ValueError("the deployed-loop sweeps run the robust configuration (--config robust)")
     latency = 0.0 if args.latency is None else args.latency
@@ -495,6 +497,25 @@ def _deployed_main(args) -> int:
     tag += "-err" if args.state_error else ""
     tag += f"-{args.disturbance}" if args.disturbance else ""
     path = args.out / f"summary-{args.model}-{tag}-{args.policy}.json"
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
+def _deployed_unicycle_main(args) -> int:
+    from dobcbf.verify_deployed import format_deployed_row, run_deployed_unicycle
+
+    latency = 0.0 if args.latency is None else args.latency
+    args.out.mkdir(parents=True, exist_ok=True)
+    out = {"model": args.model, "results": []}
+    for policy in POLICIES if args.policy == "all" else (args.policy,):
+        s = run_deployed_unicycle(
+            policy, args.samples, args.steps, args.seed, latency, args.latency_min, args.state_error
+        )
+        print(format_deployed_row(s), flush=True)
+        out["results"].append(s)
+    tag = f"deployed-l{latency:g}-lmin{args.latency_min:g}" + ("-err" if args.state_error else "")
+    path = args.out / f"summary-unicycle-{tag}-{args.policy}.json"
     path.write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {path}")
     return 0
@@ -535,18 +556,9 @@ def _main(args) -> int:
                                                **rnd.summary()}  # fmt: skip
     if not args.no_sweep:
         configs = CONFIGS if args.config == "all" else (args.config,)
-        if args.model == "unicycle":
-            configs = sorted(configs, key=lambda c: c != "paper")  # paper first: robust aliases it
         policies = POLICIES if args.policy == "all" else (args.policy,)
         for config in configs:
             for policy in policies:
-                done = [r for r in out["results"] if r["policy"] == policy]
-                if args.model == "unicycle" and config == "robust" and done:
-                    # for_model(Unicycle(), config="robust") *is* the paper configuration: the
-                    # same seed gives the same rollouts, so the paper run stands for both.
-                    out["results"].append({**done[0], "config": "robust", "alias_of": "paper"})
-                    print(format_row(out["results"][-1]) + "  (same filter as paper)")
-                    continue
                 s = run_sweep(args.model, config, policy, args.samples, args.steps, args.seed,
                               args.timing_rollouts)  # fmt: skip
                 print(format_row(s), flush=True)

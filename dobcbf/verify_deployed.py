@@ -214,12 +214,85 @@ def run_deployed_sweep(
     return summary
 
 
+def run_deployed_unicycle(
+    policy: str,
+    samples: int,
+    steps: int = 400,
+    seed: int = 0,
+    latency: float = 0.0,
+    latency_min: float = 0.0,
+    state_error=None,
+) -> dict:
+    """The robust unicycle filter in the delayed (and noisy) loop: violations of the margin discs
+    at every measurement, and ``W`` where each command starts acting (the certified set's claim:
+    it never goes negative)."""
+    from dobcbf.models import Unicycle
+    from dobcbf.unicycle_robust import RobustUnicycleFilter
+    from dobcbf.verify import UNICYCLE_SLIP_MAX, batch_policy, unicycle_disturbance
+
+    model, rng, n = Unicycle(), np.random.default_rng(seed), int(samples)
+    filt = RobustUnicycleFilter(
+        model, latency=latency, latency_min=latency_min, state_error=state_error
+    )
+    x = filt.sample_certified(rng, n)
+    slip = rng.uniform(0.0, UNICYCLE_SLIP_MAX, n)
+    slip[: n // 4], slip[n // 4 : n // 2] = UNICYCLE_SLIP_MAX, 0.0  # the class's edges
+    lat = _latencies(n, latency, latency_min)
+    pol = batch_policy(model, policy, n, rng)
+    zero = np.zeros((n, 2))
+    cmds = [zero, zero, zero]
+    min_clear, min_w = filt.clearance(x[:, :2]), np.inf
+    changed = relaxed = 0
+    t0 = time.perf_counter()
+    for k in range(steps):
+        u_rl = pol(k * model.dt, x)
+        u, status, _ = filt.decide(measure(x, state_error, rng), u_rl, cmds[0])
+        changed += int(np.sum(status != "unchanged"))
+        relaxed += int(np.sum(status == "infeasible_relaxed"))
+        cmds = [u, cmds[0], cmds[1]]
+        nxt, at_switch = np.empty_like(x), np.empty_like(x)
+        for ell in np.unique(lat):
+            j = np.nonzero(lat == ell)[0]
+            nxt[j], at_switch[j] = delayed_step(
+                model,
+                x[j],
+                [c[j] for c in cmds],
+                float(ell),
+                unicycle_disturbance(slip[j]),
+                return_switch=True,
+            )
+        x = nxt
+        min_w = min(min_w, float(np.min(filt.value(at_switch))))
+        min_clear = np.minimum(min_clear, filt.clearance(x[:, :2]))
+    return {
+        "model": "unicycle",
+        "config": "robust",
+        "policy": policy,
+        "rollouts": n,
+        "steps": steps,
+        "seed": seed,
+        "latency": [latency_min, latency],
+        "state_error": None if state_error is None else list(map(float, state_error)),
+        "disturbance": f"slip in [0, {UNICYCLE_SLIP_MAX}]",
+        "recovery": False,
+        "violations": int(np.sum(min_clear < 0)),
+        "worst_h": float(np.min(min_clear)),
+        "min_W_at_switch": min_w,
+        "left_certified_set_at_switch": int(min_w < 0),
+        "intervention_rate": changed / (n * steps),
+        "relaxed_steps": relaxed,
+        "sweep_seconds": time.perf_counter() - t0,
+    }
+
+
 def format_deployed_row(s: dict) -> str:
     lat = s["latency"]
     extra = (
         f"  track err {s['tracking_error_mean_m']:.3f} m" if "tracking_error_mean_m" in s else ""
     )
     flags = ""
+    if "min_W_at_switch" in s:
+        flags = f"  min W at a switch {s['min_W_at_switch']:+.4f}"
     if "flagged_rollouts" in s:
         ft = s["flag_time_median_s"]
         flags = f"  flagged {s['flagged_rollouts']}/{s['rollouts']}" + (

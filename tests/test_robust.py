@@ -14,6 +14,7 @@ from dobcbf.robust import (
     filter_inputs,
     sample_certified_states,
 )
+from dobcbf.unicycle_robust import RobustUnicycleFilter
 from dobcbf.validity import boundary_layer, check_validity, random_boundary_layer
 
 
@@ -32,7 +33,7 @@ def test_dispatch_default_is_robust_for_the_quadrotor_only(quad):
     paper = DobCbfFilter.for_model(quad, config="paper")
     assert type(paper) is DobCbfFilter and paper.observer is not None
     assert type(DobCbfFilter.for_model(Unicycle())) is DobCbfFilter
-    assert type(DobCbfFilter.for_model(Unicycle(), config="robust")) is DobCbfFilter
+    assert type(DobCbfFilter.for_model(Unicycle(), config="robust")) is RobustUnicycleFilter
     with pytest.raises(ValueError, match="robust"):
         DobCbfFilter.for_model(quad, config="magic")
     with pytest.raises(ValueError, match="unknown robust parameter"):

@@ -56,13 +56,16 @@ def test_unicycle_sweep_has_no_violation(policy):
         assert s["left_certified_set"] >= 10
 
 
-def test_unicycle_starts_are_certified_and_shared_by_both_configurations():
+def test_unicycle_starts_are_certified():
     uni = Unicycle()
     xs = initial_states(uni, np.random.default_rng(0), 400)
     assert xs.shape == (400, 3)
     paper = DobCbfFilter.for_model(uni, config="paper")
+    assert all(paper.certified_set(x) for x in xs)
+    # the robust configuration has its own certified set (W >= 0), outside every margin disc
     robust = DobCbfFilter.for_model(uni, config="robust")
-    assert all(paper.certified_set(x) and robust.certified_set(x) for x in xs)
+    rs = robust.sample_certified(np.random.default_rng(0), 400)
+    assert np.all(robust.value(rs) >= 0) and np.all(robust.clearance(rs[:, :2]) >= 0)
     assert np.min([[bar.h(x) for bar in paper.barriers] for x in xs]) >= 0.05
     # the rule is not vacuous: h >= 0.05 alone admits poses whose first QP is infeasible, e.g.
     # the cusp start the old rule drew at seed 0
