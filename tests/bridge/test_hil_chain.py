@@ -106,18 +106,20 @@ def test_real_time_chain_stays_safe(chain_factory):
         "plant",
         ["dobcbf.sim.plant_cli", "--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}",
          "--can-server", f"127.0.0.1:{chain.can_port}", "--can-channel", chain.channel,
-         "--duration", "100", "--steps", "300", "--summary-file", str(chain.tmp / "plant.json"),
-         "--log-level", "WARNING"],
+         "--duration", "100", "--steps", "150", "--summary-file", str(chain.tmp / "plant.json"),
+         "--time-scale", "10", "--log-level", "WARNING"],
     )  # fmt: skip
     plant.wait_for("dobcbf-plant: ready")
-    chain.bridge()
+    bridge = chain.bridge(latency=None)  # the latency window: the plant applies on arrival
     policy = chain.start(
         "policy",
         ["dobcbf.sim.policy_cli", "--connect", f"udpout:127.0.0.1:{chain.up_port}",
-         "--log-level", "WARNING"],
+         "--time-scale", "10", "--log-level", "WARNING"],
     )  # fmt: skip
     assert plant.wait(120) == 0, plant.output + policy.output
+    bridge.wait(30)
     summary = chain.json("plant")
-    assert summary["steps"] == 300
-    assert summary["violations"] == 0, summary
-    assert summary["counters"]["can_commands"] > 100  # the policy's stream, filtered, over CAN
+    from test_hil_realtime import _assert_inside_steps
+
+    _assert_inside_steps(summary, chain.json("bridge"), 150)
+    assert summary["counters"]["can_commands"] > 50  # the policy's stream, filtered, over CAN

@@ -66,7 +66,11 @@ def _report(name, plant, bridge):
 
 
 def _assert_inside(plant, bridge):
-    assert plant["steps"] == round(FLIGHT / DT)
+    _assert_inside_steps(plant, bridge, round(FLIGHT / DT))
+
+
+def _assert_inside_steps(plant, bridge, steps):
+    assert plant["steps"] == steps
     c = bridge["counters"]
     if c["latency_overruns"] > 0.05 * max(1, c["commands_written"]):
         # the premise failed, not the filter: the bridge did not keep the window it certifies
