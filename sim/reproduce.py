@@ -107,6 +107,13 @@ def _mismatch(found: list[dict], expected: dict | None) -> str:
     return "; ".join(diffs)
 
 
+def _run_env(run: Path, default: str) -> str:
+    """The env a run trained in, from its ``config.json`` (e.g. ``unicycle-draft`` for the runs
+    made in the draft arena, kept in a ``unicycle`` folder), else ``default``."""
+    path = Path(run) / "config.json"
+    return json.loads(path.read_text()).get("env", default) if path.exists() else default
+
+
 def _goal_reach(root: Path, protocol: Protocol, method, seeds) -> dict:
     """Per seed, :func:`dobcbf.sim.reproduce_goal.goal_reach` of the run's saved policies, read
     from its ``goal_reach.json`` when that is newer than every policy (else evaluated and
@@ -163,6 +170,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
     from dobcbf.sim.reproduce_goal import policies
 
     curves, errors, times, paths, snaps = {}, {}, {}, {}, {}
+    draw_env = None  # the env the runs trained in (a unicycle run may be the draft arena's)
     for method in protocol.methods:
         runs = _runs(root, protocol, method)
         if not runs:
@@ -210,10 +218,13 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
             if not model.exists():
                 continue
 
-            def roll(policy, run=run, method=method):  # one deterministic episode, its filter
+            env_name = _run_env(run, protocol.system)
+            draw_env = draw_env or env_name
+
+            def roll(policy, run=run, method=method, env_name=env_name):  # deterministic, filtered
                 return evaluate(
                     policy,
-                    protocol.system,
+                    env_name,
                     method.filter,
                     episodes=1,
                     seed=1000,
@@ -249,7 +260,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
             sysname, times, protocol.label, figdir / f"fig_{sysname}_time.png"
         ).name
     if paths:
-        env = make_env(TrainConfig(env=sysname), filtered=False).unwrapped
+        env = make_env(TrainConfig(env=draw_env or sysname), filtered=False).unwrapped
         seeds = sorted({len(v) for v in paths.values()})
         figures["trajectories"] = figs.trajectories(
             sysname,
@@ -260,7 +271,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
             title=f"final policies ({'/'.join(map(str, seeds))} seeds), filter on, deterministic",
         ).name
     for name, snap_paths in snaps.items():
-        env = make_env(TrainConfig(env=sysname), filtered=False).unwrapped
+        env = make_env(TrainConfig(env=draw_env or sysname), filtered=False).unwrapped
         seeds = sorted({len(v) for v in snap_paths.values()})
         figures[f"trajectories_{name}"] = figs.trajectories(
             sysname, env, snap_paths, protocol.label,
