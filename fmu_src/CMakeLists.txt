@@ -29,12 +29,12 @@ endif()
 option(DOBCBF_BUILD_FMUS "Build the FMUs, the QP test library and the benchmark (needs the FMI headers)" ON)
 
 set(SRC ${CMAKE_CURRENT_SOURCE_DIR}/src)
-set(COMMON_SOURCES model_common.c dobcbf_math.c qp.c robust.c loop_bounds.c)
-set(COMMON_HEADERS model.h dobcbf_math.h qp.h robust.h loop_bounds.h)
+set(COMMON_SOURCES model_common.c dobcbf_math.c qp.c robust.c loop_bounds.c unicycle_robust.c)
+set(COMMON_HEADERS model.h dobcbf_math.h qp.h robust.h loop_bounds.h unicycle_robust.h)
 
 # The compiled core: only the dobcbf_core_* API of dobcbf_core.h is exported (dobcbf/core.py).
 add_library(dobcbf_core SHARED ${SRC}/core_api.c ${SRC}/dobcbf_math.c ${SRC}/qp.c ${SRC}/robust.c
-            ${SRC}/loop_bounds.c)
+            ${SRC}/loop_bounds.c ${SRC}/unicycle_robust.c)
 target_compile_definitions(dobcbf_core PRIVATE DOBCBF_CORE_BUILD)
 target_link_libraries(dobcbf_core PRIVATE m)
 if(NOT APPLE)
@@ -103,7 +103,8 @@ else()
 endif()
 
 # The QP solver alone, with its entry points exported, for ctypes (tests/fmu/qp_lib.py).
-add_library(dobcbf_qp SHARED ${SRC}/qp.c ${SRC}/robust.c ${SRC}/loop_bounds.c)
+add_library(dobcbf_qp SHARED ${SRC}/qp.c ${SRC}/robust.c ${SRC}/loop_bounds.c
+            ${SRC}/unicycle_robust.c)
 target_compile_definitions(dobcbf_qp PRIVATE DOBCBF_QP_EXPORT)
 target_link_libraries(dobcbf_qp PRIVATE m)
 target_link_options(dobcbf_qp PRIVATE -static-libgcc)

@@ -352,3 +352,99 @@ class CRobustStepper:
         return u, {"status": self.STATUS[st], "slack": slack.value,
                    "disturbance_in_class": bool(info.in_class),
                    "out_of_class": bool(info.out_of_class)}  # fmt: skip
+
+
+# ---- the robust unicycle (fmu_src/src/unicycle_robust.c) ----------------------------------
+
+
+class UniRobustParams(ctypes.Structure):
+    """Mirror of ``UniRobustParams`` in fmu_src/src/unicycle_robust.h."""
+
+    _fields_ = [
+        ("dt", ctypes.c_double),
+        ("slip_max", ctypes.c_double),
+        ("margin", ctypes.c_double),
+        ("turn_rate", ctypes.c_double),
+        ("latency", ctypes.c_double),
+        ("latency_min", ctypes.c_double),
+        ("state_error", ctypes.c_double * 3),
+        ("n_obstacles", ctypes.c_int),
+        ("obstacles", (ctypes.c_double * 3) * 8),
+        ("u_min", ctypes.c_double * 2),
+        ("u_max", ctypes.c_double * 2),
+        ("grid", ctypes.c_int),
+        ("bisection_steps", ctypes.c_int),
+    ]
+
+
+class CUnicycleRobust:
+    """The C port of a Python ``RobustUnicycleFilter`` (its parameters copied), one state at a
+    time."""
+
+    def __init__(self, library: Path, filt):
+        lib = self.lib = ctypes.CDLL(str(library))
+        for name in ("travel_bound", "clearance", "value", "worst_margin", "switch_value"):
+            getattr(lib, f"uni_robust_{name}").restype = ctypes.c_double
+        lib.uni_robust_travel_bound.argtypes = [ctypes.c_void_p, ctypes.c_double]
+        lib.uni_robust_backup.argtypes = [ctypes.c_void_p, ctypes.c_double, _dp]
+        lib.uni_robust_size.restype = ctypes.c_size_t
+        m = filt.model
+        obst = (ctypes.c_double * 3 * 8)()
+        for k, row in enumerate(m.obstacles):
+            obst[k] = (ctypes.c_double * 3)(*row)
+        self.params = UniRobustParams(
+            m.dt, filt.slip_max, filt.margin, filt.turn_rate, filt.latency, filt.latency_min,
+            (ctypes.c_double * 3)(*filt.state_error), len(m.obstacles), obst,
+            (ctypes.c_double * 2)(*m.u_min), (ctypes.c_double * 2)(*m.u_max),
+            int(round(np.sqrt(len(filt.grid)))), filt.bisection_steps,
+        )  # fmt: skip
+        self.buf = ctypes.create_string_buffer(int(lib.uni_robust_size()))
+        why = ctypes.c_char_p()
+        rc = lib.uni_robust_setup(self.buf, ctypes.byref(self.params), ctypes.byref(why))
+        if rc != 0:
+            raise ValueError(why.value.decode())
+
+    @staticmethod
+    def setup_error(library: Path, params: UniRobustParams) -> str | None:
+        """The message uni_robust_setup refuses ``params`` with (None: accepted)."""
+        lib = ctypes.CDLL(str(library))
+        lib.uni_robust_size.restype = ctypes.c_size_t
+        buf = ctypes.create_string_buffer(int(lib.uni_robust_size()))
+        why = ctypes.c_char_p()
+        rc = lib.uni_robust_setup(buf, ctypes.byref(params), ctypes.byref(why))
+        return None if rc == 0 else why.value.decode()
+
+    def travel_bound(self, theta: float) -> float:
+        return self.lib.uni_robust_travel_bound(self.buf, float(theta))
+
+    def clearance(self, p) -> float:
+        return self.lib.uni_robust_clearance(self.buf, _ptr(CQp._arr(p)))
+
+    def value(self, x) -> float:
+        return self.lib.uni_robust_value(self.buf, _ptr(CQp._arr(x)))
+
+    def backup(self, theta: float) -> np.ndarray:
+        u = np.zeros(2)
+        self.lib.uni_robust_backup(self.buf, float(theta), _ptr(u))
+        return u
+
+    def worst_margin(self, x, u, pending) -> float:
+        x, u, pending = (CQp._arr(a) for a in (x, u, pending))
+        return self.lib.uni_robust_worst_margin(self.buf, _ptr(x), _ptr(u), _ptr(pending))
+
+    def switch_value(self, x, pending) -> float:
+        x, pending = CQp._arr(x), CQp._arr(pending)
+        return self.lib.uni_robust_switch_value(self.buf, _ptr(x), _ptr(pending))
+
+    def certified(self, x, u_applied=None) -> bool:
+        ua = None if u_applied is None else CQp._arr(u_applied)
+        return bool(self.lib.uni_robust_certified(self.buf, _ptr(CQp._arr(x)), _ptr(ua)))
+
+    def decide(self, x, u_rl, pending):
+        """-> (u_safe, status name, slack)."""
+        u = np.zeros(2)
+        slack = ctypes.c_double(0.0)
+        x, u_rl, pending = (CQp._arr(a) for a in (x, u_rl, pending))
+        st = self.lib.uni_robust_decide(self.buf, _ptr(x), _ptr(u_rl), _ptr(pending), _ptr(u),
+                                        ctypes.byref(slack))  # fmt: skip
+        return u, STATUS_NAMES[st], slack.value
