@@ -106,6 +106,76 @@ static int build_config(ModelInstance *inst, FilterConfig *cfg, Dyn *dyn) {
     return rc;
 }
 
+#if defined(DOBCBF_UNICYCLE_ROBUST)
+static double masked_norm(int n, const double *v, const double *mask);
+
+/* The unicycle's robust configuration from the parameters (cheap: no tables to keep). */
+static int unicycle_robust_build(ModelInstance *inst, UniRobust *uni) {
+    UniRobustParams params;
+    const char *why = NULL;
+    filter_model_unicycle_robust(inst, &params);
+    if (uni_robust_setup(uni, &params, &why) != 0) {
+        model_log(inst, STATUS_ERROR, LOG_ERROR, "robust configuration: %s", why);
+        return STATUS_ERROR;
+    }
+    return STATUS_OK;
+}
+
+/* RobustUnicycleFilter.step: the observer fed the command returned last (diagnostic only: the
+ * certificate uses the slip class), then decide with that command pending. */
+static int unicycle_robust_step(ModelInstance *inst, const FilterConfig *cfg, const Dyn *dyn,
+                                const UniRobust *uni, const double *x, const double *u_rl,
+                                FilterOutput *out) {
+    ModelData *data = &inst->state.data;
+    const int n = cfg->n;
+    double d_hat[DOBCBF_MAX_STATES] = {0.0}, delta[DOBCBF_MAX_STATES] = {0.0};
+    double u[DOBCBF_MAX_INPUTS], pending[2] = {0.0, 0.0}, slack = 0.0, bound = 0.0, h0, h1;
+    int i, k, status;
+    if (cfg->use_observer) {
+        const double *vec;
+        if (!data->pending.started || !data->has_u_prev) {
+            obs_first(&data->pending, n, x);
+        } else {
+            obs_update(&data->pending, dyn, &cfg->obs, x, data->u_prev, data->interval);
+        }
+        memcpy(d_hat, data->pending.d_hat, (size_t)n * sizeof(double));
+        vec = data->pending.steps == 0 ? cfg->theta : cfg->gamma;
+        for (i = 0; i < n; i++) {
+            delta[i] = vec[i] * cfg->obs.mask[i];
+        }
+        bound = masked_norm(n, delta, cfg->obs.mask);
+    }
+    if (data->has_u_prev) {
+        pending[0] = data->u_prev[0];
+        pending[1] = data->u_prev[1];
+    }
+    status = uni_robust_decide(uni, x, u_rl, pending, u, &slack);
+    h0 = uni_robust_clearance(uni, x);
+    h1 = uni_robust_value(uni, x);
+    if (!isfinite(slack) || !isfinite(u[0]) || !isfinite(u[1]) || !isfinite(h0) ||
+        !isfinite(h1) || !isfinite(bound)) {
+        return DOBCBF_STATUS_ERROR;
+    }
+    for (i = 0; i < n; i++) {
+        if (!isfinite(d_hat[i])) {
+            return DOBCBF_STATUS_ERROR;
+        }
+    }
+    memcpy(out->u_safe, u, (size_t)cfg->m * sizeof(double));
+    memcpy(out->d_hat, d_hat, (size_t)n * sizeof(double));
+    for (k = 0; k < DOBCBF_MAX_BARRIERS; k++) {
+        out->h[k] = 0.0;
+    }
+    out->h[0] = h0;
+    out->h[1] = h1;
+    out->bound = bound;
+    out->slack = slack;
+    out->status = status;
+    out->n_rows = 0;
+    return status;
+}
+#endif
+
 int model_initialize(ModelInstance *inst) {
     FilterConfig cfg;
     Dyn dyn;
@@ -113,6 +183,14 @@ int model_initialize(ModelInstance *inst) {
     if (rc >= STATUS_ERROR) {
         return rc;
     }
+#if defined(DOBCBF_UNICYCLE_ROBUST)
+    if ((int)V(VR_CONFIG) == CONFIG_ROBUST) {
+        UniRobust uni;
+        if (unicycle_robust_build(inst, &uni) >= STATUS_ERROR) {
+            return STATUS_ERROR;
+        }
+    }
+#endif
     /* Fresh observer; the robust certificate built above is kept. */
     memset(&inst->state.data.committed, 0, sizeof(inst->state.data.committed));
     memset(&inst->state.data.pending, 0, sizeof(inst->state.data.pending));
@@ -251,6 +329,15 @@ int model_compute_outputs(ModelInstance *inst) {
             filter_model_monitor_outputs(inst, &info);
         }
     } else {
+#if defined(DOBCBF_UNICYCLE_ROBUST)
+        if ((int)V(VR_CONFIG) == CONFIG_ROBUST) {
+            UniRobust uni;
+            if (unicycle_robust_build(inst, &uni) >= STATUS_ERROR) {
+                return STATUS_ERROR;
+            }
+            status = unicycle_robust_step(inst, &cfg, &dyn, &uni, x, u_rl, &out);
+        } else
+#endif
         status = filter_step(&cfg, &dyn, &data->pending, x,
                              data->has_u_prev ? data->u_prev : NULL, data->interval, u_rl, &out);
     }

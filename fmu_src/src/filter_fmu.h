@@ -21,4 +21,11 @@ int filter_model_loop(ModelInstance *inst, RobustLoop *loop);
 /* The class monitor's outputs (models with a robust configuration). */
 void filter_model_monitor_outputs(ModelInstance *inst, const RobustStepInfo *info);
 
+#if defined(DOBCBF_UNICYCLE_ROBUST)
+#include "unicycle_robust.h"
+/* The unicycle's robust configuration (RobustUnicycleFilter) from the instance's parameters;
+ * checked by uni_robust_setup. Returns 1. */
+int filter_model_unicycle_robust(const ModelInstance *inst, UniRobustParams *params);
+#endif
+
 #endif

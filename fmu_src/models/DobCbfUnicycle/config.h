@@ -1,5 +1,6 @@
 /* DobCbfUnicycle: the DOB-CBF safety filter for the unicycle (one keep-out disc per obstacle,
- * look-ahead point). Defaults are those of DobCbfFilter.for_model(Unicycle()).
+ * look-ahead point; robust: the certificate of unicycle_robust.h). Defaults are those of
+ * DobCbfFilter.for_model(Unicycle()).
  */
 #ifndef DOBCBF_CONFIG_H
 #define DOBCBF_CONFIG_H
@@ -18,13 +19,16 @@
 #define OUTPUTS_DEPEND_ON_INPUTS 1
 /* States the disturbance enters (Unicycle.disturbance_channels) and barrier outputs h[k]. */
 #define DISTURBANCE_CHANNELS {0, 1}
+/* The robust configuration runs RobustUnicycleFilter (filter_fmu.c, unicycle_robust.c). */
+#define DOBCBF_UNICYCLE_ROBUST 1
 #define N_BARRIER_OUTPUTS 8
 
 #define MODEL_ENUM_TYPE "FilterConfiguration"
 #define MODEL_ENUM_ITEMS(X)                                                                        \
     X(1, "paper", "the paper's DOB-CBF: disturbance observer and its empirical error bound")       \
     X(2, "nominal", "the same barriers with the nominal model only (no disturbance estimate)")     \
-    X(3, "robust", "for the unicycle the same as paper (dobcbf.robust.robust_filter)")
+    X(3, "robust", "a stopping backup certifies any command against the slip class, with "       \
+      "latency up to dob.T (dobcbf.unicycle_robust)")
 #define CONFIG_PAPER 1
 #define CONFIG_NOMINAL 2
 #define CONFIG_ROBUST 3
@@ -55,9 +59,9 @@
     X(VR_DHAT_TH, "d_hat.theta", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "rad/s",                                        \
       "Disturbance estimate on dtheta/dt") \
     X(VR_H, "h[1]", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "m2",                                        \
-      "Barrier value of obstacle 1: 0.5 (|q - c|^2 - (margin r)^2), q the look-ahead point (0 beyond obstacles.count)") \
+      "Barrier value of obstacle 1: 0.5 (|q - c|^2 - (margin r)^2), q the look-ahead point (0 beyond obstacles.count); robust configuration: the clearance min_k (|p - c_k| - margin r_k), in m") \
     X(VR_H2, "h[2]", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "m2",                                        \
-      "Barrier value of obstacle 2: 0.5 (|q - c|^2 - (margin r)^2), q the look-ahead point (0 beyond obstacles.count)") \
+      "Barrier value of obstacle 2: 0.5 (|q - c|^2 - (margin r)^2), q the look-ahead point (0 beyond obstacles.count); robust configuration: the certificate W(x) = clearance - D(theta), in m (>= 0: certified in the ideal loop)") \
     X(VR_H3, "h[3]", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "m2",                                        \
       "Barrier value of obstacle 3: 0.5 (|q - c|^2 - (margin r)^2), q the look-ahead point (0 beyond obstacles.count)") \
     X(VR_H4, "h[4]", T_REAL, C_OUTPUT, V_CONTINUOUS, 0, -INF, INF, "m2",                                        \
@@ -171,7 +175,23 @@
     X(VR_CBF_POWER, "cbf.power", T_REAL, C_PARAMETER, V_TUNABLE, 3.0, 1e-9, 1e6, "",                                        \
       "Class-K exponent of the barrier rows (> 0; 1 linear; default 3 with cbf.gamma = 20: the authors' draft code's 20 h^3)") \
     X(VR_LATENCY, "latency", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1, "s",                           \
-      "Delay from the measurement x to u_safe acting on the plant. The unicycle has no "           \
-      "latency-aware certificate: only 0 is accepted (a Jacobi master needs the quadrotor's)")
+      "Robust: largest delay from the measurement x to u_safe acting on the plant (<= dob.T); "   \
+      "a Jacobi master's is one communication step (Gauss-Seidel: 0); paper and nominal: 0 only") \
+    X(VR_LATENCY_MIN, "latency_min", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1, "s",                   \
+      "Robust: smallest such delay (<= latency; = latency for a fixed-step Jacobi master)")       \
+    X(VR_SE, "state_error.p_x", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1e3, "m",                      \
+      "Robust: bound on |measured - true| of p_x")                                                 \
+    X(VR_SE_PY, "state_error.p_y", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1e3, "m",                   \
+      "Robust: bound on |measured - true| of p_y")                                                 \
+    X(VR_SE_TH, "state_error.theta", T_REAL, C_PARAMETER, V_FIXED, 0, 0, 1e3, "rad",               \
+      "Robust: bound on |measured - true| of theta")                                               \
+    X(VR_R_SLIP, "robust.slip_max", T_REAL, C_PARAMETER, V_TUNABLE, 0.4, 0, 1e6, "m/s",            \
+      "Robust slip class: d = -s cos(theta) (cos theta, sin theta), s in [0, robust.slip_max]")   \
+    X(VR_R_TURN, "robust.turn_rate", T_REAL, C_PARAMETER, V_TUNABLE, 0, 0, 1e6, "rad/s",           \
+      "Robust: the backup's turn rate (<= u_max[2]; 0: 0.9 u_max[2])")                             \
+    X(VR_R_GRID, "robust.grid", T_INTEGER, C_PARAMETER, V_TUNABLE, 9, 2, 17, "",                   \
+      "Robust: candidate grid points per input over the input box")                                \
+    X(VR_R_BIS, "robust.bisection_steps", T_INTEGER, C_PARAMETER, V_TUNABLE, 5, 0, 60, "",         \
+      "Robust: bisection steps from the chosen candidate towards u_rl")
 
 #endif
