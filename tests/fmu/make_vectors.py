@@ -3,8 +3,9 @@
 
 Each scenario gives ``vectors/<name>.csv`` (one row per filter step: time, the inputs ``x.*``,
 ``u_rl[*]`` and the reference outputs) and ``vectors/<name>.json`` (the FMU, its parameter
-values and the step size). Run ``python tests/fmu/make_vectors.py`` after a change to the
-reference math; ``test_fmu_vectors.py`` checks the committed files still match the reference.
+values and the step size). Run ``python tests/fmu/make_vectors.py`` (``--scenario NAME``: only
+that one) after a change to the reference math; ``test_fmu_vectors.py`` checks the committed
+files still match the reference.
 """
 
 from __future__ import annotations
@@ -283,8 +284,23 @@ def read(name: str, directory: Path = VECTOR_DIR) -> tuple[list[str], np.ndarray
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=VECTOR_DIR, help="output directory")
+    parser.add_argument(
+        "--scenario",
+        action="append",
+        metavar="NAME",
+        help="write only this scenario (repeatable; default: every scenario)",
+    )
     args = parser.parse_args(argv)
-    for sc in scenarios():
+    chosen = scenarios()
+    if args.scenario:
+        known = {sc.name for sc in chosen}
+        unknown = sorted(set(args.scenario) - known)
+        if unknown:
+            parser.error(
+                f"unknown scenario(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        chosen = [sc for sc in chosen if sc.name in args.scenario]
+    for sc in chosen:
         path = write(sc, args.out)
         _, rows, _ = read(sc.name, args.out)
         status = rows[:, -2]
