@@ -167,7 +167,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
     res = {"protocol": protocol.label, "seeds": protocol.seeds, "episodes": protocol.episodes,
            "block": protocol.block, "methods": {}, "paper": an.PAPER_TABLES.get(protocol.system),
            "paper_claims": an.PAPER_CLAIMS.get(protocol.system)}  # fmt: skip
-    from dobcbf.sim.reproduce_goal import policies
+    from dobcbf.sim.reproduce_goal import frozen, policies
 
     curves, errors, times, paths, snaps = {}, {}, {}, {}, {}
     draw_env = None  # the env the runs trained in (a unicycle run may be the draft arena's)
@@ -230,7 +230,7 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
                     seed=1000,
                     env_params=protocol.env_params,
                     filter_params=method.filter_params(protocol),
-                    filter_state=learned_filter_state(run, method.filter),
+                    filter_state=frozen(learned_filter_state(run, method.filter)),
                 )[0]
 
             rec = roll(model)

@@ -18,6 +18,16 @@ from pathlib import Path
 SNAPSHOT = re.compile(r"policy_ep(\d+)\.zip$")
 
 
+def frozen(filter_state):
+    """A learning filter's state (GP-CBF's data and fit) marked as done learning, so that an
+    evaluation neither adds its own transitions nor refits: the filter as training left it
+    (a run of 200 episodes is past GP-CBF's 100 learning episodes anyway; a short or unfinished
+    one would otherwise refit on a growing data set at every evaluation episode)."""
+    if isinstance(filter_state, dict) and "episodes" in filter_state:
+        return {**filter_state, "episodes": 10**9}
+    return filter_state
+
+
 def snapshot_name(episode: int) -> str:
     """The file a run's policy after ``episode`` training episodes is kept in."""
     return f"policy_ep{int(episode)}.zip"
@@ -49,7 +59,7 @@ def goal_reach(run_dir, episodes: int = 20, seed: int = 1000, start_noise: float
     if which is not None:
         found = {k: v for k, v in found.items() if k in which}
     out = {}
-    state = learned_filter_state(run_dir, cfg["filter"])
+    state = frozen(learned_filter_state(run_dir, cfg["filter"]))
     for name, path in found.items():
         res = {}
         for start, noise in (("fixed_start", 0.0), ("noisy_start", start_noise)):

@@ -44,3 +44,29 @@ def test_goal_reach_is_a_unicycle_measure(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps({"env": "quadrotor2d", "filter": "none"}))
     with pytest.raises(ValueError, match="unicycle measure"):
         goal_reach(tmp_path)
+
+
+def test_a_frozen_gp_state_neither_records_nor_refits():
+    import numpy as np
+    from dobcbf.sim.reproduce_goal import frozen
+    from dobcbf.sim.train import _filter_state, _restore_filter
+    from dobcbf.sim.wrappers import make_filter
+
+    from dobcbf.models import Unicycle
+
+    model = Unicycle()
+    gp = make_filter("gp-cbf", model)
+    gp.reset(model.start)
+    x = model.start.copy()
+    for _ in range(5):
+        gp.step(x, np.array([1.0, 0.2]))
+        x = x + 0.05
+    state = _filter_state(gp)
+    assert frozen(None) is None and frozen(state)["episodes"] > 10**6
+    evaluated = make_filter("gp-cbf", model)
+    _restore_filter(evaluated, frozen(state))
+    assert not evaluated.learning
+    evaluated.reset(model.start)  # no refit, and the steps add no data
+    for _ in range(3):
+        evaluated.step(x, np.array([1.0, 0.0]))
+    assert len(evaluated._X) == len(state["_X"]) and evaluated._gps is None
