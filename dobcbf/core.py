@@ -27,10 +27,10 @@ from dobcbf._validate import check_finite_array
 # Overrides where the library is loaded from (e.g. a build/fmu/libdobcbf_core.so).
 LIBRARY_ENV = "DOBCBF_CORE_LIBRARY"
 LIBRARY_NAME = "libdobcbf_core" + (".dylib" if sys.platform == "darwin" else ".so")
-ABI = 1  # DOBCBF_CORE_ABI of fmu_src/src/dobcbf_core.h
+ABI = 2  # DOBCBF_CORE_ABI of fmu_src/src/dobcbf_core.h
 MODEL_CODES = {"Unicycle": 1, "Quadrotor2D": 2}
 CONFIG_CODES = {"paper": 1, "nominal": 2, "robust": 3}
-STATUS_NAMES = ("unchanged", "solved", "infeasible_relaxed", "solver_failed")
+STATUS_NAMES = ("unchanged", "solved", "infeasible_relaxed", "solver_failed", "out_of_class")
 # The core's finite stand-in for the reference's slack = inf (no input keeps the envelope).
 SLACK_OUTSIDE_ENVELOPE = 1e300
 # The channels the C core estimates the disturbance on (the shipped models' own).
@@ -40,7 +40,10 @@ PAPER_KEYS = frozenset(
     ["a", "T", "l_d", "b_d", "theta", "bound", "substeps", "P"]  # observer and QP
     + ["margin", "look_ahead", "gamma", "power"]  # barriers
 )
-ROBUST_EXTRA_KEYS = frozenset(("P", "observer"))
+# The robust quadrotor's loop (RobustQuadrotorFilter keywords, DobcbfCoreLoop fields).
+LOOP_KEYS = ("latency", "latency_min", "state_error", "attitude_box_max", "monitor_steps",
+             "recovery")  # fmt: skip
+ROBUST_EXTRA_KEYS = frozenset(("P", "observer", *LOOP_KEYS))
 
 _dbl = ctypes.c_double
 _int = ctypes.c_int
@@ -78,6 +81,17 @@ class _Robust(ctypes.Structure):
     ]
 
 
+class _Loop(ctypes.Structure):
+    _fields_ = [
+        ("latency", _dbl),
+        ("latency_min", _dbl),
+        ("state_error", _dbl * 6),
+        ("attitude_box_max", _dbl * 2),
+        ("monitor_steps", _int),
+        ("recovery", _int),
+    ]
+
+
 class CoreParams(ctypes.Structure):
     """Mirror of ``DobcbfCoreParams`` (sizes checked against the library at load)."""
 
@@ -103,6 +117,7 @@ class CoreParams(ctypes.Structure):
         ("u_min", _dbl * 2),
         ("u_max", _dbl * 2),
         ("robust", _Robust),
+        ("loop", _Loop),
     ]
 
 
@@ -122,6 +137,10 @@ class CoreOutput(ctypes.Structure):
         ("n_rows", _int),
         ("A", _dbl * 16),
         ("b", _dbl * 8),
+        ("in_class", _int),
+        ("out_of_class", _int),
+        ("loss_lo", _dbl),
+        ("loss_hi", _dbl),
     ]
 
 
@@ -155,13 +174,13 @@ def load_library() -> ctypes.CDLL:
     lib.dobcbf_core_destroy.restype = None
     lib.dobcbf_core_destroy.argtypes = [vp]
     lib.dobcbf_core_reset.restype = _int
-    lib.dobcbf_core_reset.argtypes = [vp, vp]
+    lib.dobcbf_core_reset.argtypes = [vp, vp, vp]
     lib.dobcbf_core_step.restype = _int
     lib.dobcbf_core_step.argtypes = [vp, vp, vp, vp]
     lib.dobcbf_core_set_applied.restype = _int
     lib.dobcbf_core_set_applied.argtypes = [vp, vp]
     lib.dobcbf_core_certified.restype = _int
-    lib.dobcbf_core_certified.argtypes = [vp, vp]
+    lib.dobcbf_core_certified.argtypes = [vp, vp, vp]
     found = (lib.dobcbf_core_abi(), lib.dobcbf_core_params_size(), lib.dobcbf_core_output_size())
     want = (ABI, ctypes.sizeof(CoreParams), ctypes.sizeof(CoreOutput))
     if found != want:
@@ -185,6 +204,8 @@ def _params_from_reference(filt) -> tuple[CoreParams, str]:
     from dobcbf.observer import DisturbanceObserver
     from dobcbf.robust import RobustQuadrotorFilter
 
+    if type(filt) not in (DobCbfFilter, RobustQuadrotorFilter):
+        raise _unsupported(f"the filter {type(filt).__name__}")
     model = filt.model
     if type(model) not in (Unicycle, Quadrotor2D):
         raise _unsupported(f"the model {type(model).__name__} (only Unicycle, Quadrotor2D)")
@@ -209,8 +230,12 @@ def _params_from_reference(filt) -> tuple[CoreParams, str]:
         p.theta[: model.n] = [float(v) for v in obs.theta_vector]
         p.gamma[: model.n] = [float(v) for v in obs.gamma_vector]
     if type(filt) is RobustQuadrotorFilter:
-        if getattr(filt, "deployed", False):
-            raise _unsupported("latency or state_error (the deployed certificate)")
+        lp = p.loop
+        lp.latency, lp.latency_min = filt.latency, filt.latency_min
+        if filt.state_error is not None:
+            lp.state_error[:] = [float(v) for v in filt.state_error]
+        lp.attitude_box_max[:] = [float(v) for v in filt.attitude_box_max]
+        lp.monitor_steps, lp.recovery = filt.monitor_steps, int(filt.recovery)
         rp, dc = filt.params, filt.params.disturbance
         r = p.robust
         for f, _ in _Robust._fields_:
@@ -256,14 +281,14 @@ class CoreFilter:
     Same interface as the reference it was built from (:class:`dobcbf.filter.DobCbfFilter` or
     :class:`dobcbf.robust.RobustQuadrotorFilter`): ``reset(x0)``, ``step(x, u_rl) -> (u_safe,
     info)`` with the same ``info`` keys (``h``, ``d_hat``, ``bound``, ``intervened``, ``slack``,
-    ``status``, ``solve_us``, ``step_us``, and ``rows`` or, robust, ``margin``) and
-    ``certified_set(x)``. Not in the core yet: the robust reference's class monitor (its
-    ``disturbance_in_class``, ``out_of_class``, ``thrust_loss_interval`` keys and the
-    ``out_of_class`` recovery status, which only an out-of-class disturbance triggers) and its
-    latency / state_error certificate (refused). ``solve_us`` is the C step (observer, rows, QP
-    or certificate); ``step_us`` the whole Python call. ``reference`` is the Python filter the
-    parameters came from (never stepped; ``None`` in a copy). A copy or unpickled filter must
-    be ``reset``.
+    ``status``, ``solve_us``, ``step_us``, and ``rows`` or, robust, ``margin`` and the class
+    monitor's ``disturbance_in_class``, ``out_of_class``, ``thrust_loss_interval``) and
+    ``certified_set(x)``. The robust quadrotor runs the loop as deployed (``latency``,
+    ``latency_min``, ``state_error``: commands certified from the box of states they may start
+    from, with the look-ahead) and the class monitor with its recovery mode (status
+    ``"out_of_class"``). ``solve_us`` is the C step (observer, rows, QP or certificate);
+    ``step_us`` the whole Python call. ``reference`` is the Python filter the parameters came
+    from (never stepped; ``None`` in a copy). A copy or unpickled filter must be ``reset``.
     """
 
     backend = "c"
@@ -276,6 +301,10 @@ class CoreFilter:
         self.config = config
         if config == "robust":
             self.cert, self.params = reference.cert, reference.params
+            self.candidates = reference.candidates
+            for k in LOOP_KEYS + ("deployed",):
+                setattr(self, k, getattr(reference, k))
+            self.hover = np.full(self.model.m, self.model.hover_thrust)
         else:
             self.barriers = reference.barriers
         self._params = params
@@ -310,7 +339,8 @@ class CoreFilter:
         self._robust = self.config == "robust"
         self._is_reset = False
 
-    _STATIC = ("model", "P", "config", "cert", "params", "barriers")
+    _STATIC = ("model", "P", "config", "cert", "params", "barriers", "candidates", "hover",
+               "deployed", *LOOP_KEYS)  # fmt: skip
 
     def __getstate__(self):
         # The reference holds piqp solvers (not picklable): a copy keeps the parameters only.
@@ -330,11 +360,22 @@ class CoreFilter:
         else:
             buf[:] = check_finite_array(name, value, (n,)).tolist()
 
-    def reset(self, x0) -> None:
-        """Start a run at ``x0`` (fresh observer)."""
+    def _applied_ptr(self, u_applied):
+        """``u_applied`` as the C argument (``None``: NULL, the actuators hold hover)."""
+        if u_applied is None:
+            return None, None
+        u = check_finite_array("u_applied", u_applied, (self._m,))
+        buf = (_dbl * self._m)(*u.tolist())
+        return buf, ctypes.addressof(buf)
+
+    def reset(self, x0, u_applied=None) -> None:
+        """Start a run at ``x0`` (fresh observer, class monitor cleared); ``u_applied``: the
+        command the actuators hold at ``x0`` (robust quadrotor with latency: it acts until the
+        first returned command arrives; default hover)."""
         x0 = check_finite_array("x0", x0, (self._n,))
         self._x[:] = x0.tolist()
-        self._lib.dobcbf_core_reset(self._handle, self._x_ptr)
+        _keep, ptr = self._applied_ptr(u_applied)
+        self._lib.dobcbf_core_reset(self._handle, self._x_ptr, ptr)
         self._is_reset = True
 
     def step(self, x, u_rl):
@@ -361,6 +402,9 @@ class CoreFilter:
         }
         if self._robust:
             info["margin"] = out.margin
+            info["disturbance_in_class"] = bool(out.in_class)
+            info["out_of_class"] = bool(out.out_of_class)
+            info["thrust_loss_interval"] = (out.loss_lo, out.loss_hi) if out.in_class else None
         else:
             info["rows"] = (self._a_view.copy(), self._b_view.copy())
         u_safe = self._u_view.copy()
@@ -383,20 +427,37 @@ class CoreFilter:
         if self._lib.dobcbf_core_set_applied(self._handle, ctypes.addressof(buf)) != 0:
             raise RuntimeError("set_applied needs a step since the last reset(x0)")
 
-    def certified_set(self, x) -> bool:
-        """As the reference: robust, ``x`` in ``{W <= rho, E <= 0}``; paper / nominal, every
-        ``h(x) >= 0`` and the first step's rows feasible (decided by the core's exact QP)."""
+    def certified_set(self, x, u_applied=None) -> bool:
+        """As the reference: robust, ``x`` in ``{W <= rho, E <= 0}`` (deployed loop: the box the
+        next command starts from, ``u_applied`` held, default hover, lies in it and some input
+        is certified from it); paper / nominal, every ``h(x) >= 0`` and the first step's rows
+        feasible (decided by the core's exact QP)."""
         x = check_finite_array("x", x, (self._n,))
         buf = (_dbl * self._n)(*x.tolist())
-        return self._lib.dobcbf_core_certified(self._handle, ctypes.addressof(buf)) == 1
+        _keep, ptr = self._applied_ptr(u_applied)
+        return self._lib.dobcbf_core_certified(self._handle, ctypes.addressof(buf), ptr) == 1
+
+    def certified_mask(self, xs, u_applied=None) -> np.ndarray:
+        """:meth:`certified_set` of a batch ``(B, n)``."""
+        xs = np.asarray(xs, float)
+        return np.array([self.certified_set(x, u_applied) for x in xs], bool)
 
     def sample_certified(self, rng, size: int = 1, **ranges) -> np.ndarray:
-        """Robust only: the reference's sampler over the same certificate (stateless)."""
+        """Robust only: the reference's sampler over the same certificate, kept where
+        :meth:`certified_set` holds (the deployed loop's smaller set)."""
         from dobcbf.robust import sample_certified_states
 
         if not self._robust:
             raise AttributeError("sample_certified exists for the robust configuration only")
-        return sample_certified_states(self.cert, rng, size, **ranges)
+        if not self.deployed:
+            return sample_certified_states(self.cert, rng, size, **ranges)
+        out = np.empty((0, self._n))
+        for _ in range(200):
+            xs = sample_certified_states(self.cert, rng, max(4 * (size - len(out)), 16), **ranges)
+            out = np.vstack([out, xs[self.certified_mask(xs)]])
+            if len(out) >= size:
+                return out[:size]
+        raise ValueError(f"could not sample {size} certified states; narrow the ranges")
 
     def first_step_rows(self, x):
         """Paper / nominal: the first step's rows after ``reset(x)``, by the reference."""
@@ -415,8 +476,9 @@ def from_reference(filt) -> CoreFilter:
 def make_core_filter(model, config: str | None = None, **params) -> CoreFilter:
     """``DobCbfFilter.for_model(model, config, **params)`` stepped by the compiled core.
 
-    ``ValueError`` for a keyword the core does not implement (e.g. ``latency``), naming it, and
-    for everything :func:`from_reference` refuses; the caller may then use the Python filter.
+    ``ValueError`` for a keyword the core does not implement (e.g. a paper-configuration
+    keyword it does not know), naming it, and for everything :func:`from_reference` refuses;
+    the caller may then use the Python filter.
     """
     from dobcbf.filter import DobCbfFilter
     from dobcbf.models import Quadrotor2D
@@ -430,7 +492,7 @@ def make_core_filter(model, config: str | None = None, **params) -> CoreFilter:
         known = ROBUST_EXTRA_KEYS | set(RobustParams.__dataclass_fields__)
     else:
         known = PAPER_KEYS
-    unknown = set(params) - known
+    unknown = set(params) - known - {"latency", "state_error", "backend"}
     if unknown:
         raise _unsupported(f"the parameter(s) {', '.join(sorted(unknown))}")
     kwargs = dict(params)

@@ -10,12 +10,15 @@ solution: the core solves it exactly (active set), the reference with piqp, an i
 method stopping at ``eps_abs = 1e-10`` on unit-scaled rows (it may sit 1e-10 outside a row,
 below the exact optimum), and with a 1e-8 regularisation in its relaxation stage, so there the
 claim is that the core's answer is never worse (row violation; objective within 1e-9
-relative) and close (1e-7 solved, 1e-5 relaxed, both relative).
+relative) and close (1e-7 solved, 1e-5 relaxed, both relative). The robust quadrotor decides
+without a QP, so there every output agrees to 1e-9, the class monitor's included, also in the
+loop as deployed (latency window, known latency, measurement error) and out of class.
 """
 
 from __future__ import annotations
 
 import copy
+import ctypes
 import math
 import os
 import shutil
@@ -33,16 +36,25 @@ from dobcbf.controllers import (
     RandomCommand,
     UnicycleAdversarial,
 )
-from dobcbf.core import CoreFilter, from_reference, library_path, make_core_filter
+from dobcbf.core import (
+    CoreFilter,
+    CoreParams,
+    from_reference,
+    library_path,
+    load_library,
+    make_core_filter,
+)
+from dobcbf.deployed import delayed_step, measure
 from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
+from dobcbf.robust import robust_filter
 
 STEPS = 10_000
 TOL = 1e-9  # relative where |value| > 1
 QP_SOLVED_TOL = 1e-7  # piqp's accuracy on a solved QP (seen: 1.2e-8)
 QP_RELAXED_TOL = 1e-5  # piqp's regularised relaxation stage (seen: 1e-6)
-# The robust reference's class monitor, not in the core yet (in-class runs never trip it).
-MONITOR_KEYS = {"disturbance_in_class", "out_of_class", "thrust_loss_interval"}
+DT = Quadrotor2D().dt
+SE = (1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-2)  # measurement error per state
 
 
 def _close(a, b, tol=TOL) -> float:
@@ -98,7 +110,7 @@ def test_core_equals_reference_over_random_closed_loops(name):
             core.set_applied(u_r)
             st = ir["status"]
             statuses[st] = statuses.get(st, 0) + 1
-            assert set(ic) == set(ir) - MONITOR_KEYS
+            assert set(ic) == set(ir)
             assert ic["status"] == st and ic["intervened"] == ir["intervened"], (x, u_rl)
             for key in ("h", "d_hat", "bound"):
                 worst[key] = max(worst.get(key, 0.0), _close(ic[key], ir[key]))
@@ -108,6 +120,8 @@ def test_core_equals_reference_over_random_closed_loops(name):
                     _close(ic["rows"][0], ir["rows"][0]),
                     _close(ic["rows"][1], ir["rows"][1]),
                 )
+            if config == "robust":
+                _same_monitor(ic, ir, worst)
             if config == "robust" or st == "unchanged":
                 worst["u"] = max(worst.get("u", 0.0), _close(u_c, u_r))
                 worst["slack"] = max(worst.get("slack", 0.0), _close(ic["slack"], ir["slack"]))
@@ -131,6 +145,129 @@ def test_core_equals_reference_over_random_closed_loops(name):
                 break  # a new run (the reference's piqp fails on states far outside)
     assert max(worst.values()) <= TOL, worst
     assert min(statuses.get(s, 0) for s in ("unchanged", "solved", "infeasible_relaxed")) >= 20
+
+
+def _same_monitor(ic, ir, worst) -> None:
+    """The class monitor's keys agree: flags exactly, the loss interval to 1e-9."""
+    for key in ("disturbance_in_class", "out_of_class"):
+        assert type(ic[key]) is bool and ic[key] == ir[key], key
+    li, lc = ir["thrust_loss_interval"], ic["thrust_loss_interval"]
+    assert (li is None) == (lc is None), (li, lc)
+    if li is not None:
+        worst["loss"] = max(worst.get("loss", 0.0), _close(lc, li))
+
+
+# The robust quadrotor as deployed: loop keywords, the plant's thrust-loss range, run length.
+DEPLOYED = {
+    "latency-window": ({"latency": DT}, (0.0, 0.25), 200),
+    "latency-known": ({"latency": DT, "latency_min": DT}, (0.0, 0.25), 200),
+    "state-error": ({"state_error": SE}, (0.0, 0.25), 200),
+    "both": ({"latency": DT, "state_error": SE}, (0.0, 0.25), 200),
+    "out-of-class": ({}, (0.45, 0.45), 60),
+    "out-of-class-latency": ({"latency": DT}, (0.45, 0.45), 60),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(DEPLOYED))
+def test_robust_core_equals_reference_in_the_loop_as_deployed(name):
+    """10,000 random closed-loop steps of the plant with the latency drawn in the filter's
+    window and measurements within state_error (``dobcbf.deployed``), each run with its own
+    member of the class (out of class: 45 % thrust loss); both filters see the same
+    measurement. Every output agrees to 1e-9; out of class the monitor latches (and stays
+    latched until reset) and the recovery mode takes over, in both."""
+    loop, loss_range, run_steps = DEPLOYED[name]
+    ref = robust_filter(Quadrotor2D(), **loop)
+    core = make_core_filter(Quadrotor2D(), "robust", **loop)
+    assert core.deployed == ref.deployed == bool(loop)
+    lat_lo, lat_hi = ref.latency_min, ref.latency
+    se = ref.state_error
+    rng = np.random.default_rng(21)
+    nominal = Quadrotor2D()
+    controllers = [
+        RandomCommand(nominal, 1),
+        QuadrotorPdTracker(nominal),
+        QuadrotorOutward(nominal),
+        lambda t, x: np.array([2.0, 0.0]),  # a flip command
+    ]
+    worst, statuses, steps, latched_runs = {}, {}, 0, 0
+    while steps < STEPS:
+        plant = Quadrotor2D(
+            thrust_loss=rng.uniform(*loss_range),
+            drag=rng.uniform(0.0, 0.3),
+            wind=tuple(rng.uniform(-1.0, 1.0, 2)),
+        )
+        latency = rng.uniform(lat_lo, lat_hi)
+        x = ref.sample_certified(rng, 1, speed=0.5, tilt=0.2, rate=1.0)[0]
+        u0 = np.full(2, nominal.hover_thrust) + rng.uniform(-0.1, 0.1, 2)
+        ref.reset(x, u0)
+        core.reset(x, u0)
+        assert core.certified_set(x, u0) == ref.certified_set(x, u0)
+        ctrl = controllers[rng.integers(len(controllers))]
+        cmds, latched = [u0, u0, u0], False
+        for k in range(run_steps):
+            y = measure(x, se, rng)
+            u_rl = np.asarray(ctrl(k * DT, y), float)
+            u_r, ir = ref.step(y, u_rl)
+            u_c, ic = core.step(y, u_rl)
+            st = ir["status"]
+            statuses[st] = statuses.get(st, 0) + 1
+            assert set(ic) == set(ir)
+            assert ic["status"] == st and ic["intervened"] == ir["intervened"], (k, y, u_rl)
+            _same_monitor(ic, ir, worst)
+            assert ir["out_of_class"] or not latched  # latched until reset
+            latched = ir["out_of_class"]
+            for key in ("h", "d_hat", "bound", "margin", "slack"):
+                worst[key] = max(worst.get(key, 0.0), _close(ic[key], ir[key]))
+            worst["u"] = max(worst.get("u", 0.0), _close(u_c, u_r))
+            steps += 1
+            cmds = [u_r, cmds[0], cmds[1]]
+            x = delayed_step(plant, x[None], [c[None] for c in cmds], latency)[0]
+            if not np.all(np.isfinite(x)) or np.any(np.abs(x) > [3, 3, 4, 20, 20, 200]):
+                break
+        latched_runs += latched
+    assert max(worst.values()) <= TOL, worst
+    if loss_range[0] > 0.25:  # out of class: the monitor trips and recovery acts, in most runs
+        assert statuses.get("out_of_class", 0) >= STEPS // 2, statuses
+        assert latched_runs >= 20, latched_runs
+    else:
+        assert statuses.get("out_of_class", 0) == 0, statuses
+        assert min(statuses.get(s, 0) for s in ("unchanged", "solved")) >= 20, statuses
+
+
+def test_the_robust_loop_parameters_reach_the_core():
+    """The loop keywords are the reference's (defaults, checks and messages), and the core
+    refuses what its own check refuses, by name."""
+    core = make_core_filter(Quadrotor2D(), latency=DT, state_error=SE, monitor_steps=5)
+    assert core.deployed and core.latency == DT and core.monitor_steps == 5
+    assert core._params.loop.monitor_steps == 5 and core._params.loop.recovery == 1
+    with pytest.raises(ValueError, match="latency must be at most"):
+        make_core_filter(Quadrotor2D(), latency=3 * DT)
+    with pytest.raises(ValueError, match="latency_min"):
+        make_core_filter(Quadrotor2D(), latency=0.005, latency_min=DT)
+    params = CoreParams.from_buffer_copy(bytes(core._params))
+    params.loop.monitor_steps = 0  # past the Python check: the C one names it too
+    err = ctypes.create_string_buffer(256)
+    assert not load_library().dobcbf_core_create(ctypes.byref(params), err, len(err))
+    assert b"monitor_steps" in err.value
+
+
+@pytest.mark.parametrize("name", ["latency-window", "both"])
+def test_the_deployed_certified_set_agrees_with_the_reference(name):
+    loop = DEPLOYED[name][0]
+    ref = robust_filter(Quadrotor2D(), **loop)
+    core = make_core_filter(Quadrotor2D(), **loop)
+    rng = np.random.default_rng(4)
+    xs = np.column_stack([
+        rng.uniform(-0.9, 0.9, (300, 2)), rng.uniform(-0.3, 0.3, 300),
+        rng.uniform(-1.5, 1.5, (300, 2)), rng.uniform(-3, 3, 300),
+    ])  # fmt: skip
+    u = np.array([0.9, 1.1])
+    want = ref.certified_mask(xs, u)
+    got = np.array([core.certified_set(x, u) for x in xs])
+    assert 20 <= want.sum() <= len(xs) - 20, want.sum()
+    assert np.array_equal(got, want)
+    assert np.array_equal(core.certified_mask(xs[:50]), ref.certified_mask(xs[:50]))
 
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
@@ -220,14 +357,8 @@ def test_bad_input_is_refused_by_name():
 
 
 def test_what_the_core_lacks_is_named_so_callers_can_fall_back():
-    with pytest.raises(ValueError, match="latency.*backend='python'"):
-        make_core_filter(Quadrotor2D(), latency=0.01)
-    from dobcbf.robust import robust_filter
-
-    deployed = robust_filter(Quadrotor2D(), latency=0.01)
-    if getattr(deployed, "deployed", False):
-        with pytest.raises(ValueError, match="latency or state_error"):
-            from_reference(deployed)
+    with pytest.raises(ValueError, match="look_ahead_gain.*backend='python'"):
+        make_core_filter(Unicycle(), look_ahead_gain=0.1)
     with pytest.raises(ValueError, match="scalar .*bound"):
         make_core_filter(Unicycle(), bound="lemma")
     model = Quadrotor2D()

@@ -20,6 +20,8 @@ struct DobcbfCore {
     Dyn dyn;
     FilterConfig cfg;
     RobustCertificate cert;
+    RobustLoop loop;      /* robust quadrotor: the loop as deployed, the class monitor */
+    RobustLoopState lstate;
     ObsState obs;
     int is_reset, has_u_prev;
     double u_prev[DOBCBF_MAX_INPUTS];
@@ -212,6 +214,17 @@ static int setup_robust(DobcbfCore *core, const DobcbfCoreParams *p, char *err, 
     if (robust_setup(&core->cert, &rp, &why) != 0) {
         return fail(err, len, "robust configuration: %s", why);
     }
+    robust_loop_defaults(&core->loop);
+    core->loop.latency = p->loop.latency;
+    core->loop.latency_min = p->loop.latency_min;
+    memcpy(core->loop.state_error, p->loop.state_error, sizeof(core->loop.state_error));
+    memcpy(core->loop.attitude_box_max, p->loop.attitude_box_max,
+           sizeof(core->loop.attitude_box_max));
+    core->loop.monitor_steps = p->loop.monitor_steps;
+    core->loop.recovery = p->loop.recovery != 0;
+    if (robust_loop_check(&core->cert, &core->loop, &why) != 0) {
+        return fail(err, len, "robust loop (loop.*): %s", why);
+    }
     core->cfg.robust = &core->cert;
     /* h[1]: the keep-in disc of the safe radius about the origin, as RobustQuadrotorFilter. */
     memset(disc, 0, sizeof(*disc));
@@ -307,11 +320,22 @@ static int all_finite(const double *v, int n) {
     return 1;
 }
 
-int dobcbf_core_reset(DobcbfCore *core, const double *x0) {
-    if (!all_finite(x0, core->n)) {
+/* The command the actuators hold: u (if given), else the quadrotor's hover. */
+static void held_command(const DobcbfCore *core, const double *u, double *held) {
+    int i;
+    for (i = 0; i < core->m; i++) {
+        held[i] = u != NULL ? u[i] : 0.5 * core->dyn.mass * core->dyn.gravity;
+    }
+}
+
+int dobcbf_core_reset(DobcbfCore *core, const double *x0, const double *u_applied) {
+    double held[DOBCBF_MAX_INPUTS];
+    if (!all_finite(x0, core->n) || (u_applied != NULL && !all_finite(u_applied, core->m))) {
         return DOBCBF_CORE_NON_FINITE;
     }
     memset(&core->obs, 0, sizeof(core->obs));
+    held_command(core, u_applied, held);
+    robust_loop_reset(&core->lstate, held);
     core->has_u_prev = 0;
     core->is_reset = 1;
     return DOBCBF_CORE_OK;
@@ -331,10 +355,71 @@ static void copy_output(const DobcbfCore *core, const FilterOutput *fo, DobcbfCo
     memcpy(out->b, fo->b, sizeof(out->b));
 }
 
+static double masked_norm(int n, const double *v, const double *mask) {
+    double s = 0.0;
+    int i;
+    for (i = 0; i < n; i++) {
+        s += v[i] * mask[i] * v[i] * mask[i];
+    }
+    return sqrt(s);
+}
+
+/* The robust quadrotor's step (RobustQuadrotorFilter.step; robust_fmu_step of filter_fmu.c
+ * over the core's state): the observer fed the command that acted over the last period (lagged
+ * by the latency), then robust_step (class monitor, ideal or deployed decision, recovery).
+ * obs and st are the caller's copies, committed only if this succeeds. */
+static int robust_core_step(const DobcbfCore *core, ObsState *obs, RobustLoopState *st,
+                            const double *x, const double *u_rl, FilterOutput *out,
+                            RobustStepInfo *info) {
+    const FilterConfig *cfg = &core->cfg;
+    const RobustCertificate *cert = cfg->robust;
+    const int n = cfg->n;
+    const double *u_obs = robust_observed_input(cert, &core->loop, st);
+    double delta[DOBCBF_MAX_STATES] = {0.0}, d_hat[DOBCBF_MAX_STATES] = {0.0};
+    double u[DOBCBF_MAX_INPUTS], slack = 0.0, bound = 0.0, h0, h1;
+    int i, status;
+    if (cfg->use_observer) {
+        const double *vec;
+        if (!obs->started || u_obs == NULL) {
+            obs_first(obs, n, x);
+        } else {
+            obs_update(obs, &core->dyn, &cfg->obs, x, u_obs, core->obs_T);
+        }
+        memcpy(d_hat, obs->d_hat, (size_t)n * sizeof(double));
+        vec = obs->steps == 0 ? cfg->theta : cfg->gamma;
+        for (i = 0; i < n; i++) {
+            delta[i] = vec[i] * cfg->obs.mask[i];
+        }
+        bound = masked_norm(n, delta, cfg->obs.mask);
+    }
+    h0 = barrier_h(&cfg->barriers[0], x);
+    h1 = cert->rho - robust_value(cert, x);
+    status = robust_step(cert, &core->loop, st, x, u_rl, cfg->use_observer ? d_hat : NULL, delta,
+                         u_obs, u, &slack, info);
+    if (slack == HUGE_VAL) {
+        slack = DOBCBF_SLACK_OUTSIDE_ENVELOPE; /* as filter_step: a finite sentinel */
+    }
+    if (!isfinite(slack) || !isfinite(u[0]) || !isfinite(u[1]) || !isfinite(h0) ||
+        !isfinite(h1) || !isfinite(bound) || !all_finite(d_hat, n)) {
+        return DOBCBF_STATUS_ERROR;
+    }
+    memset(out, 0, sizeof(*out));
+    memcpy(out->u_safe, u, (size_t)cfg->m * sizeof(double));
+    memcpy(out->d_hat, d_hat, (size_t)n * sizeof(double));
+    out->h[0] = h0;
+    out->h[1] = h1;
+    out->bound = bound;
+    out->slack = slack;
+    out->status = status;
+    return status;
+}
+
 int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
                      DobcbfCoreOutput *out) {
     FilterOutput fo;
     ObsState obs;
+    RobustLoopState lstate;
+    RobustStepInfo info;
     double t0;
     int status;
     if (!core->is_reset) {
@@ -345,15 +430,28 @@ int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
     }
     t0 = now_us();
     obs = core->obs; /* committed only if the step succeeds */
-    status = filter_step(&core->cfg, &core->dyn, &obs, x, core->has_u_prev ? core->u_prev : NULL,
-                         core->obs_T, u_rl, &fo);
+    lstate = core->lstate;
+    info.in_class = 1;
+    info.out_of_class = 0;
+    info.loss_lo = info.loss_hi = 0.0;
+    if (core->cfg.robust != NULL) {
+        status = robust_core_step(core, &obs, &lstate, x, u_rl, &fo, &info);
+    } else {
+        status = filter_step(&core->cfg, &core->dyn, &obs, x,
+                             core->has_u_prev ? core->u_prev : NULL, core->obs_T, u_rl, &fo);
+    }
     if (status == DOBCBF_STATUS_ERROR) {
         return DOBCBF_CORE_OVERFLOW;
     }
     core->obs = obs;
+    core->lstate = lstate;
     memcpy(core->u_prev, fo.u_safe, sizeof(core->u_prev));
     core->has_u_prev = 1;
     copy_output(core, &fo, out);
+    out->in_class = info.in_class;
+    out->out_of_class = info.out_of_class;
+    out->loss_lo = info.loss_lo;
+    out->loss_hi = info.loss_hi;
     out->solve_us = now_us() - t0;
     return DOBCBF_CORE_OK;
 }
@@ -366,6 +464,8 @@ int dobcbf_core_set_applied(DobcbfCore *core, const double *u) {
         return DOBCBF_CORE_NON_FINITE;
     }
     memcpy(core->u_prev, u, (size_t)core->m * sizeof(double));
+    /* the robust loop's pipeline and observer input: what the actuators really got */
+    memcpy(core->lstate.applied[0], u, (size_t)core->m * sizeof(double));
     return DOBCBF_CORE_OK;
 }
 
@@ -376,16 +476,39 @@ static double envelope(const RobustCertificate *cert, double theta, double omega
     return worst - cert->p.tilt_max;
 }
 
-int dobcbf_core_certified(DobcbfCore *core, const double *x) {
+/* The deployed certified set (certified_mask): the box the next command starts from, with
+ * u held in the actuators, lies in S, and some input is certified from it. */
+static int certified_deployed(const DobcbfCore *core, const double *x, const double *u) {
+    const RobustCertificate *cert = core->cfg.robust;
+    double pending[2][2], centre[6], half[6], u_safe[2], slack;
+    int k;
+    for (k = 0; k < 2; k++) {
+        pending[k][0] = u[0];
+        pending[k][1] = u[1];
+    }
+    robust_command_box(cert, &core->loop, x, (const double(*)[2])pending, centre, half);
+    if (!robust_box_contains(cert, centre, half)) {
+        return 0;
+    }
+    return robust_filter_deployed(cert, &core->loop, x, (const double(*)[2])pending, u, u_safe,
+                                  &slack) != DOBCBF_STATUS_INFEASIBLE_RELAXED;
+}
+
+int dobcbf_core_certified(DobcbfCore *core, const double *x, const double *u_applied) {
     FilterOutput fo;
     ObsState fresh;
     double centre[DOBCBF_MAX_INPUTS];
     int k, status;
-    if (!all_finite(x, core->n)) {
+    if (!all_finite(x, core->n) || (u_applied != NULL && !all_finite(u_applied, core->m))) {
         return DOBCBF_CORE_NON_FINITE;
     }
     if (core->cfg.robust != NULL) {
         const RobustCertificate *cert = core->cfg.robust;
+        if (robust_loop_deployed(&core->loop)) {
+            double held[DOBCBF_MAX_INPUTS];
+            held_command(core, u_applied, held);
+            return certified_deployed(core, x, held);
+        }
         return robust_value(cert, x) <= cert->rho && envelope(cert, x[2], x[5]) <= 0.0;
     }
     for (k = 0; k < core->cfg.n_barriers; k++) {

@@ -4,7 +4,7 @@
  *   DobcbfCoreParams p;            fill every field (dobcbf/core.py does, from the Python
  *                                  reference's parameters), p.abi = DOBCBF_CORE_ABI
  *   DobcbfCore *c = dobcbf_core_create(&p, err, sizeof err);   NULL + message on bad params
- *   dobcbf_core_reset(c, x0);
+ *   dobcbf_core_reset(c, x0, NULL);                           NULL: the actuators hold hover
  *   dobcbf_core_step(c, x, u_rl, &out);                       once per sampling period
  *   dobcbf_core_destroy(c);
  *
@@ -24,7 +24,7 @@
 #endif
 
 /* Bumped whenever a struct below changes layout; create refuses a mismatch. */
-#define DOBCBF_CORE_ABI 1
+#define DOBCBF_CORE_ABI 2
 
 enum { DOBCBF_CORE_UNICYCLE = 1, DOBCBF_CORE_QUADROTOR = 2 };
 /* The same codes as the FMUs' FilterConfiguration enumeration. */
@@ -58,6 +58,17 @@ typedef struct {
     double thrust_loss_max, drag_max, wind_max[2];
 } DobcbfCoreRobust;
 
+/* The robust quadrotor's loop as deployed and its class monitor (RobustQuadrotorFilter's
+ * latency, latency_min, state_error, attitude_box_max, monitor_steps, recovery). All zero but
+ * attitude_box_max, monitor_steps: the ideal loop. */
+typedef struct {
+    double latency, latency_min; /* s, latency_min <= latency <= 2 dt */
+    double state_error[6];       /* |measured - true| per state, >= 0 */
+    double attitude_box_max[2];  /* look-ahead cap on the attitude half-widths (rad, rad/s) */
+    int monitor_steps;           /* inconsistent estimates in a row that latch out_of_class */
+    int recovery;                /* out of class: apply the least-worst-successor input */
+} DobcbfCoreLoop;
+
 typedef struct {
     int abi; /* DOBCBF_CORE_ABI */
     int model, config;
@@ -75,6 +86,7 @@ typedef struct {
     double P[4]; /* row-major, symmetric positive definite */
     double u_min[2], u_max[2];
     DobcbfCoreRobust robust;
+    DobcbfCoreLoop loop; /* robust quadrotor only (ignored otherwise) */
 } DobcbfCoreParams;
 
 typedef struct {
@@ -86,10 +98,16 @@ typedef struct {
     double slack;  /* 1e300 where the robust configuration finds no input in the envelope */
     double margin; /* robust: rho - W(x); 0 otherwise */
     double solve_us;
-    int status; /* 0 unchanged, 1 solved, 2 infeasible_relaxed, 3 solver_failed */
+    /* 0 unchanged, 1 solved, 2 infeasible_relaxed, 3 solver_failed, 4 out_of_class (robust
+     * recovery) */
+    int status;
     int n_rows; /* paper / nominal: the rows A u + b >= 0 of the step */
     double A[DOBCBF_CORE_MAX_BARRIERS * DOBCBF_CORE_MAX_INPUTS];
     double b[DOBCBF_CORE_MAX_BARRIERS];
+    /* Robust quadrotor's class monitor: the estimate explained by the class (in_class, with the
+     * thrust-loss interval [loss_lo, loss_hi] explaining it), out_of_class latched. */
+    int in_class, out_of_class;
+    double loss_lo, loss_hi;
 } DobcbfCoreOutput;
 
 typedef struct DobcbfCore DobcbfCore;
@@ -112,16 +130,22 @@ DOBCBF_CORE_API int dobcbf_core_dims(int model, int *n, int *m);
 DOBCBF_CORE_API DobcbfCore *dobcbf_core_create(const DobcbfCoreParams *params, char *err,
                                                size_t err_len);
 DOBCBF_CORE_API void dobcbf_core_destroy(DobcbfCore *core);
-/* Start a run at x0: fresh observer, no command applied yet. */
-DOBCBF_CORE_API int dobcbf_core_reset(DobcbfCore *core, const double *x0);
+/* Start a run at x0: fresh observer, class monitor cleared; u_applied (m values, NULL: hover for
+ * the quadrotor) is what the actuators hold until the first returned command acts (robust
+ * quadrotor with latency; ignored otherwise). */
+DOBCBF_CORE_API int dobcbf_core_reset(DobcbfCore *core, const double *x0,
+                                      const double *u_applied);
 /* One filter step: the observer takes x and the last u_safe, then the QP / certificate. */
 DOBCBF_CORE_API int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
                                      DobcbfCoreOutput *out);
 /* The command actually applied over the step that follows the last dobcbf_core_step, when it
  * is not the returned u_safe (a saturated actuator, a failsafe): the observer's next update
- * integrates this one. DOBCBF_CORE_NOT_RESET before the first step of a run. */
+ * integrates this one (robust quadrotor: it also replaces the newest command in the actuator
+ * pipeline the deployed loop certifies from). DOBCBF_CORE_NOT_RESET before the first step. */
 DOBCBF_CORE_API int dobcbf_core_set_applied(DobcbfCore *core, const double *u);
-/* certified_set(x): 1 if x is in the set the configuration's guarantee starts from. */
-DOBCBF_CORE_API int dobcbf_core_certified(DobcbfCore *core, const double *x);
+/* certified_set(x, u_applied): 1 if x is in the set the configuration's guarantee starts from
+ * (robust with latency / state_error: with u_applied in the actuators, NULL: hover). */
+DOBCBF_CORE_API int dobcbf_core_certified(DobcbfCore *core, const double *x,
+                                          const double *u_applied);
 
 #endif
