@@ -980,6 +980,9 @@ class RobustQuadrotorFilter:
             bound = self.observer.bound(self.observer.t)
             if u_obs is not None:
                 gam = self.observer.bound_vector(self.observer.t)
+                gam = (np.zeros(self.model.n) if gam is None else gam) + self._mix_tolerance(
+                    x, u_obs
+                )
                 in_class, loss = self.class_consistency(x, d_hat, u_obs, gam)
             self._outside_run = 0 if in_class else self._outside_run + 1
             if self._outside_run >= self.monitor_steps:
@@ -1001,7 +1004,7 @@ class RobustQuadrotorFilter:
         else:
             u, status, slack = self._fallback_one(x, xl, u_rl, in_box)
         if self._out_of_class and self.recovery:
-            u, slack = self._recovery_command(x, u_rl)
+            u, slack = self._recovery_command(x, u_rl, boxes if self.deployed else None)
             status = "out_of_class"
         t2 = time.perf_counter()
         self._u_prev = u
@@ -1059,16 +1062,43 @@ class RobustQuadrotorFilter:
             lo, hi = max(lo, l1), min(hi, l2)
         return (lo <= hi), ((lo, hi) if lo <= hi else None)
 
-    def _recovery_command(self, x, u_rl):
+    def _recovery_command(self, x, u_rl, boxes=None):
         """Out of class: the policy is set aside and the input with the smallest worst-case
         successor ``W`` (the candidates and the box-projected command) is applied, braking
-        towards the safest reachable state. Returns it and ``W - rho`` (its slack)."""
+        towards the safest reachable state; in the deployed loop from the box the command starts
+        from (``boxes``). Returns it and ``W - rho`` (its slack)."""
         target = np.clip(u_rl, self.model.u_min, self.model.u_max)
         cands = np.vstack([self.candidates, target[None]])
         T, M = self.cert.inputs_to_tm(cands)
-        w = self.cert.successor_value(x[None], T[None], M[None])[0]
+        if boxes is None:
+            w = self.cert.successor_value(x[None], T[None], M[None])[0]
+        else:
+            w = self.cert.successor_value(boxes.centre, T[None], M[None], err=boxes.half)[0]
         best = int(np.argmin(w))
         return cands[best].copy(), float(w[best] - self.cert.rho)
+
+    def _mix_tolerance(self, x, u_obs):
+        """What the estimate may be off by because the input that acted over the last period is
+        not known exactly: with a latency window the switch between two returned commands falls
+        anywhere in it, and the observer, told ``u_obs``, attributes the difference
+        ``(1 - lambda) g(x) (u - u_obs)`` to the disturbance. Per channel, the largest over the
+        commands that may have acted (zero for a latency that is a known whole number of
+        steps)."""
+        tol = np.zeros(self.model.n)
+        if not self.deployed or self.latency == 0.0:
+            return tol
+        dt = self.model.dt
+        j_lo = int(math.floor(self.latency_min / dt + 1e-9))
+        j_hi = min(int(math.ceil(self.latency / dt - 1e-9)), 2)
+        th = float(x[2])
+        t_obs, m_obs = float(u_obs[0] + u_obs[1]), float(u_obs[1] - u_obs[0])
+        for j in range(j_lo, j_hi + 1):
+            u = self._applied[j]
+            d_t, d_m = abs(float(u[0] + u[1]) - t_obs), abs(float(u[1] - u[0]) - m_obs)
+            tol[3] = max(tol[3], abs(math.sin(th)) * d_t / self.model.mass)
+            tol[4] = max(tol[4], abs(math.cos(th)) * d_t / self.model.mass)
+            tol[5] = max(tol[5], self.cert.k_rot * d_m)
+        return tol
 
     def _observed_input(self):
         """The command that acted over the last sampling period: with latency the one returned

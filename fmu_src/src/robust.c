@@ -968,6 +968,56 @@ void robust_recovery(const RobustCertificate *cert, const double *x, const doubl
     *slack = best_w - cert->rho;
 }
 
+/* What the estimate may be off by when the input that acted over the last period is not known
+ * exactly (a latency window: the switch between two returned commands falls anywhere in it):
+ * per channel the largest |g(x) (u - u_obs)| over the commands that may have acted. */
+static void mix_tolerance(const RobustCertificate *cert, const RobustLoop *loop,
+                          const RobustLoopState *st, const double *x, const double *u_obs,
+                          double *tol) {
+    const double dt = cert->p.dt;
+    int j, j_lo, j_hi;
+    tol[0] = tol[1] = tol[2] = 0.0;
+    if (!robust_loop_deployed(loop) || loop->latency == 0.0) {
+        return;
+    }
+    j_lo = (int)floor(loop->latency_min / dt + 1e-9);
+    j_hi = (int)ceil(loop->latency / dt - 1e-9);
+    j_hi = j_hi > 2 ? 2 : j_hi;
+    for (j = j_lo; j <= j_hi; j++) {
+        const double *u = st->applied[j];
+        const double d_t = fabs((u[0] + u[1]) - (u_obs[0] + u_obs[1]));
+        const double d_m = fabs((u[1] - u[0]) - (u_obs[1] - u_obs[0]));
+        tol[0] = max2(tol[0], fabs(sin(x[2])) * d_t / cert->p.mass);
+        tol[1] = max2(tol[1], fabs(cos(x[2])) * d_t / cert->p.mass);
+        tol[2] = max2(tol[2], cert->p.k_rot * d_m);
+    }
+}
+
+/* robust_recovery from the box the command starts from (the deployed loop). */
+static void recovery_box(const RobustCertificate *cert, const RobustLoop *loop,
+                         const RobustLoopState *st, const double *x, const double *u_rl,
+                         double *u_safe, double *slack) {
+    const RobustParams *p = &cert->p;
+    double target[2], centre[6], half[6], best_w = HUGE_VAL;
+    const double *best = NULL;
+    int c;
+    robust_command_box(cert, loop, x, (const double(*)[2])st->applied, centre, half);
+    target[0] = clip(u_rl[0], p->u_min[0], p->u_max[0]);
+    target[1] = clip(u_rl[1], p->u_min[1], p->u_max[1]);
+    for (c = 0; c <= cert->n_candidates; c++) {
+        const double *u = c < cert->n_candidates ? cert->candidate[c] : target;
+        const double w =
+            robust_box_successor_value(cert, centre, half, u[0] + u[1], u[1] - u[0]);
+        if (best == NULL || w < best_w) {
+            best = u;
+            best_w = w;
+        }
+    }
+    u_safe[0] = best[0];
+    u_safe[1] = best[1];
+    *slack = best_w - cert->rho;
+}
+
 int robust_step(const RobustCertificate *cert, const RobustLoop *loop, RobustLoopState *st,
                 const double *x, const double *u_rl, const double *d_hat, const double *gam,
                 const double *u_obs, double *u_safe, double *slack, RobustStepInfo *info) {
@@ -977,8 +1027,14 @@ int robust_step(const RobustCertificate *cert, const RobustLoop *loop, RobustLoo
     info->loss_hi = cert->p.thrust_loss_max;
     if (d_hat != NULL) { /* the observer as class monitor */
         if (u_obs != NULL) {
-            info->in_class = robust_class_consistency(cert, x, d_hat, u_obs, gam, &info->loss_lo,
-                                                      &info->loss_hi);
+            double tol[3], gam_mix[6];
+            int j;
+            mix_tolerance(cert, loop, st, x, u_obs, tol);
+            for (j = 0; j < 6; j++) {
+                gam_mix[j] = (gam != NULL ? gam[j] : 0.0) + (j >= 3 ? tol[j - 3] : 0.0);
+            }
+            info->in_class = robust_class_consistency(cert, x, d_hat, u_obs, gam_mix,
+                                                      &info->loss_lo, &info->loss_hi);
         }
         st->outside_run = info->in_class ? 0 : st->outside_run + 1;
         if (st->outside_run >= loop->monitor_steps) {
@@ -992,7 +1048,11 @@ int robust_step(const RobustCertificate *cert, const RobustLoop *loop, RobustLoo
         status = robust_filter(cert, x, u_rl, u_safe, slack);
     }
     if (st->out_of_class && loop->recovery) {
-        robust_recovery(cert, x, u_rl, u_safe, slack);
+        if (robust_loop_deployed(loop)) {
+            recovery_box(cert, loop, st, x, u_rl, u_safe, slack);
+        } else {
+            robust_recovery(cert, x, u_rl, u_safe, slack);
+        }
         status = ROBUST_STATUS_OUT_OF_CLASS;
     }
     for (k = 2; k > 0; k--) {
