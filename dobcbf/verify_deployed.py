@@ -418,3 +418,63 @@ def _rollout_worst_member(model, filt, x0, genes, segments, steps, lat, extremes
 
 
 __all__ = ["OUT_OF_CLASS", "adversarial_search", "run_deployed_sweep", "simulate_step"]
+
+
+def deployed_tables(folder) -> str:
+    """Markdown tables of every deployed-loop summary under ``folder`` (the committed results'
+    README is this function's output: ``python -m dobcbf.verify_deployed FOLDER``)."""
+    import json
+    from pathlib import Path
+
+    rows, adv = [], []
+    for f in sorted(Path(folder).rglob("summary-*deployed*.json")):
+        data = json.loads(f.read_text())
+        rows += data.get("results", [])
+        if "adversarial" in data:
+            adv.append(data["adversarial"])
+    head = (
+        "| model | policy | latency [min, max] s | state error | disturbance | recovery | "
+        "rollouts | violations | worst h | interventions | relaxed steps | other |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    lines = [head]
+    for r in rows:
+        other = []
+        if "tracking_error_mean_m" in r:
+            other.append(f"track err {r['tracking_error_mean_m']:.3f} m")
+        if "min_W_at_switch" in r:
+            other.append(f"min W at a switch {r['min_W_at_switch']:+.4f}")
+        if r.get("flagged_rollouts") is not None:
+            ft = r.get("flag_time_median_s")
+            other.append(
+                f"flagged {r['flagged_rollouts']}/{r['rollouts']}"
+                + (f", median {ft:.2f} s" if ft is not None else "")
+            )
+        err = "yes" if r.get("state_error") else "-"
+        lat = r["latency"]
+        lines.append(
+            f"| {r['model']} | {r['policy']} | [{lat[0]:g}, {lat[1]:g}] | {err} | "
+            f"{r['disturbance']} | {'on' if r.get('recovery') else 'off'} | {r['rollouts']} | "
+            f"{r['violations']} | {r['worst_h']:+.4f} | {100 * r['intervention_rate']:.1f} % | "
+            f"{r['relaxed_steps']} | {'; '.join(other)} |"
+        )
+    if adv:
+        lines += [
+            "",
+            "| adversarial search | sequences | violating | worst h | relaxed steps |",
+            "|---|---|---|---|---|",
+        ]
+        for a in adv:
+            lat = a["latency"]
+            err = ", state error" if a.get("state_error") else ""
+            lines.append(
+                f"| latency [{lat[0]:g}, {lat[1]:g}] s{err} | {a['sequences']} | "
+                f"{a['violations']} | {a['worst_h']:+.4f} | {a['relaxed_steps']} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    import sys
+
+    print(deployed_tables(sys.argv[1] if len(sys.argv) > 1 else "results/deployed"), end="")
