@@ -61,6 +61,10 @@ class DownstreamSection:
     can_channel: str = "ws://127.0.0.1:54701/"  # python-can-remote's default port
     node_id: int = 10
     wheel_track: float = 0.3  # m, unicycle differential drive
+    # quadrotor RawCommand is an ESC throttle: thrust / u_max = (1 - q) s + q s^2 with
+    # s = (throttle - idle) / (1 - idle) (PX4's THR_MDL_FAC = q); zero thrust = idle throttle
+    thrust_quadratic: float = 1.0
+    idle_throttle: float = 0.05
 
 
 @dataclass
@@ -317,6 +321,10 @@ def validate(cfg: BridgeConfig) -> None:
     if not 1 <= d.node_id <= 127:
         raise ValueError(f"downstream.node_id: {d.node_id} outside the DroneCAN range 1..127")
     _positive("downstream.wheel_track", d.wheel_track)
+    if not (math.isfinite(d.thrust_quadratic) and 0.0 <= d.thrust_quadratic <= 1.0):
+        raise ValueError(f"downstream.thrust_quadratic: expected 0..1, got {d.thrust_quadratic}")
+    if not (math.isfinite(d.idle_throttle) and 0.0 <= d.idle_throttle < 0.5):
+        raise ValueError(f"downstream.idle_throttle: expected 0 <= v < 0.5, got {d.idle_throttle}")
     _positive("state.timeout", cfg.state.timeout)
     home = cfg.state.home
     if (

@@ -24,6 +24,10 @@ log = logging.getLogger(__name__)
 RAW_COMMAND_MIN = -8192
 RAW_COMMAND_MAX = 8191
 
+# DroneCAN requires NodeStatus at least once a second: half that leaves room for a slow loop
+NODE_STATUS_PERIOD = 0.5
+ARMING_STATUS_PERIOD = 0.5  # s between uavcan.equipment.safety.ArmingStatus broadcasts
+
 # uavcan.protocol.NodeStatus health / mode values
 HEALTH_OK, HEALTH_WARNING, HEALTH_ERROR, HEALTH_CRITICAL = 0, 1, 2, 3
 MODE_OPERATIONAL, MODE_INITIALIZATION, MODE_MAINTENANCE = 0, 1, 2
@@ -36,12 +40,21 @@ class CanCounters:
     rx_transfers: int = 0
     rx_errors: int = 0
     reconnects: int = 0
+    service_requests: int = 0  # GetNodeInfo / param.GetSet requests to this node, answered
 
 
 def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:
-    """Open a python-can bus; ConnectionError names the interface/channel on failure."""
+    """Open a python-can bus; ConnectionError names the interface/channel on failure.
+
+    ``remote`` (python-can-remote) opens :class:`.can_bus.RemoteBus`, the same bus with the
+    ``flush_tx_buffer`` that stock DroneCAN tools call."""
     try:
-        bus = can.Bus(interface=interface, channel=channel, **kwargs)
+        if interface in ("remote", "dobcbf-remote"):
+            from .can_bus import open_remote
+
+            bus = open_remote(channel, **kwargs)
+        else:
+            bus = can.Bus(interface=interface, channel=channel, **kwargs)
     except Exception as exc:  # python-can raises backend-specific types
         raise ConnectionError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
     sock = getattr(bus, "socket", None)  # python-can-remote's websocket
@@ -71,6 +84,9 @@ class DroneCanLink:
         self._transfer_ids: dict[int, int] = {}
         self._manager = TransferManager()
         self._start = time.monotonic()
+        # answers service requests addressed to this node (GetNodeInfo, param.GetSet): a
+        # .dronecan_node.NodeServices, or None (requests are then returned like messages)
+        self.services = None
         self.reopen()
 
     @property
@@ -108,9 +124,6 @@ class DroneCanLink:
 
     def broadcast(self, payload, priority: int = 16) -> bool:
         """Send one DroneCAN message; False when the bus is down (nothing queued for later)."""
-        if self._bus is None and not self.reopen():
-            self.counters.tx_failed += 1
-            return False
         dtid = dronecan.get_dronecan_data_type(payload).default_dtid
         tid = self._transfer_ids.get(dtid, 0)
         self._transfer_ids[dtid] = (tid + 1) & 0x1F
@@ -120,6 +133,25 @@ class DroneCanLink:
             payload=payload,
             transfer_priority=priority,
         )
+        return self._send(transfer)
+
+    def respond(self, request: Transfer, response) -> bool:
+        """Answer a service request: same transfer id and priority, back to its sender."""
+        transfer = Transfer(
+            transfer_id=request.transfer_id,
+            source_node_id=self.node_id,
+            dest_node_id=request.source_node_id,
+            payload=response,
+            transfer_priority=request.transfer_priority,
+            service_not_message=True,
+            request_not_response=False,
+        )
+        return self._send(transfer)
+
+    def _send(self, transfer: Transfer) -> bool:
+        if self._bus is None and not self.reopen():
+            self.counters.tx_failed += 1
+            return False
         try:
             for f in transfer.to_frames():
                 self._bus.send(
@@ -157,6 +189,12 @@ class DroneCanLink:
                 self.counters.rx_errors += 1
                 continue
             self.counters.rx_transfers += 1
+            if t.service_not_message:
+                if t.dest_node_id != self.node_id:
+                    continue  # another node's request or response
+                if self.services is not None and self.services.handle(self, t):
+                    self.counters.service_requests += 1
+                    continue
             done.append(t)
         return done
 
@@ -167,15 +205,23 @@ class DroneCanLink:
                 raise ValueError(f"RawCommand value {c} outside [-8192, 8191]")
         return self.broadcast(dronecan.uavcan.equipment.esc.RawCommand(cmd=list(cmd)), priority=8)
 
-    def send_node_status(self, health: int = HEALTH_OK, mode: int = MODE_OPERATIONAL) -> bool:
-        msg = dronecan.uavcan.protocol.NodeStatus(
+    def node_status_message(self, health: int = HEALTH_OK, mode: int = MODE_OPERATIONAL):
+        return dronecan.uavcan.protocol.NodeStatus(
             uptime_sec=int(time.monotonic() - self._start),
             health=health,
             mode=mode,
             sub_mode=0,
             vendor_specific_status_code=0,
         )
-        return self.broadcast(msg, priority=24)
+
+    def send_node_status(self, health: int = HEALTH_OK, mode: int = MODE_OPERATIONAL) -> bool:
+        return self.broadcast(self.node_status_message(health, mode), priority=24)
+
+    def send_arming_status(self, armed: bool) -> bool:
+        """uavcan.equipment.safety.ArmingStatus: ESCs that honour it spin only while armed."""
+        status = dronecan.uavcan.equipment.safety.ArmingStatus()
+        status.status = status.STATUS_FULLY_ARMED if armed else status.STATUS_DISARMED
+        return self.broadcast(status, priority=20)
 
     def send_esc_status(self, index: int, rpm: int, power_pct: int, error_count: int = 0) -> bool:
         msg = dronecan.uavcan.equipment.esc.Status(

@@ -33,6 +33,8 @@ PARAMS: tuple[Param, ...] = (
     Param("LIM_UNK_RATE", "limits.unknown_rate_hz", 0.0, 10000.0),
     Param("LIM_UNK_BURST", "limits.unknown_burst", 1, 10000, integer=True),
     Param("LIM_TRUST_RATE", "limits.trusted_rate_hz", 0.0, 100000.0),
+    Param("THR_MDL_FAC", "downstream.thrust_quadratic", 0.0, 1.0, safety=True),
+    Param("THR_IDLE", "downstream.idle_throttle", 0.0, 0.49, safety=True),
     Param("SYSID", "bridge.system_id", 1, 255, integer=True, safety=True),
     Param("COMPID", "bridge.component_id", 1, 255, integer=True, safety=True),
 )

@@ -25,10 +25,21 @@ import numpy as np
 from . import wire
 from .admission import Admission
 from .config import BridgeConfig, to_toml
-from .dronecan_link import HEALTH_OK, HEALTH_WARNING, DroneCanLink, open_bus, type_name
+from .dronecan_link import (
+    ARMING_STATUS_PERIOD,
+    HEALTH_OK,
+    HEALTH_WARNING,
+    MODE_OPERATIONAL,
+    NODE_STATUS_PERIOD,
+    DroneCanLink,
+    open_bus,
+    type_name,
+)
+from .dronecan_node import NodeParam, NodeServices
 from .engine import LatencyUnsupported, make_engine
 from .failsafe import SafeCommand
 from .mavlink_link import MavlinkLink, load_signing_key, mavlink2
+from .params import PARAMS
 from .routing import Router
 from .services import Services
 from .transport import open_transport
@@ -95,7 +106,7 @@ class Bridge:
         self.model = wire.build_model(cfg.model, cfg.model_dt)
         self.kind = wire.model_kind(self.model)
         self.dt = float(self.model.dt)
-        self.actuators = wire.ActuatorMap(self.model, cfg.downstream.wheel_track)
+        self.actuators = self._actuator_map()
         self._state_dts: collections.deque = collections.deque(maxlen=32)  # plant-time, s
         self._wall_dts: collections.deque = collections.deque(maxlen=32)  # read-time, s
         self._last_sample_wall = math.nan
@@ -128,6 +139,8 @@ class Bridge:
             self.can = DroneCanLink(
                 lambda: open_bus(d.can_interface, d.can_channel), node_id=d.node_id
             )
+            self.can.services = self._can_services()
+        self._armed_sent: bool | None = None  # the ArmingStatus last broadcast
         self.counters = Counters()
         # per written command: arrival -> written, the engine step, the bus write (seconds)
         self.latencies = np.empty(_LATENCY_CAP)
@@ -157,6 +170,10 @@ class Bridge:
         self.had_command = False
         self.failsafe_period = cfg.failsafe.period or self.dt
         now = time.monotonic()
+        # DroneCAN NodeStatus and ArmingStatus on their own timers: NodeStatus must never be
+        # more than 1 s apart, whatever the heartbeat rate
+        self._next_node_status = now
+        self._next_arming = now
         self._next_heartbeat = now
         self._next_telemetry = now
         self._next_failsafe = now
@@ -212,6 +229,36 @@ class Bridge:
         else:
             self.command_wait = 0.25 * self.latency[1] if w == "auto" else float(w)
         return engine
+
+    def _actuator_map(self) -> wire.ActuatorMap:
+        d = self.cfg.downstream
+        curve = wire.ThrustCurve(d.thrust_quadratic, d.idle_throttle)
+        return wire.ActuatorMap(self.model, d.wheel_track, curve)
+
+    def _can_services(self) -> NodeServices:
+        """GetNodeInfo and param.GetSet for the bridge's node: the MAVLink parameters, with the
+        same read-only policy (``params.writable``)."""
+        table = self.services.params
+        params = []
+        for p in PARAMS:
+
+            def setter(v, name=p.name):
+                refused = table.set(name, v)
+                if refused is None:
+                    self.params_changed(name)
+                return refused
+
+            params.append(
+                NodeParam(
+                    p.name, lambda name=p.name: table.get(name), p.lo, p.hi,
+                    table.get(p.name), p.integer, setter if p.name in table.writable else None,
+                )
+            )  # fmt: skip
+        return NodeServices("org.dobcbf.bridge", params, self._node_health)
+
+    def _node_health(self) -> tuple[int, int]:
+        failsafe = self.mode in (MODE_STALE_STATE, MODE_UPSTREAM_SILENT)
+        return (HEALTH_WARNING if failsafe else HEALTH_OK), MODE_OPERATIONAL
 
     def _maybe_rebuild_engine(self) -> None:
         """At an engine restart: follow a measured state rate that changes the auto latency."""
@@ -310,6 +357,8 @@ class Bridge:
     def _next_deadline(self) -> float:
         t = min(
             self._next_heartbeat,
+            self._next_node_status if self.can is not None else math.inf,
+            self._next_arming if self.can is not None else math.inf,
             self._next_telemetry,
             self._next_log,
             self.services.next_deadline(),
@@ -464,6 +513,8 @@ class Bridge:
         if name == "ENG_LATENCY":  # a new certificate: the engine restarts on the next sample
             self.engine = self._build_engine()
             self.engine_ready = False
+        if name.startswith("THR_"):  # the ESCs' thrust curve
+            self.actuators = self._actuator_map()
         log.info("parameter %s set to %s", name, self.services.params.get(name))
 
     # -------------------------------------------------------------------- filter + write
@@ -591,6 +642,8 @@ class Bridge:
     def _write(self, u: np.ndarray, src, time_usec, rx: float | None) -> bool:
         t_write = time.perf_counter()
         if self.can is not None:
+            if not self._armed_sent:  # ESCs that honour ArmingStatus hear it before throttle
+                self._send_arming(True)
             ok = self.can.send_raw_command(self.actuators.input_to_raw(u))
         else:
             t = int(time_usec) if time_usec is not None else max(self.x_time_usec, 0)
@@ -661,6 +714,8 @@ class Bridge:
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0 / self.cfg.bridge.heartbeat_hz
             self.heartbeat()
+        if self.can is not None:
+            self._can_timers(now)
         if now >= self._next_telemetry:
             self._next_telemetry = now + 1.0 / self.cfg.telemetry.rate_hz
             self.telemetry()
@@ -669,6 +724,23 @@ class Bridge:
         if now >= self._next_log:
             self._next_log = now + self.cfg.telemetry.log_interval
             log.info("counters %s", json.dumps(self.summary()["counters"]))
+
+    def _can_timers(self, now: float) -> None:
+        if now >= self._next_node_status:
+            # drift-free at NODE_STATUS_PERIOD (0.5 s: half DroneCAN's 1 s limit, so a loop
+            # delayed by a slow engine step still keeps it); resynchronised after a stall
+            self._next_node_status += NODE_STATUS_PERIOD
+            if self._next_node_status <= now:
+                self._next_node_status = now + NODE_STATUS_PERIOD
+            health, mode = self._node_health()
+            self.can.send_node_status(health=health, mode=mode)
+        if now >= self._next_arming:
+            self._next_arming = now + ARMING_STATUS_PERIOD
+            self._send_arming(self.armed)
+
+    def _send_arming(self, armed: bool) -> None:
+        if self.can.send_arming_status(armed):
+            self._armed_sent = armed
 
     def _poll_can(self) -> None:
         for t in self.can.receive():
@@ -717,10 +789,7 @@ class Bridge:
         return self.counters.commands_written > 0
 
     def heartbeat(self) -> None:
-        failsafe = self.mode in (MODE_STALE_STATE, MODE_UPSTREAM_SILENT)
         self._broadcast(self.heartbeat_message())
-        if self.can is not None:
-            self.can.send_node_status(health=HEALTH_WARNING if failsafe else HEALTH_OK)
 
     def telemetry(self) -> None:
         boot_ms = int((time.monotonic() - self._start) * 1000) & 0xFFFFFFFF

@@ -19,9 +19,11 @@ velocity to 1 cm/s.
 
 Commands: ``HIL_ACTUATOR_CONTROLS.controls[i]`` in [0, 1] -> rotor thrust [0, u_max] (PX4's motor
 range) for the quadrotor; in [-1, 1] -> [u_min, u_max] for the unicycle's (v, omega). RawCommand
-(range [-8192, 8191], scaled by 8191): quadrotor one channel per rotor, thrust / u_max; unicycle
-two differential-drive wheel speeds ``v -/+ omega * track / 2`` over the largest wheel speed the
-input box allows.
+(range [-8192, 8191], scaled by 8191) is what an ESC reads, a throttle: quadrotor one channel per
+rotor, the throttle whose thrust is the rotor's (:class:`ThrustCurve`: thrust ~ throttle^2 above
+the idle throttle by default, so zero thrust is the idle throttle, never a stopped motor while
+armed); unicycle two differential-drive wheel speeds ``v -/+ omega * track / 2`` over the
+largest wheel speed the input box allows.
 """
 
 from __future__ import annotations
@@ -195,14 +197,48 @@ class StateDecoder:
 
 
 # ----------------------------------------------------------------------------------- commands
+class ThrustCurve:
+    """Normalised rotor thrust f in [0, 1] <-> ESC throttle in [idle, 1] (PX4's THR_MDL_FAC model).
+
+    With s = (throttle - idle) / (1 - idle), f = (1 - k) s + k s^2: ``k`` = ``quadratic`` = 1 is
+    a fixed-pitch propeller (thrust ~ rpm^2, rpm ~ throttle), 0 a linear ESC. Zero thrust is the
+    idle throttle (the motors spin while armed); throttles below idle give no thrust.
+    """
+
+    def __init__(self, quadratic: float = 1.0, idle: float = 0.05):
+        if not (math.isfinite(quadratic) and 0.0 <= quadratic <= 1.0):
+            raise ValueError(f"thrust curve quadratic share must be in [0, 1], got {quadratic!r}")
+        if not (math.isfinite(idle) and 0.0 <= idle < 0.5):
+            raise ValueError(f"idle throttle must be in [0, 0.5), got {idle!r}")
+        self.k = float(quadratic)
+        self.idle = float(idle)
+
+    def throttle(self, f):
+        """Throttle in [idle, 1] for normalised thrust ``f`` (clipped to [0, 1])."""
+        f = np.clip(np.asarray(f, float), 0.0, 1.0)
+        k = self.k
+        # the root of k s^2 + (1 - k) s - f = 0 in [0, 1], in its cancellation-free form (the
+        # denominator is 0 only for k = 1 and f = 0, whose root is 0)
+        den = (1.0 - k) + np.sqrt((1.0 - k) ** 2 + 4.0 * k * f)
+        s = np.divide(2.0 * f, den, out=np.zeros_like(f), where=den > 0.0)
+        return self.idle + (1.0 - self.idle) * s
+
+    def thrust(self, throttle):
+        """Normalised thrust for ``throttle`` (below idle: 0)."""
+        t = np.clip(np.asarray(throttle, float), 0.0, 1.0)
+        s = np.clip((t - self.idle) / (1.0 - self.idle), 0.0, 1.0)
+        return (1.0 - self.k) * s + self.k * s * s
+
+
 class ActuatorMap:
     """Model input <-> HIL_ACTUATOR_CONTROLS and RawCommand for one model."""
 
-    def __init__(self, model, wheel_track: float = 0.3):
+    def __init__(self, model, wheel_track: float = 0.3, thrust_curve: ThrustCurve | None = None):
         self.kind = model_kind(model)
         self.m = int(model.m)
         self.u_min = np.asarray(model.u_min, float)
         self.u_max = np.asarray(model.u_max, float)
+        self.curve = thrust_curve if thrust_curve is not None else ThrustCurve()
         if self.kind == "quadrotor2d":
             self.control_range = (0.0, 1.0)
         else:
@@ -269,7 +305,7 @@ class ActuatorMap:
     def input_to_raw(self, u) -> list[int]:
         u = np.asarray(u, float)
         if self.kind == "quadrotor2d":
-            scaled = u / self.u_max
+            scaled = self.curve.throttle(u / self.u_max)  # the ESC's throttle for this thrust
         else:
             v, om = u
             half = 0.5 * self.wheel_track
@@ -283,7 +319,7 @@ class ActuatorMap:
             raise ValueError(f"expected {self.m} RawCommand channels, got {r.size}")
         scaled = r / RAW_COMMAND_MAX
         if self.kind == "quadrotor2d":
-            return np.clip(scaled * self.u_max, self.u_min, self.u_max)
+            return np.clip(self.curve.thrust(scaled) * self.u_max, self.u_min, self.u_max)
         left, right = scaled * self.max_wheel_speed
         v = 0.5 * (left + right)
         om = (right - left) / self.wheel_track

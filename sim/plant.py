@@ -3,7 +3,9 @@
 It reads actuator commands (DroneCAN ``esc.RawCommand`` from its CAN bus, or MAVLink
 ``HIL_ACTUATOR_CONTROLS`` on its simulator port), integrates the model with its *true*
 disturbance (:func:`dobcbf.models.simulate_step`), publishes the state as ``ODOMETRY`` or
-``HIL_STATE_QUATERNION`` plus a HEARTBEAT, sends ``esc.Status`` and ``NodeStatus`` on CAN, and
+``HIL_STATE_QUATERNION`` plus a HEARTBEAT, sends ``esc.Status`` and ``NodeStatus`` on CAN (and
+answers GetNodeInfo and param.GetSet for its node), decodes RawCommand as an ESC throttle
+through the same thrust curve as the bridge (:class:`dobcbf.bridge.wire.ThrustCurve`), and
 writes the ground-truth trajectory with every safe-set violation to CSV.
 
 Modes: real time or lockstep (one step per command received, for deterministic tests). Real
@@ -25,7 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from dobcbf.bridge import wire
-from dobcbf.bridge.dronecan_link import DroneCanLink, open_bus, type_name
+from dobcbf.bridge.dronecan_link import NODE_STATUS_PERIOD, DroneCanLink, open_bus, type_name
+from dobcbf.bridge.dronecan_node import NodeParam, NodeServices
 from dobcbf.bridge.mavlink_link import MavlinkLink, mavlink2
 from dobcbf.bridge.transport import open_transport
 
@@ -48,6 +51,8 @@ class PlantCounters:
     states_sent: int = 0
     command_timeouts: int = 0
     commands_superseded: int = 0  # real time: replaced within the same 0.1 ms (never acted)
+    arming_status_rx: int = 0  # uavcan.equipment.safety.ArmingStatus heard
+    esc_armed: int = -1  # the last ArmingStatus: 1 armed, 0 disarmed, -1 none heard
 
 
 class CanServer:
@@ -93,6 +98,8 @@ class Plant:
         wheel_track: float = 0.3,
         home=wire.DEFAULT_HOME,
         time_scale: float = 1.0,
+        thrust_quadratic: float = 1.0,
+        idle_throttle: float = 0.05,
     ):
         self.model = model
         self.kind = wire.model_kind(model)
@@ -105,7 +112,9 @@ class Plant:
         self.x = np.asarray(x0, float).copy()
         if self.x.shape != (model.n,) or not np.all(np.isfinite(self.x)):
             raise ValueError(f"x0 must be {model.n} finite numbers, got {x0!r}")
-        self.actuators = wire.ActuatorMap(model, wheel_track)
+        self.actuators = wire.ActuatorMap(
+            model, wheel_track, wire.ThrustCurve(thrust_quadratic, idle_throttle)
+        )
         self.u = np.zeros(model.m)  # motors off until commanded
         self.lockstep = lockstep
         # real time: wall-clock seconds per vehicle second (1 = real time; 4 = the vehicle's
@@ -134,6 +143,7 @@ class Plant:
             self.can_server = CanServer(can_server[0], can_server[1], can_channel)
         if can in ("server", "virtual"):
             self.can = DroneCanLink(lambda: open_bus("virtual", can_channel), node_id=node_id)
+            self.can.services = self._can_services()
         elif can != "off":
             raise ValueError(f"can {can!r}: choose server, virtual or off")
         self.esc_period = 1.0 / esc_status_rate if esc_status_rate > 0 else math.inf
@@ -158,6 +168,29 @@ class Plant:
             if w is not None:
                 w.writerow(header)
         self._record(self.u)
+
+    def _can_services(self) -> NodeServices:
+        """The ESC node's parameters: the thrust curve (read-only: it must match the bridge's),
+        the command timeout (writable) and the node id."""
+        c = self.actuators.curve
+
+        def set_timeout(v: float) -> None:
+            self.command_timeout = float(v)
+
+        params = [
+            NodeParam("THR_MDL_FAC", lambda: c.k, 0.0, 1.0, c.k),
+            NodeParam("THR_IDLE", lambda: c.idle, 0.0, 0.49, c.idle),
+            NodeParam(
+                "CMD_TIMEOUT",
+                lambda: self.command_timeout,
+                0.05,
+                10.0,
+                self.command_timeout,
+                set=set_timeout,
+            ),  # fmt: skip
+            NodeParam("NODE_ID", lambda: self.can.node_id, 1, 127, self.can.node_id, integer=True),
+        ]
+        return NodeServices("org.dobcbf.plant", params, lambda: (0, 0))
 
     # ------------------------------------------------------------------------ output
     def _record(self, u) -> None:
@@ -202,14 +235,14 @@ class Plant:
                 mav_type, mavlink2.MAV_AUTOPILOT_GENERIC, base, 0, mavlink2.MAV_STATE_ACTIVE, 3
             )
         )
-        if self.can is not None:
-            self.can.send_node_status()
 
     def esc_status(self) -> None:
         if self.can is None:
             return
         for i, raw in enumerate(self._raw_last):
-            frac = raw / 8191.0
+            # rpm ~ throttle above idle (a fixed-pitch propeller's thrust ~ rpm^2)
+            idle = self.actuators.curve.idle if self.kind == "quadrotor2d" else 0.0
+            frac = max(0.0, (abs(raw) / 8191.0 - idle) / (1.0 - idle)) * (1 if raw >= 0 else -1)
             self.can.send_esc_status(i, rpm=int(frac * 20000), power_pct=int(abs(frac) * 100))
 
     # ------------------------------------------------------------------------- input
@@ -227,7 +260,12 @@ class Plant:
         if self.can is None:
             return
         for t in self.can.receive():
-            if type_name(t) != "uavcan.equipment.esc.RawCommand":
+            kind = type_name(t)
+            if kind == "uavcan.equipment.safety.ArmingStatus":
+                self.counters.arming_status_rx += 1
+                self.counters.esc_armed = int(t.payload.status == t.payload.STATUS_FULLY_ARMED)
+                continue
+            if kind != "uavcan.equipment.esc.RawCommand":
                 continue
             raw = list(t.payload.cmd)
             try:
@@ -294,6 +332,7 @@ class Plant:
         start = time.monotonic()
         end = math.inf if duration is None else start + duration
         next_hb = start
+        next_node_status = start  # its own timer: never more than 1 s apart (DroneCAN)
         next_esc = start
         next_state = start
         next_step = math.inf
@@ -306,7 +345,7 @@ class Plant:
             if max_steps is not None and self.counters.steps >= max_steps:
                 break
             now = time.monotonic()
-            deadline = min(next_hb, next_esc, next_state, next_step)
+            deadline = min(next_hb, next_node_status, next_esc, next_state, next_step)
             self.link.poll()
             fd = self.link.transport.fileno()
             listener = getattr(self.link.transport, "listener_fileno", lambda: -1)()
@@ -350,6 +389,11 @@ class Plant:
             if now >= next_hb:
                 next_hb = now + 1.0
                 self.heartbeat()
+            if now >= next_node_status and self.can is not None:
+                next_node_status += NODE_STATUS_PERIOD  # drift-free, resynchronised after a stall
+                if next_node_status <= now:
+                    next_node_status = now + NODE_STATUS_PERIOD
+                self.can.send_node_status()
             if now >= next_esc:
                 next_esc = now + self.esc_period
                 self.esc_status()

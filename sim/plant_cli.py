@@ -89,6 +89,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compid", type=int, default=1)
     p.add_argument("--signing-key", help="MAVLink 2 signing key file")
     p.add_argument("--wheel-track", type=float, default=0.3, help="unicycle wheel track, m")
+    p.add_argument(
+        "--thrust-quadratic",
+        type=float,
+        default=1.0,
+        help="ESC thrust curve: quadratic share q of thrust = (1-q) s + q s^2, s the throttle "
+        "above idle (default 1: thrust ~ throttle^2; the bridge's downstream.thrust_quadratic)",
+    )
+    p.add_argument(
+        "--idle-throttle",
+        type=float,
+        default=0.05,
+        help="throttle of zero thrust while armed (default 0.05; downstream.idle_throttle)",
+    )
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
 
@@ -126,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
             signing_key=key,
             wheel_track=args.wheel_track,
             time_scale=args.time_scale,
+            thrust_quadratic=args.thrust_quadratic,
+            idle_throttle=args.idle_throttle,
         )
     except (ValueError, OSError) as exc:
         print(f"dobcbf-plant: error: {exc}", file=sys.stderr)

@@ -23,7 +23,9 @@ from dobcbf.bridge.transport import open_transport
 
 POLICY_IDS = (245, 190)
 HOVER = np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0])  # quadrotor at rest inside its keep-in circle
-RAW_STEP = 2.0 / 8191 + 1e-9  # one RawCommand count of quadrotor rotor thrust, N
+# the largest rotor thrust one RawCommand count spans (N): full throttle on the default curve
+# (thrust = u_max s^2, s = (throttle - 0.05) / 0.95: d thrust / d count = 2 u_max / (0.95 8191))
+RAW_STEP = 2 * 2.0 / (0.95 * 8191) + 1e-9
 
 
 def unknown_frame(msgid: int, payload: bytes, seq: int = 7, src=POLICY_IDS) -> bytes:

@@ -95,8 +95,7 @@ def test_silent_upstream_gives_periodic_safe_commands(rig):
         time.sleep(0.01)
     assert rig.bridge.mode == "FAILSAFE_UPSTREAM_SILENT"
     assert rig.counters.failsafe_upstream_silent == 1
-    cmds = rig.drain_can()
-    raw = [rig.actuators.raw_to_input(list(t.payload.cmd)) for t in cmds if t.payload.cmd]
+    raw = _raw_inputs(rig)  # (NodeStatus and ArmingStatus share the bus)
     assert len(raw) >= 5
     assert np.allclose(raw[-1], rig.model.hover_thrust, atol=0.02)  # hover (through the filter)
     assert all(np.all(np.isfinite(u)) for u in raw)
