@@ -117,6 +117,7 @@ function(add_fmu MODEL KIND)
 
   add_executable(xmlgen_${MODEL} ${SRC}/xmlgen.c)
   target_include_directories(xmlgen_${MODEL} PRIVATE ${SRC} ${model_dir})
+  target_compile_definitions(xmlgen_${MODEL} PRIVATE DOBCBF_XMLGEN)
   target_link_libraries(xmlgen_${MODEL} PRIVATE m)
 
   foreach(V 2 3)
@@ -126,11 +127,17 @@ function(add_fmu MODEL KIND)
     foreach(f ${c_files})
       list(APPEND abs_sources ${SRC}/${f})
     endforeach()
-    add_library(${target} SHARED ${abs_sources})
+    # fmu_token.h: the instantiation token xmlgen derives from the variable table (model.h).
+    set(token_dir ${CMAKE_BINARY_DIR}/generated/fmi${V}/${MODEL})
+    add_custom_command(OUTPUT ${token_dir}/fmu_token.h
+      COMMAND ${CMAKE_COMMAND} -E make_directory ${token_dir}
+      COMMAND xmlgen_${MODEL} token ${token_dir}/fmu_token.h
+      DEPENDS xmlgen_${MODEL})
+    add_library(${target} SHARED ${abs_sources} ${token_dir}/fmu_token.h)
     set_target_properties(${target} PROPERTIES
       OUTPUT_NAME ${MODEL} PREFIX ""
       LIBRARY_OUTPUT_DIRECTORY ${stage}/binaries/${FMI${V}_PLATFORM})
-    target_include_directories(${target} PRIVATE ${SRC} ${model_dir} ${FMI_HEADERS_DIR})
+    target_include_directories(${target} PRIVATE ${SRC} ${model_dir} ${token_dir} ${FMI_HEADERS_DIR})
     target_link_libraries(${target} PRIVATE m)
     target_link_options(${target} PRIVATE -static-libgcc)
 
@@ -149,6 +156,11 @@ function(add_fmu MODEL KIND)
         DEPENDS ${model_dir}/${f})
       list(APPEND copied ${stage}/sources/${f})
     endforeach()
+    add_custom_command(OUTPUT ${stage}/sources/fmu_token.h
+      COMMAND ${CMAKE_COMMAND} -E copy_if_different ${token_dir}/fmu_token.h
+              ${stage}/sources/fmu_token.h
+      DEPENDS ${token_dir}/fmu_token.h)
+    list(APPEND copied ${stage}/sources/fmu_token.h)
 
     set(xml ${stage}/modelDescription.xml)
     if(V EQUAL 2)

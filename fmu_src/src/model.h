@@ -28,6 +28,9 @@ typedef struct {
 } VarInfo;
 
 #include "config.h" /* the model: MODEL_IDENTIFIER, MODEL_VARIABLES, ModelData, ... */
+#ifndef DOBCBF_XMLGEN
+#include "fmu_token.h" /* INSTANTIATION_TOKEN: xmlgen derives it from this table at build time */
+#endif
 
 /* Value references: the position in MODEL_VARIABLES. */
 #define DOBCBF_VR_ENUM(id, name, type, caus, var, start, min, max, unit, desc) id,
