@@ -389,11 +389,12 @@ def _rollout_worst_member(model, filt, x0, genes, segments, steps, lat, extremes
         relaxed += int(np.sum(status == "infeasible_relaxed"))
         cmds = [u, cmds[0], cmds[1]]
         best, best_w = x, np.full(n, -np.inf)
-        for lam, c, wx, wz in extremes:
+        wind = np.sign(x[:, :2]) * np.asarray(filt.params.disturbance.wind_max)
+        for lam, c in extremes:
             m = {
                 "thrust_loss": np.full(n, lam),
                 "drag": np.full(n, c),
-                "wind": np.tile([wx, wz], (n, 1)),
+                "wind": wind,
                 "rotor": np.zeros(n),
                 "gust": np.zeros(n),
                 "gust_start": np.full(n, np.inf),

@@ -339,3 +339,15 @@ def test_verify_cli_runs_the_deployed_loop_and_names_bad_input(tmp_path):
         cmd[:4] + ["--model", "unicycle", "--latency", "0.2"], capture_output=True, text=True
     )
     assert bad.returncode != 0 and "unicycle" in bad.stderr
+
+
+def test_adversarial_search_runs_against_the_deployed_filter():
+    """A small cross-entropy search against the known-latency filter: it evaluates the asked
+    number of sequences, finds none that leaves, and keeps the worst one it saw."""
+    from dobcbf.verify_deployed import adversarial_search
+
+    res = adversarial_search(
+        24, generations=2, steps=30, latency=DT, latency_min=DT, progress=False
+    )
+    assert res["sequences"] == 24 and res["violations"] == 0
+    assert res["worst_h"] >= 0.0 and len(res["worst"]["commands"]) == 8
