@@ -5,7 +5,9 @@ fmpy ships. Produces ``<build>/fmus/fmi2/<Model>.fmu`` and ``<build>/fmus/fmi3/<
 the filter FMUs ``DobCbfUnicycle``, ``DobCbfQuadrotor2D`` and the plants ``Unicycle``,
 ``Quadrotor2D``, plus ``libdobcbf_core.so`` (the compiled core, as ``pip install`` builds it),
 ``libdobcbf_qp.so`` (the QP solver, for the cross-checks) and ``fmu_step_bench`` (the step
-benchmark). Needs CMake, a C compiler and fmpy only: this module imports nothing else of the
+benchmark), then the FMI cross-check files ``<Model>_in.csv``, ``<Model>_ref.csv`` and
+``<Model>_ref.opt`` next to each FMU (``dobcbf.fmu_crosscheck``; ``dobcbf fmu crosscheck``
+rewrites them). Needs CMake, a C compiler and fmpy only: this module imports nothing else of the
 package (the ``dobcbf`` command imports only it for ``dobcbf fmu``).
 """
 
@@ -41,6 +43,12 @@ class FmuBuild:
     @property
     def fmus(self) -> list[Path]:
         return [self.fmu(m, v) for v in FMI_VERSIONS for m in MODELS]
+
+    def crosscheck(self, model: str, fmi_version: int) -> dict[str, Path]:
+        """``model``'s cross-check files: ``in`` (_in.csv), ``ref`` (_ref.csv), ``opt``."""
+        from dobcbf.fmu_crosscheck import artifacts
+
+        return artifacts(self.fmu(model, fmi_version))
 
     @property
     def core_library(self) -> Path:
@@ -99,8 +107,10 @@ def build(
     jobs: int = 2,
     build_type: str = "Release",
     progress: bool = False,
+    crosscheck: bool = True,
 ) -> FmuBuild:
-    """Configure (if needed) and build everything; returns where the products are.
+    """Configure (if needed) and build everything, then (``crosscheck``) write the cross-check
+    files where they are older than their FMU; returns where the products are.
 
     Raises ``FileNotFoundError`` if cmake or the sources are missing and ``RuntimeError`` with
     the compiler's output if the build fails.
@@ -132,6 +142,10 @@ def build(
     missing = [str(p) for p in products if not p.is_file()]
     if missing:
         raise RuntimeError(f"build finished but these products are missing: {', '.join(missing)}")
+    if crosscheck:
+        from dobcbf.fmu_crosscheck import generate
+
+        generate(build_dir / "fmus")
     return result
 
 
@@ -185,6 +199,28 @@ def register(sub) -> None:
     b.add_argument("--jobs", "-j", type=int, default=2, help="parallel compile jobs")
     b.add_argument("--debug", action="store_true", help="build type Debug instead of Release")
     b.set_defaults(func=_main)
+    c = fmu_sub.add_parser(
+        "crosscheck",
+        help="rewrite the FMI cross-check files (_in.csv, _ref.csv, _ref.opt) of built FMUs",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    c.add_argument(
+        "--build-dir", type=Path, default=default_build_dir(), help="CMake build directory"
+    )
+    c.set_defaults(func=_crosscheck_main)
+
+
+def _crosscheck_main(args) -> int:
+    from dobcbf.fmu_crosscheck import generate
+
+    try:
+        paths = generate(Path(args.build_dir) / "fmus", force=True)
+    except FileNotFoundError as exc:
+        print(f"dobcbf fmu crosscheck: error: {exc}; run `dobcbf fmu build`", file=sys.stderr)
+        return 1
+    for path in paths:
+        print(path)
+    return 0
 
 
 def _main(args) -> int:

@@ -1,5 +1,5 @@
 """What the shipped FMUs carry for tools: the instantiation token derived from the model
-description."""
+description and the FMI cross-check files (``_in.csv``, ``_ref.csv``, ``_ref.opt``)."""
 
 from __future__ import annotations
 
@@ -7,12 +7,14 @@ import hashlib
 import re
 import shutil
 import subprocess
+import sys
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 from ctypes import byref
 from pathlib import Path
 
+import numpy as np
 import pytest
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (
@@ -24,7 +26,9 @@ from fmpy.fmi2 import (
 )
 from fmpy.fmi3 import FMU3Slave
 from fmpy.logging import addLoggerProxy
+from tolerance import assert_close
 
+from dobcbf import fmu_crosscheck
 from dobcbf.fmu_build import FMI_VERSIONS, MODELS
 
 FMU_SRC = Path(__file__).resolve().parents[2] / "fmu_src"
@@ -191,3 +195,107 @@ def _callbacks2(messages: list[str]) -> fmi2CallbackFunctions:
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     addLoggerProxy(byref(cb))
     return cb
+
+
+# ---- the cross-check files ----
+
+
+def _names(path: Path) -> list[str]:
+    first = path.read_text().split("\n", 1)[0].split(",")
+    assert all(n.startswith('"') and n.endswith('"') for n in first), first  # quoted names
+    return [n.strip('"') for n in first]
+
+
+@pytest.mark.parametrize("model, version", CASES, ids=IDS)
+def test_crosscheck_files_follow_the_rules(fmu_build, model, version):
+    files = fmu_build.crosscheck(model, version)
+    md = read_model_description(str(fmu_build.fmu(model, version)))
+    opts = fmu_crosscheck.read_opt(files["opt"])  # fmpy's reader checks the required elements
+    de = md.defaultExperiment
+    assert (opts["StartTime"], opts["StopTime"], opts["StepSize"]) == (
+        0.0,
+        float(de.stopTime),
+        float(de.stepSize),
+    )
+    assert opts["RelTol"] == fmu_crosscheck.REL_TOL
+    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+    assert _names(files["in"]) == ["time", *inputs]
+    assert _names(files["ref"]) == ["time", *outputs]
+    for which in ("in", "ref"):
+        assert files[which].stat().st_size < 1_000_000
+        table = fmu_crosscheck.read_csv(files[which])
+        t = table["time"]
+        assert t[0] == opts["StartTime"] and t[-1] == pytest.approx(opts["StopTime"], rel=1e-12)
+        assert np.all(np.diff(t) > 0)
+        assert np.all(np.isfinite(table.view((float, len(table.dtype.names)))))
+    if model.startswith("DobCbf"):
+        ref = fmu_crosscheck.read_csv(files["ref"])
+        assert set(np.unique(ref["intervened"])) == {0.0, 1.0}  # the inputs make the filter act
+
+
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+@pytest.mark.parametrize("filter_model", sorted(fmu_crosscheck.PAIRS))
+def test_crosscheck_inputs_are_one_closed_loop(fmu_build, filter_model, version):
+    """The plant's reference states are the filter's inputs, and the plant's inputs are the
+    filter's reference u_safe (fmpy records the decision on x_k at t_{k+1})."""
+    plant_model = fmu_crosscheck.PAIRS[filter_model]
+    f = {
+        k: fmu_crosscheck.read_csv(p)
+        for k, p in fmu_build.crosscheck(filter_model, version).items()
+        if k != "opt"
+    }
+    p = {
+        k: fmu_crosscheck.read_csv(p)
+        for k, p in fmu_build.crosscheck(plant_model, version).items()
+        if k != "opt"
+    }
+    states = [n for n in f["in"].dtype.names if n.startswith("x.")]
+    for s in states:
+        assert_close(
+            p["ref"][s], f["in"][s], rtol=1e-12, atol=1e-12 * np.abs(f["in"][s]).max(), what=s
+        )
+    for i in range(1, len(p["in"].dtype.names)):
+        u, safe = p["in"][f"u[{i}]"], f["ref"][f"u_safe[{i}]"]
+        assert u[0] == safe[0]
+        assert_close(safe[1:], u[:-1], rtol=1e-12, atol=1e-12 * np.abs(u).max(), what=f"u[{i}]")
+
+
+def compare_with_reference(result: np.ndarray, reference: np.ndarray, rel_tol: float) -> None:
+    """Each column within ``rel_tol`` of its reference value, plus ``rel_tol`` of the column's
+    largest magnitude for values crossing zero: a tolerance relative to the values throughout."""
+    names = list(reference.dtype.names)
+    assert list(result.dtype.names) == names
+    actual = np.column_stack([np.asarray(result[n], dtype=float) for n in names])
+    expected = np.column_stack([np.asarray(reference[n], dtype=float) for n in names])
+    scale = rel_tol * np.abs(expected).max(axis=0)
+    assert_close(actual, expected, rtol=rel_tol, atol=scale, columns=names, what="re-simulation")
+
+
+@pytest.mark.parametrize("model, version", CASES, ids=IDS)
+def test_resimulating_on_the_inputs_reproduces_the_reference(fmu_build, model, version):
+    files = fmu_build.crosscheck(model, version)
+    opts = fmu_crosscheck.read_opt(files["opt"])
+    inputs, reference = (fmu_crosscheck.read_csv(files[k]) for k in ("in", "ref"))
+    result = fmu_crosscheck.simulate(fmu_build.fmu(model, version), inputs, opts)
+    assert len(result) == len(reference)
+    compare_with_reference(result, reference, opts["RelTol"])
+    # the comparison would catch a change of 10 RelTol in one value
+    changed = reference.copy()
+    name = reference.dtype.names[1]
+    row = int(np.argmax(np.abs(reference[name])))
+    changed[name][row] *= 1 + 10 * opts["RelTol"]
+    with pytest.raises(AssertionError, match=re.escape(name)):
+        compare_with_reference(result, changed, opts["RelTol"])
+
+
+def test_crosscheck_command_runs_with_only_fmpy_installed(fmu_build):
+    """``dobcbf fmu crosscheck`` rewrites all 24 files needing fmpy (and its numpy) only."""
+    from test_fmu_build_minimal import ABSENT, RUNNER
+
+    cmd = [sys.executable, "-c", RUNNER, ",".join(ABSENT), "fmu", "crosscheck"]
+    cmd += ["--build-dir", str(fmu_build.build_dir)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    expected = [str(p) for m, v in CASES for p in fmu_build.crosscheck(m, v).values()]
+    assert sorted(proc.stdout.split()) == sorted(expected)
