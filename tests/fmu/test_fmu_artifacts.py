@@ -1,5 +1,6 @@
 """What the shipped FMUs carry for tools: the instantiation token derived from the model
-description and the FMI cross-check files (``_in.csv``, ``_ref.csv``, ``_ref.opt``)."""
+description, the FMI cross-check files (``_in.csv``, ``_ref.csv``, ``_ref.opt``) and
+fmu-manipulation-toolbox's ``fmutool -check``."""
 
 from __future__ import annotations
 
@@ -299,3 +300,39 @@ def test_crosscheck_command_runs_with_only_fmpy_installed(fmu_build):
     assert proc.returncode == 0, proc.stderr[-2000:]
     expected = [str(p) for m, v in CASES for p in fmu_build.crosscheck(m, v).values()]
     assert sorted(proc.stdout.split()) == sorted(expected)
+
+
+# ---- fmu-manipulation-toolbox ----
+
+
+def fmutool_check(path: Path) -> subprocess.CompletedProcess:
+    exe = shutil.which("fmutool")
+    assert exe is not None, "fmutool not found: install the dev extra (fmu-manipulation-toolbox)"
+    return subprocess.run(
+        [exe, "-input", str(path), "-check"], capture_output=True, text=True, timeout=300
+    )
+
+
+@pytest.mark.parametrize("model, version", CASES, ids=IDS)
+def test_fmutool_check_reports_no_error(fmu_build, model, version):
+    proc = fmutool_check(fmu_build.fmu(model, version))
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert not re.search(r"^ERROR", out, re.MULTILINE), out
+    assert f"This FMU seems to be compliant with FMI-{version}.0." in out, out
+    assert f"No semantic error against the FMI-{version} standard." in out, out
+
+
+def test_fmutool_check_fails_a_broken_model_description(fmu_build, tmp_path):
+    """The check is not vacuous: two variables with one name make it fail."""
+    source = fmu_build.fmu("Unicycle", 2)
+    broken = tmp_path / "Unicycle.fmu"
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(broken, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'name="u[2]"', b'name="u[1]"')
+            zout.writestr(item, data)
+    proc = fmutool_check(broken)
+    assert proc.returncode != 0
+    assert "used by several variables" in proc.stdout + proc.stderr
