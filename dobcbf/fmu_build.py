@@ -145,7 +145,10 @@ def build(
     if crosscheck:
         from dobcbf.fmu_crosscheck import generate
 
-        generate(build_dir / "fmus")
+        try:
+            generate(build_dir / "fmus")
+        except Exception as exc:  # fmpy raises plain Exceptions: say which step failed
+            raise RuntimeError(f"writing the cross-check files failed: {exc}") from exc
     return result
 
 
