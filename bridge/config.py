@@ -22,7 +22,7 @@ from .transport import parse_address, parse_bind
 
 MODELS = ("quadrotor2d", "unicycle")
 DOWNSTREAM_KINDS = ("can", "mavlink")
-ENGINE_KINDS = ("python", "fmu")
+ENGINE_KINDS = ("core", "python", "fmu")
 ENGINE_CONFIGS = ("default", "robust", "paper", "nominal")
 
 
@@ -127,6 +127,9 @@ class RoutingSection:
     forward_unknown: bool = False
     # extra [sysid, compid] sources whose frames are forwarded (compid 0: any component)
     trusted: list = field(default_factory=lambda: [[255, 0]])  # ground stations (MAVProxy, QGC)
+    # forward the plant's HEARTBEAT to the offboard client and the GCS (off: the bridge is the
+    # one vehicle they see; its HEARTBEAT carries the autopilot's role)
+    forward_plant_heartbeat: bool = False
 
 
 @dataclass

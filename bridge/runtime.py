@@ -95,6 +95,7 @@ class Counters:
     dropped_untrusted: int = 0  # frames from untrusted sources not forwarded (routing policy)
     rate_limited: int = 0  # datagrams over their source's rate, dropped unparsed
     services_rx: int = 0  # commands / parameter requests served by the bridge itself
+    plant_heartbeats: int = 0  # the plant's HEARTBEATs, kept off the client and GCS links
     mode_changes: int = 0
     internal_errors: int = 0
     esc_last: dict = field(default_factory=dict)
@@ -403,6 +404,17 @@ class Bridge:
             log.info("the plant finished its run: stopping")
             self.forward(frame)  # the policy ends with it too
             self.stop()
+            return
+        if (
+            frame.link == "plant"
+            and mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+            and not self.cfg.routing.forward_plant_heartbeat
+        ):
+            # towards the client and the GCS the bridge is the vehicle: one autopilot HEARTBEAT
+            # per system (PX4 SITL never shows its simulator's). Else MAVProxy or MAVSDK may
+            # take the plant (1, 1) for the vehicle, target their commands at it and hide the
+            # bridge's STATUSTEXTs (failsafes) as another component's
+            self.counters.plant_heartbeats += 1
             return
         if self.services.handle(frame):
             self.counters.services_rx += 1
