@@ -1,14 +1,16 @@
-"""Time ``step`` of the compiled-core filter (``dobcbf.core``) against a bare piqp solve.
+"""Time ``DobCbfFilter.for_model(Quadrotor2D()).step`` (the compiled core, ``dobcbf.core``)
+against a bare piqp solve, in the ideal loop and with ``latency = 0.01`` s (one step).
 
-For each command source, a closed loop of the C-backed filter (default: the robust quadrotor,
-the quadrotor's default configuration); each ``step`` is timed from Python (the whole call:
-checks, ctypes, the C step, building ``info``), split into steps that pass the command
-unchanged and steps that intervene. Interleaved with it, in the same process, one bare piqp
-solve (dense, set-up + solve) of a 2-variable QP: the box and one row, drawn at random so that
-it binds, as in ``benchmarks/filter_step.py``. Targets (issue 16): median at most 4x the piqp
-solve, also when intervening, and at most 10 us.
+For each command source, a closed loop of the filter ``for_model`` returns (default: the
+robust quadrotor, the quadrotor's default configuration); each ``step`` is timed from Python
+(the whole call: checks, ctypes, the C step, building ``info``), split into steps that pass
+the command unchanged and steps that intervene. Interleaved with it, in the same process, one
+bare piqp solve (dense, set-up + solve) of a 2-variable QP: the box and one row, drawn at
+random so that it binds, as in ``benchmarks/filter_step.py``. Targets (issue 16): median at
+most 4x the piqp solve, also when intervening, and at most 10 us.
 
     python benchmarks/core_step.py [--steps 4000] [--config robust|paper|nominal]
+                                   [--latency 0.0 0.01] [--backend c|python]
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import numpy as np
 import piqp
 
 from dobcbf.controllers import QuadrotorOutward, QuadrotorPdTracker, RandomCommand
-from dobcbf.core import make_core_filter
+from dobcbf.deployed import delayed_step
+from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, simulate_step
 
 
@@ -45,14 +48,18 @@ def bare_piqp_us(solver, rng) -> float:
     return (time.perf_counter() - t0) * 1e6
 
 
-def bench(controller, steps: int, config: str, seed: int = 0):
+def bench(controller, steps: int, config: str, latency: float = 0.0, backend="c", seed: int = 0):
     model = Quadrotor2D()
-    filt = make_core_filter(model, config)
+    kw = {"latency": latency, "latency_min": latency} if latency else {}
+    filt = DobCbfFilter.for_model(model, config, backend=backend, **kw)
+    if filt.backend != backend:
+        raise SystemExit(f"for_model built the {filt.backend} backend: {filt.core_refused}")
     solver, rng = piqp_solver(), np.random.default_rng(seed)
     x0 = np.array([0.05, 0.1, 0.0, 0.3, -0.2, 0.5])  # moving, as in the issue's run
     x = x0.copy()
     filt.reset(x)
     passed, intervened, piqp_us = [], [], []
+    cmds = [np.full(2, model.hover_thrust)] * 3
     for k in range(steps):
         u_rl = controller(k * model.dt, x)
         t0 = time.perf_counter()
@@ -60,10 +67,13 @@ def bench(controller, steps: int, config: str, seed: int = 0):
         us = (time.perf_counter() - t0) * 1e6
         (passed if info["status"] == "unchanged" else intervened).append(us)
         piqp_us.append(bare_piqp_us(solver, rng))
-        x = simulate_step(model, x, u)
+        cmds = [u, cmds[0], cmds[1]]
+        x = delayed_step(model, x[None], [c[None] for c in cmds], latency)[0] if latency else (
+            simulate_step(model, x, u))  # fmt: skip
         if not np.all(np.isfinite(x)) or np.any(np.abs(x[:2]) > 3.0):
             x = x0.copy()
             filt.reset(x)
+            cmds = [np.full(2, model.hover_thrust)] * 3
     return np.array(passed), np.array(intervened), np.array(piqp_us)
 
 
@@ -77,7 +87,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--steps", type=int, default=4000)
     p.add_argument("--config", default="robust", choices=("robust", "paper", "nominal"))
+    p.add_argument("--latency", type=float, nargs="+", default=[0.0, 0.01],
+                   help="loops to time: 0 (ideal) and/or a latency = latency_min in s")  # fmt: skip
+    p.add_argument("--backend", default="c", choices=("c", "python"))
     args = p.parse_args()
+    if args.latency != [0.0] and args.config != "robust":
+        p.error("--latency applies to --config robust (the certificate of the deployed loop)")
     model = Quadrotor2D()
     cases = {
         "tracking": QuadrotorPdTracker(model),
@@ -85,17 +100,21 @@ def main() -> None:
         "random": RandomCommand(model, seed=0),
     }
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
-    print(f"core step ({args.config} quadrotor) vs a bare piqp solve, us: median p99 count")
-    head = f"{'commands':<9} {'all':>22} {'unchanged':>22} {'intervening':>22} {'piqp':>16}"
-    print(head + f" {'all/piqp':>8} {'interv/piqp':>11}")
-    for name, ctrl in cases.items():
-        passed, interv, pq = bench(ctrl, args.steps, args.config)
-        both = np.concatenate([passed, interv])
-        pm = np.median(pq)
-        ratio_i = np.median(interv) / pm if interv.size else float("nan")
-        cols = [f"{name:<9}", f"{_fmt(both):>22}", f"{_fmt(passed):>22}", f"{_fmt(interv):>22}"]
-        cols += [f"{pm:7.2f} {np.percentile(pq, 99):8.2f}", f"{np.median(both) / pm:8.2f}"]
-        print(" ".join(cols) + f" {ratio_i:11.2f}")
+    print(f"for_model(Quadrotor2D(), {args.config!r}, backend={args.backend!r}).step vs a bare "
+          "piqp solve, us: median p99 count; ratios of medians (p99s)")  # fmt: skip
+    head = f"{'latency':<7} {'commands':<9} {'all':>22} {'unchanged':>22} {'intervening':>22}"
+    print(head + f" {'piqp':>16} {'all/piqp':>13} {'interv/piqp':>13}")
+    for latency in args.latency:
+        for name, ctrl in cases.items():
+            passed, interv, pq = bench(ctrl, args.steps, args.config, latency, args.backend)
+            both = np.concatenate([passed, interv])
+            pm, p99 = np.median(pq), np.percentile(pq, 99)
+            ratio = f"{np.median(both) / pm:5.2f} ({np.percentile(both, 99) / p99:5.2f})"
+            ratio_i = (f"{np.median(interv) / pm:5.2f} ({np.percentile(interv, 99) / p99:5.2f})"
+                       if interv.size else "-")  # fmt: skip
+            cols = [f"{latency:<7g} {name:<9}", f"{_fmt(both):>22}", f"{_fmt(passed):>22}"]
+            cols += [f"{_fmt(interv):>22}", f"{pm:7.2f} {p99:8.2f}", f"{ratio:>13}"]
+            print(" ".join(cols) + f" {ratio_i:>13}")
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 

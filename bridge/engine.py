@@ -4,8 +4,10 @@ An engine has ``reset(x0, u_applied=None)`` and ``step(x, u_rl) -> (u_safe, info
 info keys of :class:`dobcbf.filter.DobCbfFilter` (``h``, ``d_hat``, ``slack``, ``status``,
 ``intervened``, ``solve_us``), and ``latency``: the window ``(latency_min, latency)`` in seconds
 its certificate covers (``(0, 0)``: the ideal loop, the command acts at once). The bridge never
-does filter math itself: ``python`` wraps the reference implementation, ``fmu`` the C filter FMU
-(cross-checked against it by the FMU tests).
+does filter math itself: ``core`` wraps the compiled core through its binding
+(:mod:`dobcbf.core`; the reference where the core lacks a configuration, ``filter.backend``
+says which), ``python`` the numpy reference implementation, ``fmu`` the C filter FMU (both
+cross-checked against the reference by their tests).
 """
 
 from __future__ import annotations
@@ -20,13 +22,16 @@ class PythonEngine:
     """The Python reference filter, :meth:`dobcbf.filter.DobCbfFilter.for_model`."""
 
     name = "python"
+    backend = "python"  # for_model's backend
 
     def __init__(self, model, config: str = "default", **params):
         from dobcbf.filter import DobCbfFilter
 
         self.config = config
         core_config = None if config == "default" else config  # None: the core's own choice
-        self.filter = DobCbfFilter.for_model(model, config=core_config, **params)
+        self.filter = DobCbfFilter.for_model(
+            model, config=core_config, backend=self.backend, **params
+        )
         self.latency = (
             float(getattr(self.filter, "latency_min", 0.0)),
             float(getattr(self.filter, "latency", 0.0)),
@@ -44,12 +49,19 @@ class PythonEngine:
         return self.filter.step(np.asarray(x, float), np.asarray(u_rl, float))
 
 
-def _python(model, cfg, latency: float, latency_min: float) -> PythonEngine:
+class CoreEngine(PythonEngine):
+    """The compiled core through :mod:`dobcbf.core` (``DobCbfFilter.for_model(backend="c")``)."""
+
+    name = "core"
+    backend = "c"
+
+
+def _python(model, cfg, latency: float, latency_min: float, engine=PythonEngine) -> PythonEngine:
     opts = dict(cfg.engine.options)
     if not latency:
-        return PythonEngine(model, config=cfg.engine.config, **opts)
+        return engine(model, config=cfg.engine.config, **opts)
     try:  # only filters with a latency model take it; the bridge does no latency math
-        return PythonEngine(
+        return engine(
             model, config=cfg.engine.config, latency=latency, latency_min=latency_min, **opts
         )
     except TypeError as exc:
@@ -82,8 +94,12 @@ class LatencyUnsupported(ValueError):
     the ideal loop and says so)."""
 
 
+def _core(model, cfg, latency: float, latency_min: float) -> CoreEngine:
+    return _python(model, cfg, latency, latency_min, engine=CoreEngine)
+
+
 # engine.kind -> factory(model, BridgeConfig, latency, latency_min)
-ENGINES: dict[str, Callable] = {"python": _python, "fmu": _fmu}
+ENGINES: dict[str, Callable] = {"core": _core, "python": _python, "fmu": _fmu}
 
 
 def make_engine(model, cfg, latency: float = 0.0, latency_min: float = 0.0):

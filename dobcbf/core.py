@@ -27,7 +27,7 @@ from dobcbf._validate import check_finite_array
 # Overrides where the library is loaded from (e.g. a build/fmu/libdobcbf_core.so).
 LIBRARY_ENV = "DOBCBF_CORE_LIBRARY"
 LIBRARY_NAME = "libdobcbf_core" + (".dylib" if sys.platform == "darwin" else ".so")
-ABI = 2  # DOBCBF_CORE_ABI of fmu_src/src/dobcbf_core.h
+ABI = 3  # DOBCBF_CORE_ABI of fmu_src/src/dobcbf_core.h
 MODEL_CODES = {"Unicycle": 1, "Quadrotor2D": 2}
 CONFIG_CODES = {"paper": 1, "nominal": 2, "robust": 3}
 STATUS_NAMES = ("unchanged", "solved", "infeasible_relaxed", "solver_failed", "out_of_class")
@@ -81,6 +81,18 @@ class _Robust(ctypes.Structure):
     ]
 
 
+class _UniRobust(ctypes.Structure):
+    _fields_ = [
+        ("slip_max", _dbl),
+        ("margin", _dbl),
+        ("turn_rate", _dbl),
+        ("grid", _int),
+        ("bisection_steps", _int),
+        ("n_obstacles", _int),
+        ("obstacles", (_dbl * 3) * 8),
+    ]
+
+
 class _Loop(ctypes.Structure):
     _fields_ = [
         ("latency", _dbl),
@@ -117,6 +129,7 @@ class CoreParams(ctypes.Structure):
         ("u_min", _dbl * 2),
         ("u_max", _dbl * 2),
         ("robust", _Robust),
+        ("uni", _UniRobust),
         ("loop", _Loop),
     ]
 
@@ -203,8 +216,9 @@ def _params_from_reference(filt) -> tuple[CoreParams, str]:
     from dobcbf.models import Quadrotor2D, Unicycle
     from dobcbf.observer import DisturbanceObserver
     from dobcbf.robust import RobustQuadrotorFilter
+    from dobcbf.unicycle_robust import RobustUnicycleFilter
 
-    if type(filt) not in (DobCbfFilter, RobustQuadrotorFilter):
+    if type(filt) not in (DobCbfFilter, RobustQuadrotorFilter, RobustUnicycleFilter):
         raise _unsupported(f"the filter {type(filt).__name__}")
     model = filt.model
     if type(model) not in (Unicycle, Quadrotor2D):
@@ -217,7 +231,8 @@ def _params_from_reference(filt) -> tuple[CoreParams, str]:
     if name == "Quadrotor2D":
         p.mass, p.inertia, p.arm_length = model.mass, model.inertia, model.arm_length
         p.gravity, p.safe_radius = model.gravity, model.safe_radius
-    p.P[:] = [float(v) for v in np.asarray(filt.P, float).ravel()]
+    P = getattr(filt, "P", np.eye(2))  # the unicycle's robust decision has no weight
+    p.P[:] = [float(v) for v in np.asarray(P, float).ravel()]
     p.u_min[:] = [float(v) for v in model.u_min]
     p.u_max[:] = [float(v) for v in model.u_max]
     obs = filt.observer
@@ -229,6 +244,9 @@ def _params_from_reference(filt) -> tuple[CoreParams, str]:
         p.observer, p.obs_a, p.obs_T, p.obs_substeps = 1, obs.a, obs.T, obs.substeps
         p.theta[: model.n] = [float(v) for v in obs.theta_vector]
         p.gamma[: model.n] = [float(v) for v in obs.gamma_vector]
+    if type(filt) is RobustUnicycleFilter:
+        _uni_params(filt, p)
+        return p, "robust"
     if type(filt) is RobustQuadrotorFilter:
         lp = p.loop
         lp.latency, lp.latency_min = filt.latency, filt.latency_min
@@ -275,6 +293,27 @@ def _params_from_reference(filt) -> tuple[CoreParams, str]:
     return p, config
 
 
+def _uni_params(filt, p: CoreParams) -> None:
+    """The robust unicycle's fields of ``p`` (:class:`RobustUnicycleFilter`)."""
+    obst = np.asarray(filt.model.obstacles, float)
+    if len(obst) > 8:
+        raise _unsupported(f"{len(obst)} obstacles (at most 8)")
+    u = p.uni
+    u.slip_max, u.margin, u.turn_rate = filt.slip_max, filt.margin, filt.turn_rate
+    u.grid, u.bisection_steps = int(round(math.sqrt(len(filt.grid)))), filt.bisection_steps
+    u.n_obstacles = len(obst)
+    for k, row in enumerate(obst):
+        u.obstacles[k][:] = [float(v) for v in row]
+    p.loop.latency, p.loop.latency_min = filt.latency, filt.latency_min
+    p.loop.state_error[:3] = [float(v) for v in filt.state_error]
+    p.config = CONFIG_CODES["robust"]
+
+
+# The robust unicycle's attributes a CoreFilter copies from its reference.
+UNI_KEYS = ("slip_max", "margin", "turn_rate", "kappa", "latency", "latency_min", "state_error",
+            "grid", "bisection_steps", "centres", "radii")  # fmt: skip
+
+
 class CoreFilter:
     """A shipped filter configuration stepped by the compiled core.
 
@@ -297,9 +336,14 @@ class CoreFilter:
         params, config = _params_from_reference(reference)
         self.reference = reference
         self.model = reference.model
-        self.P = reference.P
+        self.P = getattr(reference, "P", None)
         self.config = config
-        if config == "robust":
+        self._kind = "rows" if config != "robust" else ("quad" if self.model.n == 6 else "uni")
+        if self._kind == "uni":
+            for k in UNI_KEYS:
+                setattr(self, k, getattr(reference, k))
+            self.deployed = bool(self.latency > 0 or np.any(self.state_error > 0))
+        elif config == "robust":
             self.cert, self.params = reference.cert, reference.params
             self.candidates = reference.candidates
             for k in LOOP_KEYS + ("deployed",):
@@ -331,16 +375,16 @@ class CoreFilter:
         buf, off = self._out, CoreOutput
         self._u_view = np.frombuffer(buf, float, m, CoreOutput.u_safe.offset)
         self._d_view = np.frombuffer(buf, float, n, CoreOutput.d_hat.offset)
-        n_h = 2 if self.config == "robust" else self._params.n_barriers
+        n_h = {"quad": 2, "uni": 1}.get(self._kind, self._params.n_barriers)
         self._h_view = np.frombuffer(buf, float, n_h, off.h.offset)
         k = self._params.n_barriers
         self._a_view = np.frombuffer(buf, float, k * m, off.A.offset).reshape(k, m)
         self._b_view = np.frombuffer(buf, float, k, off.b.offset)
-        self._robust = self.config == "robust"
+        self._robust = self._kind == "quad"  # the quadrotor's certificate and class monitor
         self._is_reset = False
 
-    _STATIC = ("model", "P", "config", "cert", "params", "barriers", "candidates", "hover",
-               "deployed", *LOOP_KEYS)  # fmt: skip
+    _STATIC = ("model", "P", "config", "_kind", "cert", "params", "barriers", "candidates",
+               "hover", "deployed", *LOOP_KEYS, *UNI_KEYS)  # fmt: skip
 
     def __getstate__(self):
         # The reference holds piqp solvers (not picklable): a copy keeps the parameters only.
@@ -400,7 +444,9 @@ class CoreFilter:
             "status": status,
             "solve_us": out.solve_us,
         }
-        if self._robust:
+        if self._kind == "uni":
+            info["margin"] = out.margin
+        elif self._robust:
             info["margin"] = out.margin
             info["disturbance_in_class"] = bool(out.in_class)
             info["out_of_class"] = bool(out.out_of_class)
@@ -447,6 +493,17 @@ class CoreFilter:
         :meth:`certified_set` holds (the deployed loop's smaller set)."""
         from dobcbf.robust import sample_certified_states
 
+        if self._kind == "uni":  # the reference's arena sampler, decided by the core
+            m, out = self.model, np.empty((0, 3))
+            for _ in range(200):
+                n = 4 * (size - len(out)) + 16
+                xs = np.column_stack([rng.uniform(m.x_min[0], m.x_max[0], n) * 0.9,
+                                      rng.uniform(m.x_min[1], m.x_max[1], n) * 0.9,
+                                      rng.uniform(-math.pi, math.pi, n)])  # fmt: skip
+                out = np.vstack([out, xs[self.certified_mask(xs)]])
+                if len(out) >= size:
+                    return out[:size]
+            raise ValueError(f"could not sample {size} certified states")
         if not self._robust:
             raise AttributeError("sample_certified exists for the robust configuration only")
         if not self.deployed:

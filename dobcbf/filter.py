@@ -7,6 +7,7 @@ One step: observer update with the new measurement and the input applied since t
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -61,6 +62,8 @@ class DobCbfFilter:
     ``ValueError`` on bad input (NaN/inf, wrong shape).
     """
 
+    backend = "python"  # the numpy reference (dobcbf.core.CoreFilter: "c")
+
     def __init__(
         self,
         model: ControlAffineModel,
@@ -85,12 +88,34 @@ class DobCbfFilter:
         self._x0: np.ndarray | None = None
 
     @classmethod
-    def for_model(cls, model: ControlAffineModel, config: str | None = None, **params):
+    def for_model(
+        cls,
+        model: ControlAffineModel,
+        config: str | None = None,
+        *,
+        backend: str = "c",
+        latency: float = 0.0,
+        state_error=None,
+        slew_rate=None,
+        **params,
+    ):
         """The shipped configuration for ``model``.
+
+        ``backend="c"`` (default): the filter stepped by the compiled core
+        (:class:`dobcbf.core.CoreFilter`, the same code as the FMUs) wherever the core
+        implements the configuration; otherwise (custom barriers or models, ``bound="lemma"``,
+        the robust unicycle, ...) the numpy reference, chosen automatically. ``backend="python"``:
+        the numpy reference always (its internals: ``cert``, ``deployed_boxes``, ``qp``, ...).
+        ``filt.backend`` says which was built (``"c"`` or ``"python"``); a reference built in
+        place of the core keeps the core's reason in ``filt.core_refused``.
+
+        ``latency`` (s) and ``state_error`` (per state): the loop as deployed, certified by
+        ``config="robust"`` only (any other configuration refuses a non-zero value, by name).
+        ``slew_rate`` is not implemented yet: a value is refused, not ignored.
 
         ``config=None`` (default): ``"robust"`` for the quadrotor, ``"paper"`` otherwise.
         ``config="robust"``: :func:`dobcbf.robust.robust_filter` (quadrotor: the braking
-        certificate valid for any command; unicycle: the paper configuration).
+        certificate valid for any command; unicycle: the stopping-backup certificate).
 
         ``config="paper"``: the paper's barriers (:func:`dobcbf.barriers.paper_barriers`,
         parameters ``margin``, ``look_ahead``, ``gamma``), the DOB with ``a`` (1.0), ``T``
@@ -99,14 +124,46 @@ class DobCbfFilter:
         ``config="nominal"``: the same barriers without any disturbance estimate (the nominal-model
         CBF the paper improves on).
         """
+        if backend not in ("c", "python"):
+            raise ValueError(f"backend must be 'c' or 'python', got {backend!r}")
+        if slew_rate is not None:
+            raise ValueError(
+                f"slew_rate = {slew_rate!r}: a slew-rate limit is not implemented yet; "
+                "leave slew_rate=None"
+            )
+        filt = cls._reference(model, config, latency, state_error, params)
+        if backend == "python" or type(filt) is GpCbfFilter:
+            return _mark_python(filt, None)
+        from dobcbf import core
+
+        try:
+            return core.from_reference(filt)
+        except ValueError as exc:  # what the core does not implement: the reference steps
+            return _mark_python(filt, str(exc))
+        except (OSError, RuntimeError) as exc:  # no usable library: say so, keep working
+            msg = f"dobcbf: the compiled core is unavailable ({exc}); stepping the Python reference"
+            warnings.warn(msg, RuntimeWarning, stacklevel=2)
+            return _mark_python(filt, str(exc))
+
+    @classmethod
+    def _reference(cls, model, config, latency, state_error, params):
+        """The numpy reference of :meth:`for_model` (its parameters, checks and messages)."""
         if config is None:
             config = "robust" if isinstance(model, Quadrotor2D) else "paper"
+        deployed = latency != 0.0 or state_error is not None
         if config == "robust":
             from dobcbf.robust import robust_filter
 
+            if deployed:  # only passed when set: models without a deployed loop refuse by name
+                params = {**params, "latency": latency, "state_error": state_error}
             return robust_filter(model, **params)
         if config not in ("paper", "nominal"):
             raise ValueError(f"unknown config {config!r}; choose 'robust', 'paper' or 'nominal'")
+        if deployed:
+            raise ValueError(
+                f"latency = {latency!r} / state_error = {state_error!r}: only config='robust' "
+                f"certifies the loop as deployed, not config={config!r}"
+            )
         obs_keys = ("a", "T", "l_d", "b_d", "theta", "bound", "substeps")
         obs_params = {k: params.pop(k) for k in obs_keys if k in params}
         P = params.pop("P", None)
@@ -195,6 +252,14 @@ class DobCbfFilter:
         for i, bar in enumerate(self.barriers):
             A[i], b[i], h[i] = dob_cbf_row(bar, x, fx, gx, d_hat, delta, delta_vec, self._mask)
         return A, b, h
+
+
+def _mark_python(filt, refused: str | None):
+    """``filt`` (a numpy filter) labelled as the Python backend, with the core's reason."""
+    filt.backend = "python"
+    if refused is not None:
+        filt.core_refused = refused
+    return filt
 
 
 class GpCbfFilter:

@@ -146,7 +146,12 @@ def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: in
         raise ValueError(f"steps must be >= 1, got {steps!r}")
     rng = np.random.default_rng(seed)
     B = int(samples)
-    robust = DobCbfFilter.for_model(model, config=config) if quad and config == "robust" else None
+    # the batch decision (filter_inputs) reads the reference's internals: backend="python"
+    robust = (
+        DobCbfFilter.for_model(model, config=config, backend="python")
+        if quad and config == "robust"
+        else None
+    )
     if not quad and config == "robust":  # the unicycle's certificate has its own set
         X = DobCbfFilter.for_model(model, config="robust").sample_certified(rng, B)
     else:
@@ -544,7 +549,7 @@ def _main(args) -> int:
             raise ValueError("--check-barrier applies to the robust quadrotor certificate only")
         from dobcbf.validity import check_validity, format_report, random_boundary_layer
 
-        filt = DobCbfFilter.for_model(Quadrotor2D(), config="robust")
+        filt = DobCbfFilter.for_model(Quadrotor2D(), config="robust", backend="python")
         rep = check_validity(filt, progress=True, **GRIDS[args.grid])
         print(format_report(rep))
         out["validity"] = {"grid": args.grid, **GRIDS[args.grid], **rep.summary()}

@@ -67,6 +67,7 @@ def _close(a, b, tol=TOL) -> float:
 
 CONFIGS = {
     "unicycle-paper": (lambda: Unicycle(), "paper"),
+    "unicycle-robust": (lambda: Unicycle(), "robust"),
     "quadrotor-paper": (lambda: Quadrotor2D(wind=(0.5, 1.0)), "paper"),
     "quadrotor-nominal": (lambda: Quadrotor2D(wind=(0.5, 1.0)), "nominal"),
     "quadrotor-robust": (lambda: Quadrotor2D(), "robust"),
@@ -120,7 +121,7 @@ def test_core_equals_reference_over_random_closed_loops(name):
                     _close(ic["rows"][0], ir["rows"][0]),
                     _close(ic["rows"][1], ir["rows"][1]),
                 )
-            if config == "robust":
+            if "out_of_class" in ir:
                 _same_monitor(ic, ir, worst)
             if config == "robust" or st == "unchanged":
                 worst["u"] = max(worst.get("u", 0.0), _close(u_c, u_r))
@@ -231,8 +232,50 @@ def test_robust_core_equals_reference_in_the_loop_as_deployed(name):
         assert statuses.get("out_of_class", 0) >= STEPS // 2, statuses
         assert latched_runs >= 20, latched_runs
     else:
-        assert statuses.get("out_of_class", 0) == 0, statuses
         assert min(statuses.get(s, 0) for s in ("unchanged", "solved")) >= 20, statuses
+        if se is None:  # in class, exact measurements: the monitor stays quiet
+            assert statuses.get("out_of_class", 0) == 0, statuses
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loop", [{"latency": 0.2}, {"latency": 0.2, "latency_min": 0.1,
+                                                    "state_error": (0.01, 0.01, 0.01)}],
+                         ids=["latency", "window-and-error"])  # fmt: skip
+def test_robust_unicycle_core_equals_reference_in_the_loop_as_deployed(loop):
+    """The robust unicycle (stopping backup) as deployed: 10,000 closed-loop steps from
+    certified starts, the latency drawn in the window, measurements within state_error; every
+    output agrees to 1e-9."""
+    model = Unicycle()
+    ref = DobCbfFilter.for_model(model, "robust", backend="python", **loop)
+    core = make_core_filter(model, "robust", **loop)
+    assert core.backend == "c" and core.deployed
+    rng = np.random.default_rng(5)
+    controllers = [RandomCommand(model, 1), UnicycleAdversarial(model)]
+    se = ref.state_error if np.any(ref.state_error) else None
+    worst, statuses, steps = {}, {}, 0
+    while steps < STEPS:
+        x = ref.sample_certified(rng, 1)[0]
+        u0 = rng.uniform(model.u_min, model.u_max)
+        ref.reset(x, u0)
+        core.reset(x, u0)
+        assert core.certified_set(x, u0) == ref.certified_set(x, u0)
+        ctrl, lat = controllers[rng.integers(2)], rng.uniform(ref.latency_min, ref.latency)
+        cmds = [u0, u0, u0]
+        for k in range(100):
+            y = measure(x, se, rng)
+            u_rl = np.asarray(ctrl(k * model.dt, y), float)
+            u_r, ir = ref.step(y, u_rl)
+            u_c, ic = core.step(y, u_rl)
+            assert set(ic) == set(ir) and ic["status"] == ir["status"], (k, y, u_rl)
+            statuses[ir["status"]] = statuses.get(ir["status"], 0) + 1
+            for key in ("h", "d_hat", "bound", "margin", "slack"):
+                worst[key] = max(worst.get(key, 0.0), _close(ic[key], ir[key]))
+            worst["u"] = max(worst.get("u", 0.0), _close(u_c, u_r))
+            steps += 1
+            cmds = [u_r, cmds[0], cmds[1]]
+            x = delayed_step(model, x[None], [c[None] for c in cmds], lat)[0]
+    assert max(worst.values()) <= TOL, worst
+    assert min(statuses.get(s, 0) for s in ("unchanged", "solved")) >= 20, statuses
 
 
 def test_the_robust_loop_parameters_reach_the_core():
@@ -381,3 +424,19 @@ def test_a_copy_is_independent_and_starts_unreset():
     a, _ = filt.step(np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0]), np.full(2, 0.3))
     b, _ = twin.step(np.zeros(6), np.full(2, 2.0))
     assert not np.array_equal(a, b)
+
+
+def test_for_model_steps_the_core_by_default_and_falls_back_by_itself():
+    assert DobCbfFilter.for_model(Quadrotor2D()).backend == "c"
+    deployed = DobCbfFilter.for_model(Quadrotor2D(), latency=DT, state_error=SE)
+    assert isinstance(deployed, CoreFilter) and deployed.deployed
+    ref = DobCbfFilter.for_model(Quadrotor2D(), backend="python")
+    assert type(ref) is not CoreFilter and ref.backend == "python"
+    lemma = DobCbfFilter.for_model(Unicycle(), bound="lemma")  # not in the core: the reference
+    assert lemma.backend == "python" and "scalar" in lemma.core_refused
+    with pytest.raises(ValueError, match="slew_rate.*not implemented"):
+        DobCbfFilter.for_model(Quadrotor2D(), slew_rate=5.0)
+    with pytest.raises(ValueError, match="latency.*only config='robust'"):
+        DobCbfFilter.for_model(Quadrotor2D(), config="paper", latency=DT)
+    with pytest.raises(ValueError, match="backend must be 'c' or 'python'"):
+        DobCbfFilter.for_model(Quadrotor2D(), backend="fmu")

@@ -84,7 +84,7 @@ def test_infeasible_steps_return_finite_inputs_in_the_box_and_flag_them():
 
 def test_info_and_timing_fields():
     uni = Unicycle()
-    filt = DobCbfFilter.for_model(uni)
+    filt = DobCbfFilter.for_model(uni, backend="python")  # reads the observer
     x = np.array([-2.5, -2.5, 0.0])
     filt.reset(x)
     u, info = filt.step(x, np.array([0.5, 0.0]))

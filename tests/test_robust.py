@@ -25,15 +25,27 @@ def quad():
 
 @pytest.fixture(scope="module")
 def robust(quad):
-    return DobCbfFilter.for_model(quad, config="robust")
+    return DobCbfFilter.for_model(quad, config="robust", backend="python")
 
 
 def test_dispatch_default_is_robust_for_the_quadrotor_only(quad):
-    assert isinstance(DobCbfFilter.for_model(quad), RobustQuadrotorFilter)
-    paper = DobCbfFilter.for_model(quad, config="paper")
+    assert isinstance(DobCbfFilter.for_model(quad, backend="python"), RobustQuadrotorFilter)
+    paper = DobCbfFilter.for_model(quad, config="paper", backend="python")
     assert type(paper) is DobCbfFilter and paper.observer is not None
-    assert type(DobCbfFilter.for_model(Unicycle())) is DobCbfFilter
-    assert type(DobCbfFilter.for_model(Unicycle(), config="robust")) is RobustUnicycleFilter
+    assert type(DobCbfFilter.for_model(Unicycle(), backend="python")) is DobCbfFilter
+    uni = DobCbfFilter.for_model(Unicycle(), config="robust", backend="python")
+    assert type(uni) is RobustUnicycleFilter
+    # the default backend: the compiled core, the same configurations
+    for model, config in (
+        (quad, None),
+        (quad, "paper"),
+        (Unicycle(), None),
+        (Unicycle(), "robust"),
+    ):
+        filt = DobCbfFilter.for_model(model, config=config)
+        assert filt.backend == "c" and filt.config == (
+            config or ("robust" if model is quad else "paper")
+        )
     with pytest.raises(ValueError, match="robust"):
         DobCbfFilter.for_model(quad, config="magic")
     with pytest.raises(ValueError, match="unknown robust parameter"):

@@ -88,7 +88,7 @@ def test_the_ideal_loop_filter_fails_with_one_step_of_latency():
 
 
 def test_robust_unicycle_is_the_registry_config_and_validates_its_input():
-    filt = DobCbfFilter.for_model(Unicycle(), config="robust", latency=0.2)
+    filt = DobCbfFilter.for_model(Unicycle(), config="robust", latency=0.2, backend="python")
     assert isinstance(filt, RobustUnicycleFilter) and filt.latency == 0.2
     x = filt.sample_certified(np.random.default_rng(4), 1)[0]
     filt.reset(x)

@@ -63,7 +63,7 @@ def test_unicycle_starts_are_certified():
     paper = DobCbfFilter.for_model(uni, config="paper")
     assert all(paper.certified_set(x) for x in xs)
     # the robust configuration has its own certified set (W >= 0), outside every margin disc
-    robust = DobCbfFilter.for_model(uni, config="robust")
+    robust = DobCbfFilter.for_model(uni, config="robust", backend="python")  # value, clearance
     rs = robust.sample_certified(np.random.default_rng(0), 400)
     assert np.all(robust.value(rs) >= 0) and np.all(robust.clearance(rs[:, :2]) >= 0)
     assert np.min([[bar.h(x) for bar in paper.barriers] for x in xs]) >= 0.05

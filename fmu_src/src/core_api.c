@@ -13,6 +13,7 @@
 #include "dobcbf_math.h"
 #include "qp.h"
 #include "robust.h"
+#include "unicycle_robust.h"
 
 struct DobcbfCore {
     int model, config, n, m;
@@ -22,6 +23,9 @@ struct DobcbfCore {
     RobustCertificate cert;
     RobustLoop loop;      /* robust quadrotor: the loop as deployed, the class monitor */
     RobustLoopState lstate;
+    int uni_robust; /* the robust unicycle: uni decides, uni_pending is the pending command */
+    UniRobust uni;
+    double uni_pending[2];
     ObsState obs;
     int is_reset, has_u_prev;
     double u_prev[DOBCBF_MAX_INPUTS];
@@ -235,6 +239,44 @@ static int setup_robust(DobcbfCore *core, const DobcbfCoreParams *p, char *err, 
     return 0;
 }
 
+/* The robust unicycle (RobustUnicycleFilter): the stopping-backup certificate. */
+static int setup_uni_robust(DobcbfCore *core, const DobcbfCoreParams *p, char *err, size_t len) {
+    const DobcbfCoreUniRobust *u = &p->uni;
+    UniRobustParams up;
+    const char *why = NULL;
+    int k, j;
+    memset(&up, 0, sizeof(up));
+    up.dt = p->dt;
+    up.slip_max = u->slip_max;
+    up.margin = u->margin;
+    up.turn_rate = u->turn_rate;
+    up.latency = p->loop.latency;
+    up.latency_min = p->loop.latency_min;
+    memcpy(up.state_error, p->loop.state_error, sizeof(up.state_error));
+    if (u->n_obstacles < 1 || u->n_obstacles > UNI_ROBUST_MAX_OBSTACLES ||
+        u->n_obstacles > DOBCBF_CORE_MAX_BARRIERS) {
+        return fail(err, len, "uni.n_obstacles = %d must be in [1, %d]", u->n_obstacles,
+                    UNI_ROBUST_MAX_OBSTACLES);
+    }
+    up.n_obstacles = u->n_obstacles;
+    for (k = 0; k < u->n_obstacles; k++) {
+        for (j = 0; j < 3; j++) {
+            up.obstacles[k][j] = u->obstacles[k][j];
+        }
+    }
+    memcpy(up.u_min, p->u_min, sizeof(up.u_min));
+    memcpy(up.u_max, p->u_max, sizeof(up.u_max));
+    up.grid = u->grid;
+    up.bisection_steps = u->bisection_steps;
+    if (uni_robust_setup(&core->uni, &up, &why) != 0) {
+        return fail(err, len, "robust unicycle configuration: %s", why);
+    }
+    core->uni_robust = 1;
+    core->cfg.robust = NULL;
+    core->cfg.n_barriers = 0;
+    return 0;
+}
+
 DobcbfCore *dobcbf_core_create(const DobcbfCoreParams *p, char *err, size_t err_len) {
     DobcbfCore *core;
     int n, m, i, k, robust;
@@ -257,8 +299,8 @@ DobcbfCore *dobcbf_core_create(const DobcbfCoreParams *p, char *err, size_t err_
              p->config);
         return NULL;
     }
-    /* The unicycle's robust configuration is the paper one (dobcbf.robust.robust_filter). */
-    robust = p->config == DOBCBF_CORE_ROBUST && p->model == DOBCBF_CORE_QUADROTOR;
+    /* Robust: the quadrotor's braking certificate or the unicycle's stopping backup. */
+    robust = p->config == DOBCBF_CORE_ROBUST;
     if (check_common(p, n, err, err_len) != 0 || (!robust && check_barriers(p, n, err, err_len))) {
         return NULL;
     }
@@ -291,7 +333,12 @@ DobcbfCore *dobcbf_core_create(const DobcbfCoreParams *p, char *err, size_t err_
     memcpy(core->cfg.P, p->P, sizeof(core->cfg.P));
     memcpy(core->cfg.u_min, p->u_min, sizeof(core->cfg.u_min));
     memcpy(core->cfg.u_max, p->u_max, sizeof(core->cfg.u_max));
-    if (robust) {
+    if (robust && p->model == DOBCBF_CORE_UNICYCLE) {
+        if (setup_uni_robust(core, p, err, err_len) != 0) {
+            free(core);
+            return NULL;
+        }
+    } else if (robust) {
         if (setup_robust(core, p, err, err_len) != 0) {
             free(core);
             return NULL;
@@ -329,13 +376,15 @@ static void held_command(const DobcbfCore *core, const double *u, double *held) 
 }
 
 int dobcbf_core_reset(DobcbfCore *core, const double *x0, const double *u_applied) {
-    double held[DOBCBF_MAX_INPUTS];
+    double held[DOBCBF_MAX_INPUTS] = {0.0};
     if (!all_finite(x0, core->n) || (u_applied != NULL && !all_finite(u_applied, core->m))) {
         return DOBCBF_CORE_NON_FINITE;
     }
     memset(&core->obs, 0, sizeof(core->obs));
     held_command(core, u_applied, held);
     robust_loop_reset(&core->lstate, held);
+    core->uni_pending[0] = u_applied != NULL ? u_applied[0] : 0.0;
+    core->uni_pending[1] = u_applied != NULL ? u_applied[1] : 0.0;
     core->has_u_prev = 0;
     core->is_reset = 1;
     return DOBCBF_CORE_OK;
@@ -345,10 +394,10 @@ static void copy_output(const DobcbfCore *core, const FilterOutput *fo, DobcbfCo
     memcpy(out->u_safe, fo->u_safe, sizeof(out->u_safe));
     memcpy(out->d_hat, fo->d_hat, sizeof(out->d_hat));
     memcpy(out->h, fo->h, sizeof(out->h));
-    out->n_h = core->cfg.robust != NULL ? 2 : core->cfg.n_barriers;
+    out->n_h = core->cfg.robust != NULL ? 2 : (core->uni_robust ? 1 : core->cfg.n_barriers);
     out->bound = fo->bound;
     out->slack = fo->slack;
-    out->margin = core->cfg.robust != NULL ? fo->h[1] : 0.0;
+    out->margin = (core->cfg.robust != NULL || core->uni_robust) ? fo->h[1] : 0.0;
     out->status = fo->status;
     out->n_rows = fo->n_rows;
     memcpy(out->A, fo->A, sizeof(out->A));
@@ -362,6 +411,55 @@ static double masked_norm(int n, const double *v, const double *mask) {
         s += v[i] * mask[i] * v[i] * mask[i];
     }
     return sqrt(s);
+}
+
+/* The observer's update with the last applied command (filter_step's), into d_hat / delta. */
+static double observe(const DobcbfCore *core, ObsState *obs, const double *x, double *d_hat,
+                      double *delta) {
+    const FilterConfig *cfg = &core->cfg;
+    const double *vec;
+    int i;
+    if (!cfg->use_observer) {
+        return 0.0;
+    }
+    if (!obs->started || !core->has_u_prev) {
+        obs_first(obs, cfg->n, x);
+    } else {
+        obs_update(obs, &core->dyn, &cfg->obs, x, core->u_prev, core->obs_T);
+    }
+    memcpy(d_hat, obs->d_hat, (size_t)cfg->n * sizeof(double));
+    vec = obs->steps == 0 ? cfg->theta : cfg->gamma;
+    for (i = 0; i < cfg->n; i++) {
+        delta[i] = vec[i] * cfg->obs.mask[i];
+    }
+    return masked_norm(cfg->n, delta, cfg->obs.mask);
+}
+
+/* The robust unicycle's step (RobustUnicycleFilter.step; unicycle_robust_step of filter_fmu.c):
+ * the observer fed the command returned last (diagnostic only), then the decision with the
+ * pending command; h = [clearance], margin = W. */
+static int uni_core_step(const DobcbfCore *core, ObsState *obs, const double *x,
+                         const double *u_rl, FilterOutput *out) {
+    double d_hat[DOBCBF_MAX_STATES] = {0.0}, delta[DOBCBF_MAX_STATES] = {0.0};
+    double u[DOBCBF_MAX_INPUTS], slack = 0.0, bound, h0, h1;
+    int status;
+    bound = observe(core, obs, x, d_hat, delta);
+    status = uni_robust_decide(&core->uni, x, u_rl, core->uni_pending, u, &slack);
+    h0 = uni_robust_clearance(&core->uni, x);
+    h1 = uni_robust_value(&core->uni, x);
+    if (!isfinite(slack) || !isfinite(u[0]) || !isfinite(u[1]) || !isfinite(h0) ||
+        !isfinite(h1) || !isfinite(bound) || !all_finite(d_hat, core->n)) {
+        return DOBCBF_STATUS_ERROR;
+    }
+    memset(out, 0, sizeof(*out));
+    memcpy(out->u_safe, u, sizeof(u));
+    memcpy(out->d_hat, d_hat, (size_t)core->n * sizeof(double));
+    out->h[0] = h0;
+    out->h[1] = h1;
+    out->bound = bound;
+    out->slack = slack;
+    out->status = status;
+    return status;
 }
 
 /* The robust quadrotor's step (RobustQuadrotorFilter.step; robust_fmu_step of filter_fmu.c
@@ -436,6 +534,8 @@ int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
     info.loss_lo = info.loss_hi = 0.0;
     if (core->cfg.robust != NULL) {
         status = robust_core_step(core, &obs, &lstate, x, u_rl, &fo, &info);
+    } else if (core->uni_robust) {
+        status = uni_core_step(core, &obs, x, u_rl, &fo);
     } else {
         status = filter_step(&core->cfg, &core->dyn, &obs, x,
                              core->has_u_prev ? core->u_prev : NULL, core->obs_T, u_rl, &fo);
@@ -445,6 +545,7 @@ int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
     }
     core->obs = obs;
     core->lstate = lstate;
+    memcpy(core->uni_pending, fo.u_safe, sizeof(core->uni_pending));
     memcpy(core->u_prev, fo.u_safe, sizeof(core->u_prev));
     core->has_u_prev = 1;
     copy_output(core, &fo, out);
@@ -466,6 +567,7 @@ int dobcbf_core_set_applied(DobcbfCore *core, const double *u) {
     memcpy(core->u_prev, u, (size_t)core->m * sizeof(double));
     /* the robust loop's pipeline and observer input: what the actuators really got */
     memcpy(core->lstate.applied[0], u, (size_t)core->m * sizeof(double));
+    memcpy(core->uni_pending, u, (size_t)core->m * sizeof(double));
     return DOBCBF_CORE_OK;
 }
 
@@ -502,10 +604,13 @@ int dobcbf_core_certified(DobcbfCore *core, const double *x, const double *u_app
     if (!all_finite(x, core->n) || (u_applied != NULL && !all_finite(u_applied, core->m))) {
         return DOBCBF_CORE_NON_FINITE;
     }
+    if (core->uni_robust) {
+        return uni_robust_certified(&core->uni, x, u_applied);
+    }
     if (core->cfg.robust != NULL) {
         const RobustCertificate *cert = core->cfg.robust;
         if (robust_loop_deployed(&core->loop)) {
-            double held[DOBCBF_MAX_INPUTS];
+            double held[DOBCBF_MAX_INPUTS] = {0.0};
             held_command(core, u_applied, held);
             return certified_deployed(core, x, held);
         }

@@ -8,8 +8,8 @@
  *   dobcbf_core_step(c, x, u_rl, &out);                       once per sampling period
  *   dobcbf_core_destroy(c);
  *
- * Shipped models and configurations: unicycle paper / nominal (robust = paper, as in Python),
- * quadrotor paper / nominal / robust. Only the functions declared here are exported; the
+ * Shipped models and configurations: unicycle paper / nominal / robust (the stopping-backup
+ * certificate of dobcbf.unicycle_robust), quadrotor paper / nominal / robust. Only the functions declared here are exported; the
  * library needs libc and libm only. Instances share nothing: several may run in one process.
  */
 #ifndef DOBCBF_CORE_H
@@ -24,7 +24,7 @@
 #endif
 
 /* Bumped whenever a struct below changes layout; create refuses a mismatch. */
-#define DOBCBF_CORE_ABI 2
+#define DOBCBF_CORE_ABI 3
 
 enum { DOBCBF_CORE_UNICYCLE = 1, DOBCBF_CORE_QUADROTOR = 2 };
 /* The same codes as the FMUs' FilterConfiguration enumeration. */
@@ -58,8 +58,19 @@ typedef struct {
     double thrust_loss_max, drag_max, wind_max[2];
 } DobcbfCoreRobust;
 
-/* The robust quadrotor's loop as deployed and its class monitor (RobustQuadrotorFilter's
- * latency, latency_min, state_error, attitude_box_max, monitor_steps, recovery). All zero but
+/* The robust unicycle (dobcbf.unicycle_robust.RobustUnicycleFilter): its slip class, margin,
+ * backup turn rate, candidate grid and obstacles (centre x, y and radius before the margin);
+ * latency, latency_min and state_error come from DobcbfCoreLoop. */
+typedef struct {
+    double slip_max, margin, turn_rate;
+    int grid, bisection_steps;
+    int n_obstacles;
+    double obstacles[DOBCBF_CORE_MAX_BARRIERS][3];
+} DobcbfCoreUniRobust;
+
+/* The robust configurations' loop as deployed: latency, latency_min, state_error (both models;
+ * the unicycle uses the first 3 state errors), and the quadrotor's look-ahead cap and class
+ * monitor (RobustQuadrotorFilter's attitude_box_max, monitor_steps, recovery). All zero but
  * attitude_box_max, monitor_steps: the ideal loop. */
 typedef struct {
     double latency, latency_min; /* s, latency_min <= latency <= 2 dt */
@@ -86,7 +97,8 @@ typedef struct {
     double P[4]; /* row-major, symmetric positive definite */
     double u_min[2], u_max[2];
     DobcbfCoreRobust robust;
-    DobcbfCoreLoop loop; /* robust quadrotor only (ignored otherwise) */
+    DobcbfCoreUniRobust uni; /* robust unicycle only */
+    DobcbfCoreLoop loop;     /* robust configurations only (ignored otherwise) */
 } DobcbfCoreParams;
 
 typedef struct {
@@ -96,7 +108,7 @@ typedef struct {
     int n_h;
     double bound;  /* norm of the observer error bound in force */
     double slack;  /* 1e300 where the robust configuration finds no input in the envelope */
-    double margin; /* robust: rho - W(x); 0 otherwise */
+    double margin; /* robust quadrotor: rho - W(x); robust unicycle: W(x); 0 otherwise */
     double solve_us;
     /* 0 unchanged, 1 solved, 2 infeasible_relaxed, 3 solver_failed, 4 out_of_class (robust
      * recovery) */
@@ -130,9 +142,9 @@ DOBCBF_CORE_API int dobcbf_core_dims(int model, int *n, int *m);
 DOBCBF_CORE_API DobcbfCore *dobcbf_core_create(const DobcbfCoreParams *params, char *err,
                                                size_t err_len);
 DOBCBF_CORE_API void dobcbf_core_destroy(DobcbfCore *core);
-/* Start a run at x0: fresh observer, class monitor cleared; u_applied (m values, NULL: hover for
- * the quadrotor) is what the actuators hold until the first returned command acts (robust
- * quadrotor with latency; ignored otherwise). */
+/* Start a run at x0: fresh observer, class monitor cleared; u_applied (m values) is what the
+ * actuators hold until the first returned command acts (robust quadrotor with latency, NULL:
+ * hover; robust unicycle: the pending command, NULL: (0, 0); ignored otherwise). */
 DOBCBF_CORE_API int dobcbf_core_reset(DobcbfCore *core, const double *x0,
                                       const double *u_applied);
 /* One filter step: the observer takes x and the last u_safe, then the QP / certificate. */
@@ -144,7 +156,7 @@ DOBCBF_CORE_API int dobcbf_core_step(DobcbfCore *core, const double *x, const do
  * pipeline the deployed loop certifies from). DOBCBF_CORE_NOT_RESET before the first step. */
 DOBCBF_CORE_API int dobcbf_core_set_applied(DobcbfCore *core, const double *u);
 /* certified_set(x, u_applied): 1 if x is in the set the configuration's guarantee starts from
- * (robust with latency / state_error: with u_applied in the actuators, NULL: hover). */
+ * (robust with latency / state_error: with u_applied in the actuators, NULL as for reset). */
 DOBCBF_CORE_API int dobcbf_core_certified(DobcbfCore *core, const double *x,
                                           const double *u_applied);
 
