@@ -32,7 +32,7 @@ _FLAGS = [
     ("--compid", "bridge.component_id", int, "own MAVLink component id (default 191)"),
     ("--state-timeout", "state.timeout", float, "s before the state is stale (default 0.1)"),
     ("--upstream-timeout", "upstream.timeout", float, "s of policy silence (default 0.25)"),
-    ("--engine", "engine.kind", str, "filter engine: python (default) or fmu"),
+    ("--engine", "engine.kind", str, "filter engine: core (default), python or fmu"),
     ("--fmu", "engine.fmu_path", str, "FMU file for --engine fmu"),
     ("--signing-key", "signing.key_file", str, "MAVLink 2 signing key file (32 bytes or hex)"),
 ]

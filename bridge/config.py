@@ -83,7 +83,7 @@ class TelemetrySection:
 
 @dataclass
 class EngineSection:
-    kind: str = "python"
+    kind: str = "core"  # the compiled core (dobcbf.core); "python": the numpy reference
     fmu_path: str = ""
     # DobCbfFilter.for_model config (the FMU's "config" parameter): "default" keeps the core's
     # choice (robust for the quadrotor, paper for the unicycle), or "robust", "paper", "nominal"
