@@ -50,6 +50,10 @@ class UpstreamSection:
         "127.0.0.1:14580"  # local HOST:PORT of a udpout address ("": ephemeral; unused else)
     )
     allowlist: list = field(default_factory=lambda: [[245, 190]])  # MAVSDK's default ids
+    # the bridge's component id on this link: towards the offboard client it is the vehicle's
+    # autopilot (PX4: 1; MAVSDK targets commands at and accepts COMMAND_ACKs from component 1
+    # only); the plant's state is relayed under the same ids. 0: bridge.component_id
+    component_id: int = 1
     timeout: float = 0.25  # s without a valid command -> failsafe
 
 
@@ -318,6 +322,8 @@ def validate(cfg: BridgeConfig) -> None:
         list(_id_pair("upstream.allowlist", p)) for p in cfg.upstream.allowlist
     ]
     _positive("upstream.timeout", cfg.upstream.timeout)
+    if not 0 <= cfg.upstream.component_id <= 255:
+        raise ValueError(f"upstream.component_id: {cfg.upstream.component_id} outside 0..255")
     d = cfg.downstream
     if d.kind not in DOWNSTREAM_KINDS:
         raise ValueError(f"downstream.kind: {d.kind!r} is not one of {', '.join(DOWNSTREAM_KINDS)}")

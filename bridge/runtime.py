@@ -119,12 +119,17 @@ class Bridge:
         self.sysid, self.compid = cfg.bridge.system_id, cfg.bridge.component_id
         key = load_signing_key(cfg.signing.key_file) if cfg.signing.key_file else None
 
-        def link(name, address, link_id, bind=""):
+        # towards the offboard client the bridge speaks as the vehicle's autopilot component
+        self.up_compid = cfg.upstream.component_id or self.compid
+
+        def link(name, address, link_id, bind="", compid=self.compid):
             tr = open_transport(address, bind)
-            return MavlinkLink(name, tr, self.sysid, self.compid, key, link_id=link_id)
+            return MavlinkLink(name, tr, self.sysid, compid, key, link_id=link_id)
 
         self.links = {
-            "upstream": link("upstream", cfg.upstream.address, 1, cfg.upstream.bind),
+            "upstream": link(
+                "upstream", cfg.upstream.address, 1, cfg.upstream.bind, self.up_compid
+            ),
             "plant": link("plant", cfg.downstream.mavlink, 2),
             "gcs": link("gcs", cfg.telemetry.address, 3, cfg.telemetry.bind),
         }
@@ -462,11 +467,12 @@ class Bridge:
         # the ground station sees the vehicle's whole stream (no sequence gaps = no false
         # "packet loss"); the policy gets ODOMETRY
         self.links["gcs"].send_raw(frame.raw)
+        # the policy gets ODOMETRY from the vehicle as the offboard link knows it (the bridge's
+        # ids there, with that link's own sequence numbers: one stream per component)
         if frame.msgid == mavlink2.MAVLINK_MSG_ID_ODOMETRY:
-            self.links["upstream"].send_raw(frame.raw)  # already what the policy gets: as is
+            self.links["upstream"].send(frame.msg)
         else:
-            odo = wire.encode_odometry(self.kind, x, t_usec)
-            self.links["upstream"].send(odo, src=self.state_src)
+            self.links["upstream"].send(wire.encode_odometry(self.kind, x, t_usec))
         if self.mode == MODE_UPSTREAM_SILENT:
             self._silent_failsafe(self.x_rx)  # the sample's safe command now, not at a timer
 
@@ -490,6 +496,8 @@ class Bridge:
                     frame.msg.group_mlx, frame.msg.controls
                 )
             self.u_rl_last = u_rl
+            if frame.msgid != MSG_HIL_ACTUATOR_CONTROLS:
+                self.services.setpoint(now)  # an offboard setpoint: PX4's proof of life
         except ValueError as exc:
             self.u_rl_last = None  # the samples after it get the safe command, not an old one
             self.counters.rejected_invalid += 1
@@ -797,8 +805,9 @@ class Bridge:
 
     @property
     def armed(self) -> bool:
-        """True once the bridge writes actuator commands (it then writes them every sample)."""
-        return self.counters.commands_written > 0
+        """True once the bridge writes actuator commands (it then writes them every sample), or
+        once a client armed it (COMPONENT_ARM_DISARM)."""
+        return self.counters.commands_written > 0 or self.services.armed_by_command
 
     def heartbeat(self) -> None:
         self._broadcast(self.heartbeat_message())

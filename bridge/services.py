@@ -4,6 +4,12 @@
   a broadcast) always get a COMMAND_ACK on the link they came from: ACCEPTED for what it does
   (REQUEST_MESSAGE, SET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES), UNSUPPORTED otherwise.
 - AUTOPILOT_VERSION on request.
+- Arming and offboard as PX4 answers them: COMPONENT_ARM_DISARM arms when a fresh state is there
+  (TEMPORARILY_REJECTED otherwise, as PX4's preflight checks); disarming once the bridge
+  commands the actuators is rejected the same way (in flight: it has no landed state).
+  DO_SET_MODE to offboard (PX4 main mode 6) is accepted only after an offboard setpoint stream
+  of at least 2 Hz from the allowlisted client (PX4's "proof of life"), TEMPORARILY_REJECTED
+  before; other modes are UNSUPPORTED.
 - The parameter protocol (PARAM_REQUEST_LIST / _READ / PARAM_SET) over :mod:`.params`.
 - HEARTBEAT as a vehicle, ATTITUDE, LOCAL_POSITION_NED and SYS_STATUS (the filter's health in
   ``onboard_control_sensors_*``), each at its own interval (SET_MESSAGE_INTERVAL changes it).
@@ -34,6 +40,8 @@ STREAMED = {  # message id -> default interval, s
 }
 ON_REQUEST = {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_HEARTBEAT, *STREAMED}
 VERSION = (0, 1, 0)  # the package's version, for AUTOPILOT_VERSION.flight_sw_version
+PX4_MAIN_MODE_OFFBOARD = 6  # PX4's custom main mode (DO_SET_MODE param2)
+PROOF_OF_LIFE_HZ = 2.0  # PX4: offboard needs setpoints at >= 2 Hz before it takes over
 
 
 class Services:
@@ -44,31 +52,40 @@ class Services:
         self._next = {mid: time.monotonic() for mid in STREAMED}
         self.acks = 0
         self.params_sent = 0
+        self.armed_by_command = False
+        self.offboard = False  # DO_SET_MODE offboard accepted
+        self._setpoints: list[float] = []  # arrival times of the client's offboard setpoints
 
     # ---------------------------------------------------------------------- intake
-    def for_us(self, msg) -> bool:
+    def compid(self, link: str) -> int:
+        """The bridge's component id on ``link`` (the vehicle's autopilot on the offboard one)."""
+        return self.b.up_compid if link == "upstream" else self.b.compid
+
+    def for_us(self, msg, link: str) -> bool:
         ts = getattr(msg, "target_system", 0) or 0
         tc = getattr(msg, "target_component", 0) or 0
-        return ts in (0, self.b.sysid) and tc in (0, self.b.compid)
+        return ts in (0, self.b.sysid) and tc in (0, self.compid(link))
 
     def handle(self, frame) -> bool:
         """Serve ``frame`` if it is a request to this component; True when it was one only for us
         (not to be forwarded)."""
         t = frame.msg.get_type()
-        if t in ("COMMAND_LONG", "COMMAND_INT") and self.for_us(frame.msg):
+        if not self.for_us(frame.msg, frame.link):
+            return False
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(frame)
-        elif t == "PARAM_REQUEST_LIST" and self.for_us(frame.msg):
+        elif t == "PARAM_REQUEST_LIST":
             for i in range(len(PARAMS)):
                 self._param_value(frame, i)
-        elif t == "PARAM_REQUEST_READ" and self.for_us(frame.msg):
+        elif t == "PARAM_REQUEST_READ":
             self._param_read(frame)
-        elif t == "PARAM_SET" and self.for_us(frame.msg):
+        elif t == "PARAM_SET":
             self._param_set(frame)
         else:
             return False
         ts = getattr(frame.msg, "target_system", 0)
         tc = getattr(frame.msg, "target_component", 0)
-        return ts == self.b.sysid and tc == self.b.compid
+        return ts == self.b.sysid and tc == self.compid(frame.link)
 
     def _reply(self, frame, msg) -> None:
         self.b.links[frame.link].send(msg)
@@ -95,7 +112,55 @@ class Services:
             )
             self._reply(frame, self.message(mid))
 
+    def setpoint(self, now: float) -> None:
+        """An offboard setpoint from the allowlisted client (the proof of life)."""
+        self._setpoints.append(now)
+        if len(self._setpoints) > 8:
+            del self._setpoints[0]
+
+    def proof_of_life(self, now: float) -> bool:
+        """Setpoints at >= 2 Hz: the last two within 1 / 2 Hz of each other and of now."""
+        t = self._setpoints
+        period = 1.0 / PROOF_OF_LIFE_HZ
+        return len(t) >= 2 and now - t[-1] <= period and t[-1] - t[-2] <= period
+
+    def _arm(self, p1: float, p2: float) -> int:
+        now = time.monotonic()
+        if not math.isfinite(p1):
+            return M.MAV_RESULT_DENIED
+        if p1 >= 0.5:
+            if not self.b.state_fresh(now):
+                self.b.statustext("Arming denied: no vehicle state", M.MAV_SEVERITY_CRITICAL)
+                return M.MAV_RESULT_TEMPORARILY_REJECTED
+            self.armed_by_command = True
+            return M.MAV_RESULT_ACCEPTED
+        if self.b.counters.commands_written > 0:
+            # once it commands, the bridge keeps the vehicle up (policy or failsafe) and has no
+            # landed state to disarm in: refused, forced or not, as PX4 refuses in flight
+            self.b.statustext("Disarming denied: in flight", M.MAV_SEVERITY_CRITICAL)
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        self.armed_by_command = False
+        self.offboard = False
+        return M.MAV_RESULT_ACCEPTED
+
+    def _set_mode(self, p1: float, p2: float) -> int:
+        if not (math.isfinite(p1) and math.isfinite(p2)):
+            return M.MAV_RESULT_DENIED
+        custom = int(p1) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if not (custom and int(p2) == PX4_MAIN_MODE_OFFBOARD):
+            return M.MAV_RESULT_UNSUPPORTED  # the bridge has no other flight modes to switch to
+        if not self.proof_of_life(time.monotonic()):
+            self.b.statustext("Offboard denied: no setpoints", M.MAV_SEVERITY_CRITICAL)
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        self.offboard = True
+        return M.MAV_RESULT_ACCEPTED
+
     def _run_command(self, command: int, p1: float, p2: float) -> int:
+        # (unused params may be NaN: MAVSDK sends them so; each command checks its own)
+        if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self._arm(p1, p2)
+        if command == M.MAV_CMD_DO_SET_MODE:
+            return self._set_mode(p1, p2)
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return M.MAV_RESULT_ACCEPTED
         if command == M.MAV_CMD_REQUEST_MESSAGE:

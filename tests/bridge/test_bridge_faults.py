@@ -165,14 +165,16 @@ def test_unknown_message_ids_are_forwarded_byte_exact(rig):
 
 
 def test_known_messages_forwarded_unchanged_by_routing_rules(rig):
-    # the plant (1, 1) introduces itself, then the policy sends it a targeted COMMAND_LONG
+    # the plant (1, 1) introduces itself, then the GCS sends it a targeted COMMAND_LONG (on the
+    # offboard link (1, 1) is the bridge itself, which answers it: test_bridge_px4)
     rig.plant.send(mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3))
     rig.wait_until(lambda: (1, 1) in rig.bridge.router._seen)
+    rig.wait_until(lambda: rig.gcs.transport.connected, poll=rig.gcs.read)
     msg = mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-    raw = rig.policy.pack(msg)
-    rig.policy.send_raw(raw)
+    raw = rig.gcs.pack(msg)
+    rig.gcs.send_raw(raw)
     assert raw in [f.raw for f in rig.read_frames(rig.plant)]
-    assert raw not in [f.raw for f in rig.read_frames(rig.gcs)]  # targeted: only where (1,1) is
+    assert raw not in [f.raw for f in rig.read_frames(rig.client)]  # only where (1,1) is
     # a command addressed to an unknown system goes nowhere
     lost = rig.policy.pack(
         mavlink2.MAVLink_command_long_message(77, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)

@@ -31,11 +31,23 @@ def test_bridge_is_the_vehicle_towards_the_offboard_client(rig):
     """Like PX4 SITL's onboard link: the bridge streams to the client's port (14540) from its own
     bound port (14580) before it has heard anything, and serves the client's replies."""
     frames = rig.read_frames(rig.client, 1.2)
-    hb = [f for f in _of(frames, 0) if (f.src_system, f.src_component) == (1, 191)]
-    assert hb and hb[0].msg.type == M.MAV_TYPE_QUADROTOR
+    # there it is the vehicle's autopilot, component 1 (MAVSDK talks to no other), and the one
+    # HEARTBEAT of system 1 (the plant's is not forwarded)
+    hb = [f for f in _of(frames, 0) if f.src_system == 1]
+    assert hb and {(f.src_component, f.msg.type) for f in hb} == {(1, M.MAV_TYPE_QUADROTOR)}
     assert rig.client.transport.connected  # it now knows where the vehicle is
+    rig.plant.send(M.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3))  # the plant's own
     rig.step(HOVER, np.array([0.2, 0.2]))
-    assert _of(rig.read_frames(rig.client, 0.2), M.MAVLINK_MSG_ID_ODOMETRY)
+    frames = rig.read_frames(rig.client, 0.3)
+    odo = _of(frames, M.MAVLINK_MSG_ID_ODOMETRY)
+    assert odo and {(f.src_system, f.src_component) for f in odo} == {(1, 1)}
+    assert all(f.msg.autopilot != 12 for f in _of(frames, 0))  # no plant heartbeat relayed
+    # ... and it answers commands for component 1 itself (ARM: as PX4 does, state is fresh)
+    arm = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0,
+                                         0, 0)  # fmt: skip
+    rig.client.send(arm)
+    acks = _of(rig.read_frames(rig.client, 0.3), M.MAVLINK_MSG_ID_COMMAND_ACK)
+    assert [(a.src_component, a.msg.result) for a in acks] == [(1, M.MAV_RESULT_ACCEPTED)]
     rig.send_state(HOVER)
     rig.wait_until(lambda: rig.bridge.x_time_usec == rig.t_usec)
     rig.can.receive(10_000)
