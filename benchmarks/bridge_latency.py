@@ -1,20 +1,25 @@
 """Bridge latency benchmark: policy -> bridge -> DroneCAN -> plant, real time, over loopback.
 
 Starts ``dobcbf-plant`` (real time, CAN served by python-can-remote, state published at the rate),
-``dobcbf-bridge`` (Python engine) and ``dobcbf-policy`` (PD tracker answering every state sample,
-as an offboard controller on the state callback does) as separate processes with the model's
+``dobcbf-bridge`` (``--engine-kind``: the compiled core by default, as the bridge) and
+``dobcbf-policy`` (PD tracker answering every state sample, as an offboard controller on the
+state callback does) as separate processes with the model's
 control period set to ``1 / rate``, lets them run, and reports from the bridge's own counters:
 
-- latency from a command's arrival (bytes read from the socket) to its safe command written on
-  the bus: median and p99, and the ratio to the bare ``engine.step`` time measured in this
-  process (the baseline: how much the bridge adds around the filter);
+- the latency the bridge adds, from a command's arrival (bytes read from the socket) to its safe
+  command written on the bus: median and p99, and the ratio to the bare ``engine.step`` time
+  measured in this process (the baseline: how much the bridge adds around the filter); of it,
+  the engine step and the transport's share (the bus write: RawCommand frames handed to
+  python-can-remote's TCP socket) separately, and the plant's view of the whole loop (state
+  sample taken -> first command read after it, which adds the state's and the policy's trips);
 - dropped commands (sent by the policy, never read by the bridge), commands held (arrived before
   a new state sample, so not written), late ones (written more than one period after arrival);
 - the bridge's CPU share of one core over the run (from /proc).
 
 ``--sweep`` repeats short runs at rising rates and reports the highest sustained one: no drops,
 at least 95 % of the rate reached, at most 1 % of the commands held or late. The 1-minute load
-average is printed beside each figure: on a shared machine the p99 follows it.
+average is printed beside each figure: on a shared machine the p99 follows it. Every process
+runs at normal priority unless ``--realtime-priority`` is given.
 
 Run: ``python benchmarks/bridge_latency.py --rate 400 --duration 60``.
 """
@@ -73,16 +78,24 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(5)
 
 
-def baseline_step_us(model_name: str, dt: float, config: str, n: int = 2000) -> tuple[float, float]:
-    """Median and p99 of the bare Python engine step on a closed loop, in this process."""
-    from dobcbf.bridge.engine import PythonEngine
+def baseline_step_us(
+    model_name: str, dt: float, config: str, kind: str = "core", n: int = 2000
+) -> tuple[float, float]:
+    """Median and p99 of the bare engine step on a closed loop, in this process, with the latency
+    window the bridge derives at this rate (``engine.latency = "auto"``: one period)."""
+    from dobcbf.bridge.config import load_config
+    from dobcbf.bridge.engine import LatencyUnsupported, make_engine
     from dobcbf.bridge.wire import build_model
 
     from dobcbf.controllers import scripted_controller
     from dobcbf.models import simulate_step
 
     model = build_model(model_name, dt)
-    engine = PythonEngine(model, config=config)
+    cfg = load_config(None, {"model": model_name, "engine.kind": kind, "engine.config": config})
+    try:
+        engine = make_engine(model, cfg, model.dt, 0.0)
+    except LatencyUnsupported:
+        engine = make_engine(model, cfg)
     ctl = scripted_controller("pd-track", model)
     x = np.zeros(model.n)
     engine.reset(x)
@@ -98,19 +111,21 @@ def baseline_step_us(model_name: str, dt: float, config: str, n: int = 2000) -> 
 
 
 def run_once(rate: float, duration: float, model: str, workdir: Path, config: str = "default",
-             warmup: float = 2.0, priority: int = 0) -> dict:  # fmt: skip
+             warmup: float = 2.0, priority: int = 0, kind: str = "core") -> dict:  # fmt: skip
     dt = 1.0 / rate
     sim, canp = _port(), _port()
     up, gcs = _port(socket.SOCK_DGRAM), _port(socket.SOCK_DGRAM)
     stats = workdir / f"bridge-{rate:g}.json"
     pol_summary = workdir / f"policy-{rate:g}.json"
+    plant_summary = workdir / f"plant-{rate:g}.json"
     plant_log, bridge_log, policy_log = (
         workdir / f"{n}-{rate:g}.log" for n in ("plant", "bridge", "policy")
     )
     common = ["--model", model, "--model-dt", repr(dt), "--log-level", "WARNING"]
     plant = _start(
         ["dobcbf.sim.plant_cli", *common, "--mavlink", f"tcpin:127.0.0.1:{sim}",
-         "--can-server", f"127.0.0.1:{canp}", "--can-channel", f"bench-{sim}"],
+         "--can-server", f"127.0.0.1:{canp}", "--can-channel", f"bench-{sim}",
+         "--summary-file", str(plant_summary)],
         plant_log,
     )  # fmt: skip
     procs = [plant]
@@ -121,6 +136,7 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, config: st
              "--plant", f"tcp:127.0.0.1:{sim}", "--can-channel", f"ws://127.0.0.1:{canp}/",
              "--gcs", f"udpout:127.0.0.1:{gcs}", "--stats-file", str(stats),
              "--set", "telemetry.log_interval=0", "--set", f"engine.config={config!r}",
+             "--set", f"engine.kind={kind!r}",
              "--set", f"bridge.realtime_priority={priority}"],
             bridge_log,
         )  # fmt: skip
@@ -147,6 +163,7 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, config: st
     finally:
         for proc in reversed(procs):
             _stop(proc)
+    plant_view = json.loads(plant_summary.read_text())["apply_latency"]
     c = s["counters"]
     sent = p["counters"]["commands_sent"]
     achieved = sent / (warmup + duration)
@@ -164,7 +181,10 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, config: st
         "failsafes": c["failsafe_stale_state"] + c["failsafe_upstream_silent"],
         "interventions": c["interventions"],
         "latency": s["latency"],
+        "latency_overruns": c["latency_overruns"],
+        "plant_apply_latency_ms": plant_view,
         "cpu_share": (cpu1 - cpu0) / (t1 - t0),
+        "engine_kind": kind,
     }
 
 
@@ -196,6 +216,12 @@ def main(argv=None) -> int:
         metavar="HZ",
         help="also find the highest sustained rate among these (default 400..1600)",
     )
+    ap.add_argument(
+        "--engine-kind",
+        default="core",
+        choices=["core", "python"],
+        help="the bridge's engine.kind (default core: the compiled filter, the bridge's default)",
+    )
     ap.add_argument("--sweep-duration", type=float, default=10.0)
     ap.add_argument(
         "--realtime-priority",
@@ -206,10 +232,12 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the results here")
     args = ap.parse_args(argv)
     workdir = Path(tempfile.mkdtemp(prefix="bridge-bench-"))
-    base50, base99 = baseline_step_us(args.model, 1.0 / args.rate, args.engine_config)
+    base50, base99 = baseline_step_us(
+        args.model, 1.0 / args.rate, args.engine_config, args.engine_kind
+    )
     print(f"baseline engine.step (this process): median {base50:.0f} us, p99 {base99:.0f} us")
     res = run_once(args.rate, args.duration, args.model, workdir, args.engine_config,
-                   priority=args.realtime_priority)  # fmt: skip
+                   priority=args.realtime_priority, kind=args.engine_kind)  # fmt: skip
     res["engine_config"] = args.engine_config
     lat = res["latency"]
     res["baseline_step_us"] = {"p50": base50, "p99": base99}
@@ -225,17 +253,27 @@ def main(argv=None) -> int:
     )
     print(
         f"  parts: engine step median {lat.get('engine_p50_us', float('nan')):.0f} us, "
-        f"p99 {lat.get('engine_p99_us', float('nan')):.0f} us; bus write median "
+        f"p99 {lat.get('engine_p99_us', float('nan')):.0f} us; transport (bus write) median "
         f"{lat.get('write_p50_us', float('nan')):.0f} us, p99 "
-        f"{lat.get('write_p99_us', float('nan')):.0f} us"
+        f"{lat.get('write_p99_us', float('nan')):.0f} us; state sample read -> written median "
+        f"{lat.get('sample_p50_us', float('nan')):.0f} us, p99 "
+        f"{lat.get('sample_p99_us', float('nan')):.0f} us (window {lat.get('window_s')}, "
+        f"overruns {res['latency_overruns']})"
     )
+    pv = res["plant_apply_latency_ms"]
+    if pv.get("n"):
+        print(
+            f"  plant's view (sample taken -> first command read after it): median "
+            f"{pv['p50_ms']:.2f} ms, p99 {pv['p99_ms']:.2f} ms, over one period {pv['over_dt']}"
+            f" of {pv['n']}"
+        )
     if args.sweep is not None:
         rates = args.sweep or [400.0, 600.0, 800.0, 1200.0, 1600.0]
         best = None
         res["sweep"] = []
         for r in rates:
             out = run_once(r, args.sweep_duration, args.model, workdir, args.engine_config,
-                           priority=args.realtime_priority)  # fmt: skip
+                           priority=args.realtime_priority, kind=args.engine_kind)  # fmt: skip
             ok = sustained(out)
             res["sweep"].append(out)
             print(

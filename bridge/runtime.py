@@ -111,6 +111,7 @@ class Bridge:
         self._state_dts: collections.deque = collections.deque(maxlen=32)  # plant-time, s
         self._wall_dts: collections.deque = collections.deque(maxlen=32)  # read-time, s
         self._last_sample_wall = math.nan
+        self._scale = 1.0  # time_scale() at the latest sample
         self.latency_note = ""
         self.engine = self._build_engine()
         self.decoder = wire.StateDecoder(self.kind, tuple(cfg.state.home))
@@ -459,7 +460,8 @@ class Bridge:
             self._wall_dts.append(frame.rx_time - self._last_sample_wall)
         if t_usec != self.x_time_usec:  # a new sample: its latency is counted from here
             self._sample_rx = self._last_sample_wall = frame.rx_time
-            wait = (self.command_wait or 0.0) * self.time_scale()  # vehicle s -> wall s
+            self._scale = self.time_scale()  # once per sample, not per write
+            wait = (self.command_wait or 0.0) * self._scale  # vehicle s -> wall s
             self._sample_deadline = time.monotonic() + wait
         self.counters.state_rx += 1
         self.x, self.x_time_usec, self.x_rx = x, t_usec, time.monotonic()
@@ -669,13 +671,14 @@ class Bridge:
             t = int(time_usec) if time_usec is not None else max(self.x_time_usec, 0)
             msg = self.actuators.hil_actuator_controls(u, t)
             ok = self.links["plant"].send(msg, src=src)
+        t_sent = time.perf_counter()  # encode + hand to the bus: the transport's share
         self.last_write_ok = ok
         if ok:
             self.counters.commands_written += 1
             self.last_u_written = np.asarray(u, float)
             if self.engine_ready and self.last_step_time_usec == self.x_time_usec:
                 wall = time.perf_counter() - self._sample_rx
-                self._record_sample_latency(wall / self.time_scale())
+                self._record_sample_latency(wall / self._scale)
             if rx is not None:
                 done = time.perf_counter()
                 latency = done - rx
@@ -685,7 +688,7 @@ class Bridge:
                     i = self.n_latency
                     self.latencies[i] = latency
                     self.engine_times[i] = self._engine_time
-                    self.write_times[i] = done - t_write
+                    self.write_times[i] = t_sent - t_write
                     self.n_latency += 1
         else:
             self.counters.write_failures += 1

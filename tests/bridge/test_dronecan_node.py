@@ -71,7 +71,8 @@ def test_stock_dronecan_node_on_the_bridge_bus(tmp_path):
     try:
         chain.plant()
         bridge = chain.bridge("--set", "params.writable=['TELEM_RATE']")
-        chain.policy("pd-track")
+        policy = chain.policy("pd-track")
+        policy.wait_for("dobcbf-policy: ready")  # (its start-up takes seconds on a loaded box)
         can_bus.register()  # python-can interface "dobcbf-remote" (also an entry point)
         node = dronecan.make_node(
             f"ws://127.0.0.1:{chain.can_port}/",
@@ -108,6 +109,9 @@ def test_stock_dronecan_node_on_the_bridge_bus(tmp_path):
         ask(("set_rw", BRIDGE_NODE), _getset(name="TELEM_RATE", value=20.0), BRIDGE_NODE)
         ask(("set_ro", PLANT_NODE), _getset(name="THR_IDLE", value=0.2), PLANT_NODE)
         ask(("set_rw", PLANT_NODE), _getset(name="CMD_TIMEOUT", value=0.8), PLANT_NODE)
+        t0 = time.monotonic()
+        while not raw and time.monotonic() - t0 < 60.0:  # the first filtered command
+            node.spin(0.05)
         t0 = time.monotonic()
         while time.monotonic() - t0 < 5.0:  # NodeStatus gaps over a few seconds
             node.spin(0.05)
