@@ -52,6 +52,20 @@ def test_bad_thrust_curve_config_names_the_key():
         load_config(None, {"downstream.thrust_quadratic": -0.1})
 
 
+def test_remote_bus_supplies_flush_tx_buffer():
+    """Why a stock dronecan node needs dobcbf-remote: python-can-remote's bus inherits
+    python-can's flush_tx_buffer, which raises; dronecan's driver calls it after every frame."""
+    from can_remote.client import RemoteBus as Stock
+
+    with pytest.raises(NotImplementedError):
+        Stock.flush_tx_buffer(None)
+    assert can_bus.RemoteBus.flush_tx_buffer(None) is None
+    can_bus.register()
+    import can.interfaces
+
+    assert can.interfaces.BACKENDS[can_bus.INTERFACE] == ("dobcbf.bridge.can_bus", "RemoteBus")
+
+
 def _getset(name="", index=0, value=None):
     req = dronecan.uavcan.protocol.param.GetSet.Request(index=index, name=name)
     if value is not None:
