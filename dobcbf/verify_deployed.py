@@ -430,9 +430,10 @@ def deployed_tables(folder) -> str:
     rows, adv = [], []
     for f in sorted(Path(folder).rglob("summary-*deployed*.json")):
         data = json.loads(f.read_text())
-        rows += data.get("results", [])
-        if "adversarial" in data:
+        if "adversarial" in data:  # its one-rollout sweep is only the search's preamble
             adv.append(data["adversarial"])
+        else:
+            rows += data.get("results", [])
     head = (
         "| model | policy | latency [min, max] s | state error | disturbance | recovery | "
         "rollouts | violations | worst h | interventions | relaxed steps | other |\n"
