@@ -17,13 +17,15 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
+from dobcbf.filter import CONFIGS as FILTER_CONFIGS
+
 from .params import DEFAULT_WRITABLE, check_writable
 from .transport import parse_address, parse_bind
 
 MODELS = ("quadrotor2d", "unicycle")
 DOWNSTREAM_KINDS = ("can", "mavlink")
 ENGINE_KINDS = ("core", "python", "fmu")
-ENGINE_CONFIGS = ("default", "robust", "paper", "nominal")
+ENGINE_CONFIGS = ("default", *FILTER_CONFIGS)  # "default": the model's own (dobcbf.filter)
 
 
 @dataclass
