@@ -383,3 +383,54 @@ class GpCbfFilter:
         u_safe, info = _solve(inner.qp, u_rl, A, b, h, mean, bound, t0)
         self._x_prev, self._u_prev = x, u_safe
         return u_safe.copy(), info
+
+
+# ---- the registry: every CLI and config reads filter names and configurations from here ------
+
+# DobCbfFilter.for_model's configurations (None: the model's own, robust for the quadrotor).
+CONFIGS = ("robust", "paper", "nominal")
+
+
+class PassThrough:
+    """The ``none`` filter: ``u_rl`` unchanged, with the filter ``info`` keys."""
+
+    backend = "python"
+
+    def __init__(self, model):
+        self.model = model
+
+    def reset(self, x0, u_applied=None) -> None:
+        pass
+
+    def step(self, x, u_rl):
+        u = np.array(u_rl, dtype=float)
+        info = {"d_hat": np.zeros(self.model.n), "bound": 0.0, "intervened": False,
+                "slack": 0.0, "status": "none", "solve_us": 0.0}  # fmt: skip
+        return u, info
+
+
+def _none(model, **params):
+    if params:
+        raise ValueError(f"filter 'none' takes no parameters, got {sorted(params)}")
+    return PassThrough(model)
+
+
+# name -> factory(model, **params): the filters a run, an evaluation or the bridge can name.
+FILTERS = {
+    "none": _none,
+    "dob-cbf": lambda model, **params: DobCbfFilter.for_model(model, **params),
+    "gp-cbf": lambda model, **params: GpCbfFilter.for_model(model, **params),
+    "nominal-cbf": lambda model, **params: DobCbfFilter.for_model(model, "nominal", **params),
+}
+
+
+def make_filter(model, name: str, **params):
+    """The filter ``name`` of :data:`FILTERS` for ``model``: ``none`` (pass-through),
+    ``dob-cbf`` (:meth:`DobCbfFilter.for_model`, ``config=`` one of :data:`CONFIGS`),
+    ``nominal-cbf`` (the same barriers, no disturbance estimate) or ``gp-cbf`` (the GP
+    baseline); ``params`` go to the filter's ``for_model``."""
+    try:
+        factory = FILTERS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown filter {name!r}; choose one of {', '.join(FILTERS)}") from None
+    return factory(model, **params)

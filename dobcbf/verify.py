@@ -30,6 +30,7 @@ from dobcbf.controllers import (
     UnicycleGoalSeeker,
     quadrotor_reference,
 )
+from dobcbf.filter import CONFIGS as FILTER_CONFIGS
 from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 from dobcbf.robust import DisturbanceClass, RobustQuadrotorFilter, filter_inputs
@@ -37,7 +38,7 @@ from dobcbf.verify_deployed import OUT_OF_CLASS
 
 MODELS = ("quadrotor2d", "unicycle")
 POLICIES = ("random", "outward", "tracking")
-CONFIGS = ("robust", "paper", "nominal")  # nominal: the same CBF without any estimate
+CONFIGS = FILTER_CONFIGS  # dobcbf.filter's registry; nominal: the same CBF without an estimate
 UNICYCLE_SLIP_MAX = 0.4  # loss-of-traction class of the unicycle: slip in [0, 0.4]
 UNICYCLE_CERT_EVERY = 10  # steps between checks of whether a unicycle rollout left its start set
 

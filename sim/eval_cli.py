@@ -7,6 +7,8 @@ from pathlib import Path
 from dobcbf.sim.envs import ENV_IDS
 from dobcbf.sim.wrappers import FILTER_CHOICES
 
+from dobcbf.filter import CONFIGS
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -26,7 +28,7 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--config",
-        choices=("paper", "robust", "nominal"),
+        choices=CONFIGS,
         help="DobCbfFilter configuration of dob-cbf (default: the run folder's, else the "
         "model's default: robust for the quadrotor, paper for the unicycle)",
     )

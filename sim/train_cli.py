@@ -9,6 +9,8 @@ from pathlib import Path
 from dobcbf.sim.envs import ENV_IDS
 from dobcbf.sim.wrappers import FILTER_CHOICES
 
+from dobcbf.filter import CONFIGS
+
 
 def net_arch(text: str) -> tuple[int, ...]:
     """``256x256`` -> ``(256, 256)``."""
@@ -54,7 +56,7 @@ def register(subparsers) -> None:
     p.add_argument("--filter", default="dob-cbf", choices=FILTER_CHOICES, help="safety filter")
     p.add_argument(
         "--config",
-        choices=("paper", "robust", "nominal"),
+        choices=CONFIGS,
         help="DobCbfFilter configuration of --filter dob-cbf (default: the model's, robust for "
         "the quadrotor and paper for the unicycle)",
     )

@@ -16,47 +16,16 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from dobcbf.filter import DobCbfFilter
+from dobcbf import filter as registry
 
-FILTER_CHOICES = ("none", "dob-cbf", "gp-cbf", "nominal-cbf")
-
-
-class NoFilter:
-    """The ``none`` choice: passes ``u_rl`` through unchanged, with the filter info keys."""
-
-    def __init__(self, model):
-        self.model = model
-
-    def reset(self, x0) -> None:
-        pass
-
-    def step(self, x, u_rl):
-        u = np.array(u_rl, dtype=float)
-        info = {"d_hat": np.zeros(self.model.n), "bound": 0.0, "intervened": False,
-                "slack": 0.0, "status": "none", "solve_us": 0.0}  # fmt: skip
-        return u, info
+FILTER_CHOICES = tuple(registry.FILTERS)  # the names of dobcbf.filter.FILTERS
+NoFilter = registry.PassThrough  # the ``none`` filter
 
 
 def make_filter(name: str, model, **params):
-    """A filter by name for ``model``: ``none``, ``dob-cbf`` (``DobCbfFilter.for_model``),
-    ``nominal-cbf`` (the same barriers, no disturbance estimate) or ``gp-cbf`` (the GP baseline);
-    ``params`` go to the filter's ``for_model``."""
-    if name == "none":
-        if params:
-            raise ValueError(f"filter 'none' takes no parameters, got {sorted(params)}")
-        return NoFilter(model)
-    if name == "dob-cbf":
-        return DobCbfFilter.for_model(model, **params)
-    if name == "nominal-cbf":
-        return DobCbfFilter.for_model(model, config="nominal", **params)
-    if name == "gp-cbf":
-        from dobcbf import filter as filter_module
-
-        gp_cls = getattr(filter_module, "GpCbfFilter", None)
-        if gp_cls is None:
-            raise ValueError("filter 'gp-cbf' needs dobcbf.filter.GpCbfFilter, not available")
-        return gp_cls.for_model(model, **params)
-    raise ValueError(f"unknown filter {name!r}; choose one of {', '.join(FILTER_CHOICES)}")
+    """A filter by name for ``model`` (:func:`dobcbf.filter.make_filter`): ``none``,
+    ``dob-cbf``, ``nominal-cbf`` or ``gp-cbf``; ``params`` go to the filter's ``for_model``."""
+    return registry.make_filter(model, name, **params)
 
 
 class SafetyFilterWrapper(gym.Wrapper):

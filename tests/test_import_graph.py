@@ -69,3 +69,21 @@ def test_the_filter_module_imports_on_its_own():
 
 def test_a_cycle_would_be_found():
     assert _cycles({"a": {"b"}, "b": {"a"}}) == [["a", "b", "a"]]
+
+
+def test_every_entry_point_reads_the_one_registry_of_filter_names():
+    import pytest
+    from dobcbf.bridge import config as bridge_config
+    from dobcbf.sim import wrappers
+
+    from dobcbf import verify
+    from dobcbf.filter import CONFIGS, FILTERS, make_filter
+    from dobcbf.models import Unicycle
+
+    assert wrappers.FILTER_CHOICES == tuple(FILTERS) == ("none", "dob-cbf", "gp-cbf", "nominal-cbf")
+    assert verify.CONFIGS == CONFIGS and bridge_config.ENGINE_CONFIGS == ("default", *CONFIGS)
+    assert make_filter(Unicycle(), "nominal-cbf").config == "nominal"
+    with pytest.raises(ValueError, match="unknown filter 'cbf'; choose one of none, dob-cbf"):
+        make_filter(Unicycle(), "cbf")
+    with pytest.raises(ValueError, match="'none' takes no parameters"):
+        make_filter(Unicycle(), "none", margin=1.0)

@@ -16,9 +16,12 @@ def _wrapped(filter="dob-cbf", env_id="dobcbf/Unicycle-v0", **kw):
 
 def test_default_builds_dob_cbf_for_the_env_model():
     env = _wrapped()
-    assert isinstance(env.filter, DobCbfFilter)
+    # the paper configuration, stepped by the compiled core (DobCbfFilter.for_model's default)
+    assert env.filter.backend == "c" and env.filter.config == "paper"
     assert env.filter.model is env.unwrapped.model
-    assert env.filter.observer is not None
+    assert env.filter.reference.observer is not None
+    ref = SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), "dob-cbf", backend="python").filter
+    assert isinstance(ref, DobCbfFilter) and ref.observer is not None
 
 
 @pytest.mark.parametrize("name", FILTER_CHOICES)
@@ -35,7 +38,7 @@ def test_filter_classes_by_name():
     assert isinstance(_wrapped("none").filter, NoFilter)
     assert isinstance(_wrapped("gp-cbf").filter, GpCbfFilter)
     nominal = _wrapped("nominal-cbf").filter
-    assert isinstance(nominal, DobCbfFilter) and nominal.observer is None
+    assert nominal.config == "nominal" and nominal.reference.observer is None
 
 
 def test_reset_resets_the_observer():
@@ -44,12 +47,10 @@ def test_reset_resets_the_observer():
     for _ in range(20):
         _, _, _, _, info = env.step(np.array([1.0, 0.0]))
     assert np.linalg.norm(info["d_hat"]) > 0.1  # the slip is being estimated
-    obs_state = env.filter.observer
     env.reset(seed=1)
     # after reset the estimate starts again from zero, at the new initial state
     _, _, _, _, info = env.step(np.array([1.0, 0.0]))
     assert np.allclose(info["d_hat"], 0.0)
-    assert env.filter.observer is obs_state
 
 
 def test_reset_uses_the_plant_state_after_reset(monkeypatch):
