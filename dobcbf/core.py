@@ -538,7 +538,7 @@ def make_core_filter(model, config: str | None = None, **params) -> CoreFilter:
     the caller may then use the Python filter.
     """
     from dobcbf.filter import DobCbfFilter
-    from dobcbf.models import Quadrotor2D
+    from dobcbf.models import Quadrotor2D, Unicycle
     from dobcbf.robust import RobustParams
 
     if (
@@ -547,6 +547,9 @@ def make_core_filter(model, config: str | None = None, **params) -> CoreFilter:
         or (config is None and isinstance(model, Quadrotor2D))
     ):
         known = ROBUST_EXTRA_KEYS | set(RobustParams.__dataclass_fields__)
+    elif config == "robust" and isinstance(model, Unicycle):  # RobustUnicycleFilter's keywords
+        known = {"slip_max", "margin", "turn_rate", "latency_min", "grid", "bisection_steps",
+                 "observer"}  # fmt: skip
     else:
         known = PAPER_KEYS
     unknown = set(params) - known - {"latency", "state_error", "backend"}
