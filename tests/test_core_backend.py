@@ -61,7 +61,8 @@ def _close(a, b, tol=TOL) -> float:
     """Worst ``|a - b| / max(1, |b|)`` (equal infinities count as 0)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     same_inf = np.isinf(a) & (a == b)
-    err = np.where(same_inf, 0.0, np.abs(a - b) / np.maximum(1.0, np.abs(b)))
+    with np.errstate(invalid="ignore"):  # inf - inf where both are inf: masked below
+        err = np.where(same_inf, 0.0, np.abs(a - b) / np.maximum(1.0, np.abs(b)))
     return float(np.max(err, initial=0.0))
 
 
