@@ -14,8 +14,9 @@ void model_apply_defaults(ModelInstance *inst) {
 }
 
 int model_on_set(ModelInstance *inst, int vr) {
-    (void)inst;
-    (void)vr;
+    if (dobcbf_variables[vr].causality == C_INPUT) {
+        inst->state.data.inputs_set = 1; /* a measurement arrived, even one equal to the last */
+    }
     return STATUS_OK;
 }
 
@@ -199,6 +200,7 @@ int model_initialize(ModelInstance *inst) {
     inst->state.data.warned_interval = 0;
     inst->state.data.held = 0;
     inst->state.data.computed = 0;
+    inst->state.data.inputs_set = 0;
     {
         /* The actuators hold hover until the first u_safe arrives (reset(x0) of the reference). */
         const double hover[2] = {0.5 * dyn.mass * dyn.gravity, 0.5 * dyn.mass * dyn.gravity};
@@ -277,22 +279,6 @@ static int robust_fmu_step(ModelInstance *inst, const FilterConfig *cfg, const D
     return status;
 }
 
-/* No new measurement since the committed decision: the same inputs after a doStep. */
-static int same_inputs(const ModelData *data, const double *x, const double *u_rl, int n, int m) {
-    int i;
-    for (i = 0; i < n; i++) {
-        if (x[i] != data->decided_x[i]) {
-            return 0;
-        }
-    }
-    for (i = 0; i < m; i++) {
-        if (u_rl[i] != data->decided_u_rl[i]) {
-            return 0;
-        }
-    }
-    return 1;
-}
-
 int model_compute_outputs(ModelInstance *inst) {
     FilterConfig cfg;
     Dyn dyn;
@@ -311,7 +297,7 @@ int model_compute_outputs(ModelInstance *inst) {
     for (i = 0; i < cfg.m; i++) {
         u_rl[i] = V(VR_URL + i);
     }
-    if (data->has_u_prev && !data->computed && same_inputs(data, x, u_rl, cfg.n, cfg.m)) {
+    if (data->has_u_prev && !data->computed && !data->inputs_set) {
         /* A master that exchanges the previous step's outputs (Jacobi) reads u_safe after doStep
          * before it sets the new measurement: the outputs hold the decision made for it. */
         data->held = 1;
@@ -407,6 +393,7 @@ int model_do_step(ModelInstance *inst, double h) {
     memcpy(data->decided_x, data->pending_x, sizeof(data->decided_x));
     memcpy(data->decided_u_rl, data->pending_u_rl, sizeof(data->decided_u_rl));
     data->computed = 0;
+    data->inputs_set = 0;
     for (i = 0; i < VR_DHAT - VR_USAFE; i++) {
         data->u_prev[i] = V(VR_USAFE + i);
     }

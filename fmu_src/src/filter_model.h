@@ -27,6 +27,7 @@ typedef struct {
     double decided_x[DOBCBF_MAX_STATES], decided_u_rl[DOBCBF_MAX_INPUTS];
     int computed; /* a decision has been computed since the last commit */
     int held;     /* the outputs of the current communication point are held */
+    int inputs_set; /* an input was set since the last doStep (a new measurement, even if equal) */
 } ModelData;
 
 #endif

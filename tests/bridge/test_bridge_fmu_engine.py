@@ -65,9 +65,13 @@ def test_bridge_runs_on_the_fmu_engine(fmus):
     rig = Rig(**{"engine.kind": "fmu", "engine.fmu_path": path})
     try:
         assert rig.bridge.engine.name == "fmu"
+        # the plant moves under the commands (a frozen state under climb thrust would be out of
+        # the disturbance class, and the filter's monitor would rightly switch to recovery)
+        x, quad = HOVER.copy(), Quadrotor2D()
         for _ in range(5):
-            u = rig.step(HOVER, np.array([0.3, 0.3]))
+            u = rig.step(x, np.array([0.3, 0.3]))
             assert np.allclose(u, 0.3, atol=RAW_STEP)
+            x = simulate_step(quad, x, u)
         assert rig.counters.commands_filtered == 5
     finally:
         rig.close()

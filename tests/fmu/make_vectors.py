@@ -224,7 +224,7 @@ def columns(model, n_h: int) -> tuple[list[str], list[str]]:
 def run(sc: Scenario) -> tuple[list[str], np.ndarray]:
     """The closed loop of ``sc`` with the reference filter: header and rows."""
     model = sc.make_model()
-    filt = DobCbfFilter.for_model(model, config=sc.config, **sc.filter_parameters)
+    filt = DobCbfFilter.for_model(model, config=sc.config, backend="python", **sc.filter_parameters)
     controller = sc.make_controller(model)
     x = np.array(sc.x0, dtype=float)
     filt.reset(x)

@@ -354,9 +354,9 @@ def test_filter_defaults_are_those_of_for_model(fmu_build, model):
     assert set(items) == {"paper", "nominal", "robust"}
     for name in items:
         DobCbfFilter.for_model(plant, config=name)  # every FMU configuration exists in Python
-    default = DobCbfFilter.for_model(plant)
+    default = DobCbfFilter.for_model(plant, backend="python")  # the reference's attributes
     assert starts["config"] == items[getattr(default, "config", "paper")]
-    ref = DobCbfFilter.for_model(plant, config="paper")
+    ref = DobCbfFilter.for_model(plant, config="paper", backend="python")
     obs = ref.observer
     states = plant.state_names
     assert starts["dob.a"] == obs.a and starts["dob.T"] == obs.T
@@ -388,7 +388,7 @@ def test_filter_defaults_are_those_of_for_model(fmu_build, model):
     assert starts["model.arm_length"] == plant.arm_length
     assert starts["model.gravity"] == plant.gravity
     # the robust configuration: RobustParams and its disturbance class
-    robust = DobCbfFilter.for_model(plant, config="robust")
+    robust = DobCbfFilter.for_model(plant, config="robust", backend="python")
     p, dc = robust.params, robust.params.disturbance
     for name in (
         "facets",
