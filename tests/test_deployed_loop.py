@@ -336,9 +336,9 @@ def test_verify_cli_runs_the_deployed_loop_and_names_bad_input(tmp_path):
     bad = subprocess.run(cmd[:-2] + ["--state-error", "1,2,3"], capture_output=True, text=True)
     assert bad.returncode != 0 and "six numbers" in bad.stderr
     bad = subprocess.run(
-        cmd[:4] + ["--model", "unicycle", "--latency", "0.2"], capture_output=True, text=True
+        cmd[:4] + ["--model", "unicycle", "--disturbance", "loss45"], capture_output=True, text=True
     )
-    assert bad.returncode != 0 and "unicycle" in bad.stderr
+    assert bad.returncode != 0 and "quadrotor" in bad.stderr
 
 
 def test_adversarial_search_runs_against_the_deployed_filter():
