@@ -390,7 +390,7 @@ def register(sub) -> None:
     g.add_argument(
         "--latency",
         type=float,
-        default=None,
+        default=argparse.SUPPRESS,
         help="s from measurement to the command acting, at most 2 dt (0.02)",
     )
     g.add_argument(
@@ -402,13 +402,13 @@ def register(sub) -> None:
     g.add_argument(
         "--state-error",
         type=_floats,
-        default=None,
+        default=argparse.SUPPRESS,
         help="per-state bound on |measured - true|: six comma-separated numbers",
     )
     g.add_argument(
         "--disturbance",
         choices=sorted(OUT_OF_CLASS),
-        default=None,
+        default=argparse.SUPPRESS,
         help="a named disturbance outside the class (with and without recovery)",
     )
     g.add_argument(
@@ -528,6 +528,9 @@ def _deployed_unicycle_main(args) -> int:
 
 
 def _main(args) -> int:
+    for name in ("latency", "state_error", "disturbance"):  # no default shown in --help
+        if not hasattr(args, name):
+            setattr(args, name, None)
     if args.policy == "flip" and args.latency is None and args.state_error is None:
         args.latency = 0.0  # the flip policy is a deployed-loop sweep
     deployed = args.latency is not None or args.state_error is not None
