@@ -44,6 +44,26 @@ def delayed_step(
     return (x, at_switch) if return_switch else x
 
 
+def delayed_batch(model: ControlAffineModel, x, commands, latencies, disturbance_of_rows):
+    """:func:`delayed_step` for a batch whose rows have their own constant latencies
+    (``latencies (B,)``): rows of equal latency are integrated together.
+    ``disturbance_of_rows(rows)`` gives the disturbance of those rows. Returns the states after
+    the period and at its switch."""
+    x = np.asarray(x, float)
+    nxt, at_switch = np.empty_like(x), np.empty_like(x)
+    for ell in np.unique(latencies):
+        j = np.nonzero(latencies == ell)[0]
+        nxt[j], at_switch[j] = delayed_step(
+            model,
+            x[j],
+            [c[j] for c in commands],
+            float(ell),
+            disturbance_of_rows(j),
+            return_switch=True,
+        )
+    return nxt, at_switch
+
+
 def measure(x, state_error, rng: np.random.Generator, edge_share: float = 0.5):
     """``x`` as a sensor within ``state_error`` reports it: per component uniform in
     ``[-e, e]``, or at one of the bound's edges (``edge_share`` of the samples), where a filter

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from dobcbf.controllers import quadrotor_reference
-from dobcbf.deployed import delayed_step, measure
+from dobcbf.deployed import delayed_batch, measure
 from dobcbf.models import Quadrotor2D, simulate_step
 from dobcbf.robust import DisturbanceClass, filter_inputs, robust_filter
 
@@ -165,14 +165,9 @@ def run_deployed_sweep(
         counts["relaxed"] += int(np.sum(status == "infeasible_relaxed"))
         counts["out_of_class"] += int(np.sum(status == "out_of_class"))
         cmds = [u, cmds[0], cmds[1]]
-        nxt, at_switch = np.empty_like(x), np.empty_like(x)
-        for ell in np.unique(lat):
-            j = np.nonzero(lat == ell)[0]
-            d = batch_disturbance(model, members, j, t)
-            nxt[j], at_switch[j] = delayed_step(
-                model, x[j], [c[j] for c in cmds], float(ell), d, return_switch=True
-            )
-        x = nxt
+        x, at_switch = delayed_batch(
+            model, x, cmds, lat, lambda j, t=t: batch_disturbance(model, members, j, t)
+        )
         counts["left_S_at_switch"] += int(np.sum(~filt.cert.contains(at_switch)))
         h = 0.5 * (r * r - x[:, 0] ** 2 - x[:, 1] ** 2)
         violation_time = np.where((h < 0) & ~np.isfinite(violation_time), t, violation_time)
@@ -250,18 +245,7 @@ def run_deployed_unicycle(
         changed += int(np.sum(status != "unchanged"))
         relaxed += int(np.sum(status == "infeasible_relaxed"))
         cmds = [u, cmds[0], cmds[1]]
-        nxt, at_switch = np.empty_like(x), np.empty_like(x)
-        for ell in np.unique(lat):
-            j = np.nonzero(lat == ell)[0]
-            nxt[j], at_switch[j] = delayed_step(
-                model,
-                x[j],
-                [c[j] for c in cmds],
-                float(ell),
-                unicycle_disturbance(slip[j]),
-                return_switch=True,
-            )
-        x = nxt
+        x, at_switch = delayed_batch(model, x, cmds, lat, lambda j: unicycle_disturbance(slip[j]))
         min_w = min(min_w, float(np.min(filt.value(at_switch))))
         min_clear = np.minimum(min_clear, filt.clearance(x[:, :2]))
     return {
@@ -399,16 +383,9 @@ def _rollout_worst_member(model, filt, x0, genes, segments, steps, lat, extremes
                 "gust": np.zeros(n),
                 "gust_start": np.full(n, np.inf),
             }
-            nxt = np.empty_like(x)
-            for ell in np.unique(lat):
-                j = np.nonzero(lat == ell)[0]
-                nxt[j] = delayed_step(
-                    model,
-                    x[j],
-                    [cc[j] for cc in cmds],
-                    float(ell),
-                    batch_disturbance(model, m, j, 0.0),
-                )
+            nxt, _ = delayed_batch(
+                model, x, cmds, lat, lambda j, m=m: batch_disturbance(model, m, j, 0.0)
+            )
             w = filt.cert.value(nxt)
             pick = w > best_w
             best = np.where(pick[:, None], nxt, best)
