@@ -29,8 +29,10 @@ endif()
 option(DOBCBF_BUILD_FMUS "Build the FMUs, the QP test library and the benchmark (needs the FMI headers)" ON)
 
 set(SRC ${CMAKE_CURRENT_SOURCE_DIR}/src)
-set(COMMON_SOURCES model_common.c dobcbf_math.c qp.c robust.c loop_bounds.c unicycle_robust.c)
-set(COMMON_HEADERS model.h dobcbf_math.h qp.h robust.h loop_bounds.h unicycle_robust.h)
+set(COMMON_SOURCES fmu_common.c model_common.c dobcbf_math.c qp.c robust.c loop_bounds.c
+                   unicycle_robust.c)
+set(COMMON_HEADERS fmu_common.h model.h dobcbf_math.h qp.h robust.h loop_bounds.h
+                   unicycle_robust.h)
 
 # The compiled core: only the dobcbf_core_* API of dobcbf_core.h is exported (dobcbf/core.py).
 add_library(dobcbf_core SHARED ${SRC}/core_api.c ${SRC}/dobcbf_math.c ${SRC}/qp.c ${SRC}/robust.c
@@ -150,7 +152,7 @@ function(add_fmu MODEL KIND)
         DEPENDS ${SRC}/${f})
       list(APPEND copied ${stage}/sources/${f})
     endforeach()
-    foreach(f model.c config.h)
+    foreach(f model.c config.h variables.h)
       add_custom_command(OUTPUT ${stage}/sources/${f}
         COMMAND ${CMAKE_COMMAND} -E copy_if_different ${model_dir}/${f} ${stage}/sources/${f}
         DEPENDS ${model_dir}/${f})
