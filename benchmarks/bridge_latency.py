@@ -123,7 +123,7 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, config: st
     )
     common = ["--model", model, "--model-dt", repr(dt), "--log-level", "WARNING"]
     plant = _start(
-        ["dobcbf.sim.plant_cli", *common, "--mavlink", f"tcpin:127.0.0.1:{sim}",
+        ["dobcbf.sim.hil.plant_cli", *common, "--mavlink", f"tcpin:127.0.0.1:{sim}",
          "--can-server", f"127.0.0.1:{canp}", "--can-channel", f"bench-{sim}",
          "--summary-file", str(plant_summary)],
         plant_log,
@@ -143,7 +143,7 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, config: st
         procs.append(bridge)
         _wait_ready(bridge_log, bridge, "dobcbf-bridge: ready")
         policy = _start(
-            ["dobcbf.sim.policy_cli", *common, "--controller", "pd-track", "--lockstep",
+            ["dobcbf.sim.hil.policy_cli", *common, "--controller", "pd-track", "--lockstep",
              "--connect", f"udpout:127.0.0.1:{up}", "--duration", repr(warmup + duration),
              "--summary-file", str(pol_summary)],
             policy_log,

@@ -37,7 +37,7 @@ import dobcbf.sim  # noqa: F401  (registers the envs)
 import gymnasium as gym
 import numpy as np
 from dobcbf.sim.envs import env_id
-from dobcbf.sim.wrappers import make_filter
+from dobcbf.sim.envs.filter_wrapper import make_filter
 
 from dobcbf.filter import GpCbfFilter
 
@@ -92,8 +92,8 @@ def rollout(env, filt, rng, steps: int, stop=None):
 
 def measure_sac_ms(env_name: str, steps: int, windows: int, threads: int) -> dict:
     """Plain SAC (filter none) wall time per env step, as ``benchmarks/sac_overhead.py``."""
-    from dobcbf.sim.sac_timing import time_steps, warm_model
-    from dobcbf.sim.train import TrainConfig
+    from dobcbf.sim.rl.sac_timing import time_steps, warm_model
+    from dobcbf.sim.rl.train import TrainConfig
 
     cfg = TrainConfig(env=env_name, filter="none", net_arch=(64, 64), train_freq=4,
                       gradient_steps=2, learning_starts=300, tensorboard=False, progress=False,

@@ -19,8 +19,8 @@ import sys
 
 import numpy as np
 import torch
-from dobcbf.sim.sac_timing import time_steps, warm_model
-from dobcbf.sim.train import TrainConfig
+from dobcbf.sim.rl.sac_timing import time_steps, warm_model
+from dobcbf.sim.rl.train import TrainConfig
 
 
 def main(argv=None) -> int:

@@ -13,9 +13,9 @@ import sys
 # (sub-command module, in the order shown by --help)
 SUBCOMMANDS = [
     "dobcbf.demo",
-    "dobcbf.sim.train_cli",
-    "dobcbf.sim.eval_cli",
-    "dobcbf.sim.reproduce_cli",
+    "dobcbf.sim.rl.train_cli",
+    "dobcbf.sim.rl.eval_cli",
+    "dobcbf.sim.experiments.reproduce_cli",
     "dobcbf.fmu_build",
     "dobcbf.verify",
 ]

@@ -74,13 +74,17 @@ def test_a_cycle_would_be_found():
 def test_every_entry_point_reads_the_one_registry_of_filter_names():
     import pytest
     from dobcbf.bridge import config as bridge_config
-    from dobcbf.sim import wrappers
+    from dobcbf.sim.envs import filter_wrapper
 
     from dobcbf import verify
     from dobcbf.filter import CONFIGS, FILTERS, make_filter
     from dobcbf.models import Unicycle
 
-    assert wrappers.FILTER_CHOICES == tuple(FILTERS) == ("none", "dob-cbf", "gp-cbf", "nominal-cbf")
+    assert (
+        filter_wrapper.FILTER_CHOICES
+        == tuple(FILTERS)
+        == ("none", "dob-cbf", "gp-cbf", "nominal-cbf")
+    )
     assert verify.CONFIGS == CONFIGS and bridge_config.ENGINE_CONFIGS == ("default", *CONFIGS)
     assert make_filter(Unicycle(), "nominal-cbf").config == "nominal"
     with pytest.raises(ValueError, match="unknown filter 'cbf'; choose one of none, dob-cbf"):

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from dobcbf.sim.envs_quadrotor import Quadrotor2DEnv
+from dobcbf.sim.envs.quadrotor import Quadrotor2DEnv
 
 from dobcbf.filter import DobCbfFilter
 

@@ -109,7 +109,7 @@ class Chain:
 
     def plant(self, *extra: str, steps: int | None = None, can: str = "server") -> Proc:
         args = [
-            "dobcbf.sim.plant_cli", "--model", self.model, "--lockstep",
+            "dobcbf.sim.hil.plant_cli", "--model", self.model, "--lockstep",
             "--mavlink", f"tcpin:127.0.0.1:{self.sim_port}", "--can", can,
             "--can-server", f"127.0.0.1:{self.can_port}", "--can-channel", self.channel,
             "--csv", str(self.tmp / "plant.csv"), "--summary-file", str(self.tmp / "plant.json"),
@@ -148,7 +148,7 @@ class Chain:
             f"tcp:127.0.0.1:{self.sim_port}" if direct else f"udpin:127.0.0.1:{self.client_port}"
         )
         args = [
-            "dobcbf.sim.policy_cli", "--model", self.model, "--controller", controller,
+            "dobcbf.sim.hil.policy_cli", "--model", self.model, "--controller", controller,
             "--lockstep", "--connect", target, "--log-level", "WARNING",
             "--summary-file", str(self.tmp / "policy.json"),
         ]  # fmt: skip

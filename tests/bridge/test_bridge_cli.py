@@ -3,12 +3,12 @@
 import socket
 
 import pytest
-from dobcbf.sim.plant import CanServer
+from dobcbf.sim.hil.plant import CanServer
 from test_bridge_units import _run_cli
 
 
 def test_negative_steps_are_rejected_with_a_clear_error():
-    out = _run_cli("dobcbf.sim.plant_cli", "--steps", "-4")
+    out = _run_cli("dobcbf.sim.hil.plant_cli", "--steps", "-4")
     assert out.returncode == 2
     assert "--steps" in out.stderr and "positive" in out.stderr and "'-4'" in out.stderr
 

@@ -106,7 +106,7 @@ def test_cli_help_lists_every_address_and_bad_flag_is_an_error():
     bad = _run_cli("dobcbf.bridge.cli", "--upstream", "udp:nowhere", "--print-config")
     assert bad.returncode == 2
     assert "upstream.address" in bad.stderr and "Traceback" not in bad.stderr
-    for module in ("dobcbf.sim.plant_cli", "dobcbf.sim.policy_cli"):
+    for module in ("dobcbf.sim.hil.plant_cli", "dobcbf.sim.hil.policy_cli"):
         helped = _run_cli(module, "--help")
         assert helped.returncode == 0 and "127.0.0.1" in helped.stdout
 

@@ -60,7 +60,7 @@ def test_default_ports_find_each_other(tmp_path):
     try:
         plant = Proc(
             "plant",
-            ["dobcbf.sim.plant_cli", "--lockstep", "--steps", "100", "--summary-file",
+            ["dobcbf.sim.hil.plant_cli", "--lockstep", "--steps", "100", "--summary-file",
              str(tmp_path / "plant.json"), "--log-level", "WARNING"],
             tmp_path,
         )  # fmt: skip
@@ -69,7 +69,7 @@ def test_default_ports_find_each_other(tmp_path):
         bridge = Proc("bridge", ["dobcbf.bridge.cli", "--log-level", "WARNING"], tmp_path)
         procs.append(bridge)
         bridge.wait_for("dobcbf-bridge: ready")
-        procs.append(Proc("policy", ["dobcbf.sim.policy_cli", "--lockstep"], tmp_path))
+        procs.append(Proc("policy", ["dobcbf.sim.hil.policy_cli", "--lockstep"], tmp_path))
         assert plant.wait(120) == 0, plant.output
     finally:
         for p in reversed(procs):
@@ -83,7 +83,7 @@ def test_default_ports_find_each_other(tmp_path):
 
 def test_sac_policy_drives_the_plant(tmp_path, chain_factory):
     """A saved SAC policy (untrained, but a real network) in the loop, loaded by dobcbf-policy."""
-    from dobcbf.sim.train import TrainConfig, make_env
+    from dobcbf.sim.rl.train import TrainConfig, make_env
     from stable_baselines3 import SAC
 
     env = make_env(TrainConfig(env="quadrotor2d", filter="none").validate())
@@ -104,7 +104,7 @@ def test_real_time_chain_stays_safe(chain_factory):
     chain = chain_factory("quadrotor2d")
     plant = chain.start(
         "plant",
-        ["dobcbf.sim.plant_cli", "--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}",
+        ["dobcbf.sim.hil.plant_cli", "--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}",
          "--can-server", f"127.0.0.1:{chain.can_port}", "--can-channel", chain.channel,
          "--duration", "100", "--steps", "150", "--summary-file", str(chain.tmp / "plant.json"),
          "--time-scale", "10", "--log-level", "WARNING"],
@@ -113,7 +113,7 @@ def test_real_time_chain_stays_safe(chain_factory):
     bridge = chain.bridge(latency=None)  # the latency window: the plant applies on arrival
     policy = chain.start(
         "policy",
-        ["dobcbf.sim.policy_cli", "--connect", f"udpout:127.0.0.1:{chain.up_port}",
+        ["dobcbf.sim.hil.policy_cli", "--connect", f"udpout:127.0.0.1:{chain.up_port}",
          "--time-scale", "10", "--log-level", "WARNING"],
     )  # fmt: skip
     assert plant.wait(120) == 0, plant.output + policy.output

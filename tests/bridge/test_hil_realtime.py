@@ -29,7 +29,7 @@ def _fly(chain_factory, controller: str, *bridge_set: str, policy_extra=(), flig
     scale = ["--time-scale", str(SCALE)]
     plant = chain.start(
         "plant",
-        ["dobcbf.sim.plant_cli", *scale, "--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}",
+        ["dobcbf.sim.hil.plant_cli", *scale, "--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}",
          "--can-server", f"127.0.0.1:{chain.can_port}", "--can-channel", chain.channel,
          "--steps", str(round(flight / DT)), "--duration", "120",
          "--summary-file", str(chain.tmp / "plant.json"), "--csv", str(chain.tmp / "plant.csv"),
@@ -42,7 +42,7 @@ def _fly(chain_factory, controller: str, *bridge_set: str, policy_extra=(), flig
     chain.bridge(*sets, latency=None)
     policy = chain.start(
         "policy",
-        ["dobcbf.sim.policy_cli", *scale, "--controller", controller, "--seed", "3",
+        ["dobcbf.sim.hil.policy_cli", *scale, "--controller", controller, "--seed", "3",
          "--connect", f"udpin:127.0.0.1:{chain.client_port}", "--log-level", "WARNING",
          *policy_extra],
     )  # fmt: skip

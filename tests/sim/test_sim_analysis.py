@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from dobcbf.sim import reproduce_analysis as an
-from dobcbf.sim.reproduce_protocol import (
+from dobcbf.sim.experiments import analysis as an
+from dobcbf.sim.experiments.protocol import (
     PAPER,
     SAC_PRESETS,
     job_configs,
@@ -126,7 +126,7 @@ def test_quick_protocol_is_labelled_a_smoke_run():
 def test_expected_gp_warnings_are_silenced_and_counted_others_shown():
     import warnings
 
-    from dobcbf.sim.reproduce_run import quiet_gp_fits, report_silenced
+    from dobcbf.sim.experiments.jobs import quiet_gp_fits, report_silenced
     from sklearn.exceptions import ConvergenceWarning
 
     with pytest.warns(UserWarning, match="keep me"):
@@ -144,8 +144,8 @@ def test_expected_gp_warnings_are_silenced_and_counted_others_shown():
 
 
 def test_progress_when_piped_prints_plain_lines(tmp_path, capsys):
-    from dobcbf.sim.reproduce_run import _Progress
-    from dobcbf.sim.train import TrainConfig
+    from dobcbf.sim.experiments.jobs import _Progress
+    from dobcbf.sim.rl.train import TrainConfig
 
     run = tmp_path / "r"
     run.mkdir()

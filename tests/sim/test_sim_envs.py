@@ -126,7 +126,7 @@ def test_unicycle_goal_is_reachable_through_the_dob_cbf_filter_and_pays_best():
     """A scripted follower through either gap reaches the goal behind the DOB-CBF filter with
     every margin barrier >= 0; heading straight at the goal stops in front of the central disc.
     The progress reward telescopes, so the goal's return (distance + 1) beats stopping."""
-    from dobcbf.sim.unicycle_arena import GAP_ROUTES, follow_waypoints
+    from dobcbf.sim.envs.unicycle_arena import GAP_ROUTES, follow_waypoints
 
     from dobcbf.filter import DobCbfFilter
 

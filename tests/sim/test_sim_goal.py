@@ -1,10 +1,10 @@
-"""Goal reach of saved unicycle policies (``dobcbf.sim.reproduce_goal``)."""
+"""Goal reach of saved unicycle policies (``dobcbf.sim.experiments.goal_reach``)."""
 
 import json
 
 import pytest
-from dobcbf.sim.reproduce_goal import goal_reach, policies, snapshot_name
-from dobcbf.sim.train import TrainConfig, train
+from dobcbf.sim.experiments.goal_reach import goal_reach, policies, snapshot_name
+from dobcbf.sim.rl.train import TrainConfig, train
 
 TINY = dict(net_arch=(16, 16), learning_starts=20, batch_size=16, tensorboard=False,
             progress=False)  # fmt: skip
@@ -48,9 +48,9 @@ def test_goal_reach_is_a_unicycle_measure(tmp_path):
 
 def test_a_frozen_gp_state_neither_records_nor_refits():
     import numpy as np
-    from dobcbf.sim.reproduce_goal import frozen
-    from dobcbf.sim.train import _filter_state, _restore_filter
-    from dobcbf.sim.wrappers import make_filter
+    from dobcbf.sim.envs.filter_wrapper import make_filter
+    from dobcbf.sim.experiments.goal_reach import frozen
+    from dobcbf.sim.rl.train import _filter_state, _restore_filter
 
     from dobcbf.models import Unicycle
 

@@ -2,9 +2,9 @@
 ``ray`` extra is installed: ``pip install 'dobcbf[ray]'``)."""
 
 import pytest
-from dobcbf.sim.reproduce_run import run_jobs
-from dobcbf.sim.train import TrainConfig
-from dobcbf.sim.train_log import read_episodes
+from dobcbf.sim.experiments.jobs import run_jobs
+from dobcbf.sim.rl.episode_log import read_episodes
+from dobcbf.sim.rl.train import TrainConfig
 
 
 @pytest.mark.slow

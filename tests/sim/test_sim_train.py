@@ -7,9 +7,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from dobcbf.sim import FILTER_CHOICES, SafetyFilterWrapper
-from dobcbf.sim.train import TrainConfig, train, violation_rates
-from dobcbf.sim.train_log import CSV_COLUMNS, _EpisodeAccumulator, read_episodes
-from dobcbf.sim.train_sac import SafeSAC
+from dobcbf.sim.rl.episode_log import CSV_COLUMNS, _EpisodeAccumulator, read_episodes
+from dobcbf.sim.rl.safe_sac import SafeSAC
+from dobcbf.sim.rl.train import TrainConfig, train, violation_rates
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -203,8 +203,8 @@ def test_run_resumes_from_its_checkpoint_and_skips_when_done(tmp_path):
 
 
 def test_gp_filter_data_survives_a_resume(tmp_path):
-    from dobcbf.sim.train import _filter_state, _restore_filter
-    from dobcbf.sim.wrappers import make_filter
+    from dobcbf.sim.envs.filter_wrapper import make_filter
+    from dobcbf.sim.rl.train import _filter_state, _restore_filter
 
     from dobcbf.models import Unicycle
 
@@ -246,7 +246,7 @@ def test_tensorboard_logs_are_written(tmp_path):
 
 
 def test_eval_of_a_gp_cbf_run_keeps_the_gp_it_learned(tmp_path):
-    from dobcbf.sim.evaluate import evaluate, learned_filter_state
+    from dobcbf.sim.rl.evaluate import evaluate, learned_filter_state
 
     cfg = TrainConfig(env="unicycle", filter="gp-cbf", episodes=2, out=str(tmp_path),
                       env_params={"max_episode_steps": 30}, **TINY)  # fmt: skip

@@ -5,7 +5,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from dobcbf.sim import FILTER_CHOICES, SafetyFilterWrapper
-from dobcbf.sim.wrappers import NoFilter
+from dobcbf.sim.envs.filter_wrapper import NoFilter
 
 from dobcbf.filter import DobCbfFilter, GpCbfFilter
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from dobcbf.sim.train import TrainConfig
+from dobcbf.sim.rl.train import TrainConfig
 
 
 @dataclass(frozen=True)

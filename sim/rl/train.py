@@ -2,7 +2,7 @@
 
 ``train(TrainConfig(env="unicycle", filter="dob-cbf", episodes=200, seed=0, out="runs/u0"))``
 writes into ``out``: ``config.json``, ``episodes.csv`` (one row per episode, see
-:mod:`dobcbf.sim.train_log`), ``model.zip`` (the final policy), ``checkpoint/`` (model, replay
+:mod:`dobcbf.sim.rl.episode_log`), ``model.zip`` (the final policy), ``checkpoint/`` (model, replay
 buffer, filter state, counters; a run started again with the same ``out`` resumes from it) and
 ``tb/`` (TensorBoard logs through SB3, when tensorboard is installed).
 
@@ -27,9 +27,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 from dobcbf.sim.envs import env_id
-from dobcbf.sim.train_log import EpisodeLogger, read_episodes
-from dobcbf.sim.train_sac import SafeSAC
-from dobcbf.sim.wrappers import FILTER_CHOICES, SafetyFilterWrapper
+from dobcbf.sim.envs.filter_wrapper import FILTER_CHOICES, SafetyFilterWrapper
+from dobcbf.sim.rl.episode_log import EpisodeLogger, read_episodes
+from dobcbf.sim.rl.safe_sac import SafeSAC
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from dobcbf._validate import check_nonnegative

@@ -1,6 +1,6 @@
 """Run many training jobs in parallel: a local process pool (default) or Ray.
 
-Each job is a :class:`dobcbf.sim.train.TrainConfig`; a job whose folder already holds a finished
+Each job is a :class:`dobcbf.sim.rl.train.TrainConfig`; a job whose folder already holds a finished
 run returns at once and one with a checkpoint resumes, so an interrupted ``reproduce`` picks up
 where it stopped. Progress: one bar over all episodes of all jobs, read from their CSVs (on a
 terminal; when piped, a plain line per finished job and at most one a minute in between).
@@ -23,7 +23,7 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-from dobcbf.sim.train import TrainConfig, train
+from dobcbf.sim.rl.train import TrainConfig, train
 
 DEFAULT_WORKERS = 2  # the machines this runs on have two cores, shared
 # the ConvergenceWarning of a hyper-parameter at a bound of its range (sklearn's wording)

@@ -115,8 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         parse_address(args.mavlink)
         from dobcbf.bridge.mavlink_link import load_signing_key
         from dobcbf.bridge.wire import build_model
-
-        from .plant import Plant
+        from dobcbf.sim.hil.plant import Plant
 
         model = build_model(args.model, args.model_dt)
         key = load_signing_key(args.signing_key) if args.signing_key else None

@@ -1,6 +1,6 @@
 """The unicycle arenas (obstacle layouts of ``dobcbf/Unicycle-v0`` and the draft one), their
 reward scales, and the figure that documents them
-(``python -m dobcbf.sim.unicycle_arena docs/fig_unicycle_arenas.png``).
+(``python -m dobcbf.sim.envs.unicycle_arena docs/fig_unicycle_arenas.png``).
 
 ``three``: the paper's three obstacles (section 4.1; their positions are ours): a disc of radius
 0.7 whose 1.2x margin cuts the straight route from start ``(-2.5, -2.5)`` to goal ``(2.5, 2.5)``
@@ -84,7 +84,7 @@ def arena_figure(path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.patches as mpatches
     import matplotlib.pyplot as plt
-    from dobcbf.sim.envs_unicycle import UnicycleEnv
+    from dobcbf.sim.envs.unicycle import UnicycleEnv
 
     from dobcbf.filter import DobCbfFilter
 

@@ -14,11 +14,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from dobcbf.sim import reproduce_analysis as an
-from dobcbf.sim import reproduce_figures as figs
-from dobcbf.sim.reproduce_protocol import PAPER, Protocol, job_configs, method_dir
-from dobcbf.sim.reproduce_run import DEFAULT_WORKERS, quiet_gp_fits, report_silenced, run_jobs
-from dobcbf.sim.train_log import read_episodes
+from dobcbf.sim.experiments import analysis as an
+from dobcbf.sim.experiments import figures as figs
+from dobcbf.sim.experiments.jobs import DEFAULT_WORKERS, quiet_gp_fits, report_silenced, run_jobs
+from dobcbf.sim.experiments.protocol import PAPER, Protocol, job_configs, method_dir
+from dobcbf.sim.rl.episode_log import read_episodes
 
 
 def train_protocol(root: Path, protocol: Protocol, base: dict, workers: int = DEFAULT_WORKERS,
@@ -115,10 +115,10 @@ def _run_env(run: Path, default: str) -> str:
 
 
 def _goal_reach(root: Path, protocol: Protocol, method, seeds) -> dict:
-    """Per seed, :func:`dobcbf.sim.reproduce_goal.goal_reach` of the run's saved policies, read
-    from its ``goal_reach.json`` when that is newer than every policy (else evaluated and
-    written there)."""
-    from dobcbf.sim.reproduce_goal import policies, write_goal_reach
+    """Per seed, :func:`dobcbf.sim.experiments.goal_reach.goal_reach` of the run's saved
+    policies, read from its ``goal_reach.json`` when that is newer than every policy (else
+    evaluated and written there)."""
+    from dobcbf.sim.experiments.goal_reach import policies, write_goal_reach
 
     out = {}
     for seed in seeds:
@@ -159,15 +159,15 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
     """The results of ``protocol``'s runs under ``root`` (figures written to ``out``, default
     ``root``); ``expected_sac``: the SAC settings asked for, so that runs trained otherwise are
     flagged."""
-    from dobcbf.sim.evaluate import evaluate, learned_filter_state
-    from dobcbf.sim.train import TrainConfig, make_env
+    from dobcbf.sim.rl.evaluate import evaluate, learned_filter_state
+    from dobcbf.sim.rl.train import TrainConfig, make_env
 
     root = Path(root)
     figdir = Path(out) if out is not None else root
     res = {"protocol": protocol.label, "seeds": protocol.seeds, "episodes": protocol.episodes,
            "block": protocol.block, "methods": {}, "paper": an.PAPER_TABLES.get(protocol.system),
            "paper_claims": an.PAPER_CLAIMS.get(protocol.system)}  # fmt: skip
-    from dobcbf.sim.reproduce_goal import frozen, policies
+    from dobcbf.sim.experiments.goal_reach import frozen, policies
 
     curves, errors, times, paths, snaps = {}, {}, {}, {}, {}
     draw_env = None  # the env the runs trained in (a unicycle run may be the draft arena's)

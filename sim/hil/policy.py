@@ -35,9 +35,9 @@ class SacController:
     """
 
     def __init__(self, model, path: str):
-        from dobcbf.sim.envs_quadrotor import Quadrotor2DEnv
-        from dobcbf.sim.envs_unicycle import UnicycleEnv
-        from dobcbf.sim.evaluate import load_policy  # the training code's loader (zip or run dir)
+        from dobcbf.sim.envs.quadrotor import Quadrotor2DEnv
+        from dobcbf.sim.envs.unicycle import UnicycleEnv
+        from dobcbf.sim.rl.evaluate import load_policy  # training's loader (zip or run dir)
 
         p = Path(path)
         if not (p.is_file() or (p / "model.zip").is_file()):

@@ -23,7 +23,7 @@ import math
 
 import gymnasium as gym
 import numpy as np
-from dobcbf.sim.envs_common import PlantEnv
+from dobcbf.sim.envs.plant_env import PlantEnv
 
 from dobcbf.barriers import KeepInDisc
 from dobcbf.controllers import QuadrotorPdTracker, quadrotor_reference

@@ -3,7 +3,7 @@
 An environment is the plant and its task only. It knows nothing of a safety filter: its action is
 the raw model input (``model.u_min <= u <= model.u_max``), integrated with
 :func:`dobcbf.models.simulate_step` including the model's true disturbance unless
-``disturbance=False``. Filters wrap it (:mod:`dobcbf.sim.wrappers`).
+``disturbance=False``. Filters wrap it (:mod:`dobcbf.sim.envs.filter_wrapper`).
 """
 
 from __future__ import annotations

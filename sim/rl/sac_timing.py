@@ -1,7 +1,7 @@
 """Wall time of SAC training steps, for the benchmarks that compare filters inside training.
 
 Both ``benchmarks/sac_overhead.py`` and ``benchmarks/gp_vs_dob.py`` time the same thing: a SAC
-model built as :func:`dobcbf.sim.train.train` builds it, without a run folder, already past its
+model built as :func:`dobcbf.sim.rl.train.train` builds it, without a run folder, already past its
 random warm-up so each timed window includes gradient steps.
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import time
 
-from dobcbf.sim.train import TrainConfig, _new_model, _vec_env
-from dobcbf.sim.train_sac import SafeSAC
+from dobcbf.sim.rl.safe_sac import SafeSAC
+from dobcbf.sim.rl.train import TrainConfig, _new_model, _vec_env
 
 
 def warm_model(cfg: TrainConfig, warmup_steps: int) -> SafeSAC:

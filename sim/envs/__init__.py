@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import gymnasium as gym
-from dobcbf.sim.envs_quadrotor import Quadrotor2DEnv
-from dobcbf.sim.envs_unicycle import UnicycleEnv
+from dobcbf.sim.envs.quadrotor import Quadrotor2DEnv
+from dobcbf.sim.envs.unicycle import UnicycleEnv
 
 # Short names used by the CLIs, mapped to gymnasium ids.
 ENV_IDS = {
@@ -17,13 +17,13 @@ ENV_IDS = {
 def register_envs() -> None:
     """Register the envs once (re-importing must not warn about re-registration)."""
     if ENV_IDS["unicycle"] not in gym.registry:
-        gym.register(ENV_IDS["unicycle"], entry_point="dobcbf.sim.envs_unicycle:UnicycleEnv")
+        gym.register(ENV_IDS["unicycle"], entry_point="dobcbf.sim.envs.unicycle:UnicycleEnv")
     if ENV_IDS["unicycle-draft"] not in gym.registry:
         # the authors' draft arena (five discs), as dobcbf/Unicycle-v0 was before the three discs
-        gym.register(ENV_IDS["unicycle-draft"], entry_point="dobcbf.sim.envs_unicycle:UnicycleEnv",
+        gym.register(ENV_IDS["unicycle-draft"], entry_point="dobcbf.sim.envs.unicycle:UnicycleEnv",
                      kwargs={"arena": "draft"})  # fmt: skip
     if ENV_IDS["quadrotor2d"] not in gym.registry:
-        gym.register(ENV_IDS["quadrotor2d"], entry_point="dobcbf.sim.envs_quadrotor:Quadrotor2DEnv")
+        gym.register(ENV_IDS["quadrotor2d"], entry_point="dobcbf.sim.envs.quadrotor:Quadrotor2DEnv")
 
 
 def env_id(name: str) -> str:

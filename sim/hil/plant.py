@@ -31,10 +31,9 @@ from dobcbf.bridge.dronecan_link import NODE_STATUS_PERIOD, DroneCanLink, open_b
 from dobcbf.bridge.dronecan_node import NodeParam, NodeServices
 from dobcbf.bridge.mavlink_link import MavlinkLink, mavlink2
 from dobcbf.bridge.transport import open_transport
+from dobcbf.sim.hil.plant_safety import SafeSet
 
 from dobcbf.models import simulate_step
-
-from .plant_safety import SafeSet
 
 log = logging.getLogger("dobcbf.plant")
 

@@ -7,7 +7,7 @@ import shutil
 from pathlib import Path
 
 from dobcbf.sim.envs import ENV_IDS
-from dobcbf.sim.wrappers import FILTER_CHOICES
+from dobcbf.sim.envs.filter_wrapper import FILTER_CHOICES
 
 from dobcbf.filter import CONFIGS
 
@@ -77,7 +77,7 @@ def register(subparsers) -> None:
 
 
 def config_from_args(args, out: str, **overrides):
-    from dobcbf.sim.train import TrainConfig
+    from dobcbf.sim.rl.train import TrainConfig
 
     env_params = {}
     if getattr(args, "max_episode_steps", None):
@@ -108,7 +108,7 @@ def config_from_args(args, out: str, **overrides):
 
 
 def run(args) -> int:
-    from dobcbf.sim.train import train
+    from dobcbf.sim.rl.train import train
 
     if args.fresh and Path(args.out).exists():
         shutil.rmtree(args.out)

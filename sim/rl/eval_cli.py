@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from dobcbf.sim.envs import ENV_IDS
-from dobcbf.sim.wrappers import FILTER_CHOICES
+from dobcbf.sim.envs.filter_wrapper import FILTER_CHOICES
 
 from dobcbf.filter import CONFIGS
 
@@ -41,7 +41,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from dobcbf.sim.evaluate import (
+    from dobcbf.sim.rl.evaluate import (
         evaluate,
         learned_filter_state,
         load_policy,

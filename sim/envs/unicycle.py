@@ -3,7 +3,7 @@
 The task of the paper's section 4.1 with the authors' draft-code settings (paper-parameters):
 ``dt = 0.2`` s, 400 steps, start ``(-2.5, -2.5, 0)``, goal ``(2.5, 2.5)`` of radius 0.3, policy
 commands in ``[-1, 1]^2`` (the filter may use the model's wider ``[-1.5, 1.5]^2``).
-Arena (``arena=``, :mod:`dobcbf.sim.unicycle_arena`): ``three`` (default, the paper's three
+Arena (``arena=``, :mod:`dobcbf.sim.envs.unicycle_arena`): ``three`` (default, the paper's three
 obstacles at our positions) or ``draft`` (the draft code's five discs,
 ``dobcbf/UnicycleDraft-v0``). ``reward_scale`` multiplies the reward (default: the arena's,
 10 for ``three``, 1 for ``draft``; docs/rl.md says why).
@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
-from dobcbf.sim.envs_common import PlantEnv
-from dobcbf.sim.unicycle_arena import REWARD_SCALES, arena_obstacles
+from dobcbf.sim.envs.plant_env import PlantEnv
+from dobcbf.sim.envs.unicycle_arena import REWARD_SCALES, arena_obstacles
 
 from dobcbf.barriers import KeepOutDisc
 from dobcbf.models import Unicycle

@@ -49,7 +49,7 @@ def policies(run_dir) -> dict[str, Path]:
 def goal_reach(run_dir, episodes: int = 20, seed: int = 1000, start_noise: float = 0.3,
                which: list[str] | None = None) -> dict:  # fmt: skip
     """Goal-reach statistics of each saved policy of the run in ``run_dir`` (see module doc)."""
-    from dobcbf.sim.evaluate import evaluate, learned_filter_state
+    from dobcbf.sim.rl.evaluate import evaluate, learned_filter_state
 
     run_dir = Path(run_dir)
     cfg = json.loads((run_dir / "config.json").read_text())

@@ -1,8 +1,8 @@
 """Numbers behind the paper's tables and figures, computed from the runs' episode CSVs.
 
-Every function takes ``{seed: rows}`` (rows as read by :func:`dobcbf.sim.train_log.read_episodes`)
-for one method and returns plain floats/lists, so ``results.json`` holds exactly what the
-figures and tables show.
+Every function takes ``{seed: rows}`` (rows as read by
+:func:`dobcbf.sim.rl.episode_log.read_episodes`) for one method and returns plain floats/lists,
+so ``results.json`` holds exactly what the figures and tables show.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from dobcbf.sim.train import violation_rates
+from dobcbf.sim.rl.train import violation_rates
 
 # The paper's Tables 1-2 (per block, in %).
 PAPER_TABLES = {

@@ -60,8 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from dobcbf.bridge.mavlink_link import load_signing_key
         from dobcbf.bridge.wire import build_model
-
-        from .policy import PolicyRunner, make_controller
+        from dobcbf.sim.hil.policy import PolicyRunner, make_controller
 
         model = build_model(args.model, args.model_dt)
         controller = make_controller(args.controller, model, seed=args.seed, sac_path=args.sac)

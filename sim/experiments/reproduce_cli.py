@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from dobcbf.sim.train_cli import add_sac_arguments
+from dobcbf.sim.rl.train_cli import add_sac_arguments
 
 SYSTEMS = ("unicycle", "quadrotor2d")
 
@@ -72,8 +72,8 @@ PRESET_OPTIONS = {"net": "net_arch", "train_freq": "train_freq",
 
 
 def run(args) -> int:
-    from dobcbf.sim.reproduce import reproduce
-    from dobcbf.sim.reproduce_protocol import PAPER, preset_settings, quick, resized
+    from dobcbf.sim.experiments.protocol import PAPER, preset_settings, quick, resized
+    from dobcbf.sim.experiments.reproduce import reproduce
 
     systems = [s.strip() for s in args.systems.split(",") if s.strip()]
     bad = [s for s in systems if s not in SYSTEMS]
