@@ -86,7 +86,6 @@ def baseline_step_us(
     from dobcbf.bridge.config import load_config
     from dobcbf.bridge.engine import LatencyUnsupported, make_engine
     from dobcbf.bridge.wire import build_model
-
     from dobcbf.controllers import scripted_controller
     from dobcbf.models import simulate_step
 

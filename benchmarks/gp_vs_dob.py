@@ -33,13 +33,13 @@ import sys
 import time
 import warnings
 
-import dobcbf.sim  # noqa: F401  (registers the envs)
 import gymnasium as gym
 import numpy as np
+
+import dobcbf.sim  # noqa: F401  (registers the envs)
+from dobcbf.filter import GpCbfFilter
 from dobcbf.sim.envs import env_id
 from dobcbf.sim.envs.filter_wrapper import make_filter
-
-from dobcbf.filter import GpCbfFilter
 
 ENVS = ("unicycle", "quadrotor2d")
 # DOB-CBF configurations timed per env (None: the shipped default of DobCbfFilter.for_model).

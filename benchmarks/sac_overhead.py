@@ -19,6 +19,7 @@ import sys
 
 import numpy as np
 import torch
+
 from dobcbf.sim.rl.sac_timing import time_steps, warm_model
 from dobcbf.sim.rl.train import TrainConfig
 

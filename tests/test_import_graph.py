@@ -73,12 +73,12 @@ def test_a_cycle_would_be_found():
 
 def test_every_entry_point_reads_the_one_registry_of_filter_names():
     import pytest
-    from dobcbf.bridge import config as bridge_config
-    from dobcbf.sim.envs import filter_wrapper
 
     from dobcbf import verify
+    from dobcbf.bridge import config as bridge_config
     from dobcbf.filter import CONFIGS, FILTERS, make_filter
     from dobcbf.models import Unicycle
+    from dobcbf.sim.envs import filter_wrapper
 
     assert (
         filter_wrapper.FILTER_CHOICES

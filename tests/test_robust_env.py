@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-from dobcbf.sim.envs.quadrotor import Quadrotor2DEnv
 
 from dobcbf.filter import DobCbfFilter
+from dobcbf.sim.envs.quadrotor import Quadrotor2DEnv
 
 
 @pytest.mark.parametrize("noise", [0.02, 0.3])

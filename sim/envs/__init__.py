@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gymnasium as gym
+
 from dobcbf.sim.envs.quadrotor import Quadrotor2DEnv
 from dobcbf.sim.envs.unicycle import UnicycleEnv
 

@@ -23,12 +23,12 @@ import math
 
 import gymnasium as gym
 import numpy as np
-from dobcbf.sim.envs.plant_env import PlantEnv
 
 from dobcbf.barriers import KeepInDisc
 from dobcbf.controllers import QuadrotorPdTracker, quadrotor_reference
 from dobcbf.models import Quadrotor2D, simulate_step
 from dobcbf.robust import BrakingCertificate
+from dobcbf.sim.envs.plant_env import PlantEnv
 
 W_STATE = np.diag([16.0, 16.0, 0.0, 7.0, 7.0, 0.0])
 W_INPUT = np.diag([0.01, 0.01])

@@ -21,11 +21,11 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
-from dobcbf.sim.envs.plant_env import PlantEnv
-from dobcbf.sim.envs.unicycle_arena import REWARD_SCALES, arena_obstacles
 
 from dobcbf.barriers import KeepOutDisc
 from dobcbf.models import Unicycle
+from dobcbf.sim.envs.plant_env import PlantEnv
+from dobcbf.sim.envs.unicycle_arena import REWARD_SCALES, arena_obstacles
 
 
 class UnicycleEnv(PlantEnv):

@@ -84,9 +84,9 @@ def arena_figure(path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.patches as mpatches
     import matplotlib.pyplot as plt
-    from dobcbf.sim.envs.unicycle import UnicycleEnv
 
     from dobcbf.filter import DobCbfFilter
+    from dobcbf.sim.envs.unicycle import UnicycleEnv
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 6))
     titles = {"three": "dobcbf/Unicycle-v0 (three discs, ours)",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from dobcbf.sim.rl.train import violation_rates
 
 # The paper's Tables 1-2 (per block, in %).

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from dobcbf.sim.experiments import analysis as an
 from dobcbf.sim.experiments import figures as figs
 from dobcbf.sim.experiments.jobs import DEFAULT_WORKERS, quiet_gp_fits, report_silenced, run_jobs

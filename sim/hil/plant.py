@@ -26,14 +26,14 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
 from dobcbf.bridge import wire
 from dobcbf.bridge.dronecan_link import NODE_STATUS_PERIOD, DroneCanLink, open_bus, type_name
 from dobcbf.bridge.dronecan_node import NodeParam, NodeServices
 from dobcbf.bridge.mavlink_link import MavlinkLink, mavlink2
 from dobcbf.bridge.transport import open_transport
-from dobcbf.sim.hil.plant_safety import SafeSet
-
 from dobcbf.models import simulate_step
+from dobcbf.sim.hil.plant_safety import SafeSet
 
 log = logging.getLogger("dobcbf.plant")
 

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
 from dobcbf.bridge import wire
 from dobcbf.bridge.mavlink_link import MavlinkLink, mavlink2
 from dobcbf.bridge.transport import open_transport

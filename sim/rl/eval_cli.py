@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from dobcbf.filter import CONFIGS
 from dobcbf.sim.envs import ENV_IDS
 from dobcbf.sim.envs.filter_wrapper import FILTER_CHOICES
-
-from dobcbf.filter import CONFIGS
 
 
 def register(subparsers) -> None:

@@ -13,10 +13,10 @@ import pickle
 from pathlib import Path
 
 import numpy as np
-from dobcbf.sim.rl.safe_sac import SafeSAC
-from dobcbf.sim.rl.train import TrainConfig, _restore_filter, make_env
 
 from dobcbf.qp import UNMET_STATUSES
+from dobcbf.sim.rl.safe_sac import SafeSAC
+from dobcbf.sim.rl.train import TrainConfig, _restore_filter, make_env
 
 
 def load_policy(path) -> SafeSAC:

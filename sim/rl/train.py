@@ -22,18 +22,18 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import dobcbf.sim  # noqa: F401  (registers the envs)
 import gymnasium as gym
 import numpy as np
 import torch
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import dobcbf.sim  # noqa: F401  (registers the envs)
+from dobcbf._validate import check_nonnegative
+from dobcbf.filter import GpCbfFilter
 from dobcbf.sim.envs import env_id
 from dobcbf.sim.envs.filter_wrapper import FILTER_CHOICES, SafetyFilterWrapper
 from dobcbf.sim.rl.episode_log import EpisodeLogger, read_episodes
 from dobcbf.sim.rl.safe_sac import SafeSAC
-from stable_baselines3.common.vec_env import DummyVecEnv
-
-from dobcbf._validate import check_nonnegative
-from dobcbf.filter import GpCbfFilter
 
 CHECKPOINT_STATE = "state.json"
 

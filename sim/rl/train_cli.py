@@ -6,10 +6,9 @@ import argparse
 import shutil
 from pathlib import Path
 
+from dobcbf.filter import CONFIGS
 from dobcbf.sim.envs import ENV_IDS
 from dobcbf.sim.envs.filter_wrapper import FILTER_CHOICES
-
-from dobcbf.filter import CONFIGS
 
 
 def net_arch(text: str) -> tuple[int, ...]:

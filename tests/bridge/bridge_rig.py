@@ -14,6 +14,7 @@ import time
 
 import can
 import numpy as np
+
 from dobcbf.bridge import wire
 from dobcbf.bridge.config import load_config
 from dobcbf.bridge.dronecan_link import DroneCanLink, type_name

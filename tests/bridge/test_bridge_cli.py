@@ -3,8 +3,9 @@
 import socket
 
 import pytest
-from dobcbf.sim.hil.plant import CanServer
 from test_bridge_units import _run_cli
+
+from dobcbf.sim.hil.plant import CanServer
 
 
 def test_negative_steps_are_rejected_with_a_clear_error():

@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 from bridge_rig import HOVER, Rig
+
 from dobcbf.bridge import wire
 from dobcbf.bridge.mavlink_link import mavlink2
 

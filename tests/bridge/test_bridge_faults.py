@@ -7,9 +7,9 @@ import time
 import numpy as np
 import pytest
 from bridge_rig import HOVER, POLICY_IDS, RAW_STEP, Rig, unknown_frame
+
 from dobcbf.bridge import wire
 from dobcbf.bridge.mavlink_link import mavlink2
-
 from dobcbf.filter import DobCbfFilter
 
 STEP = RAW_STEP

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 from bridge_rig import HOVER, RAW_STEP, Rig
+
 from dobcbf.bridge.engine import PythonEngine
 from dobcbf.bridge.fmu_engine import FmuEngine
-
 from dobcbf.controllers import scripted_controller
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 from bridge_rig import HOVER, RAW_STEP, Rig
+
 from dobcbf.bridge.mavlink_link import mavlink2
 
 _INT_RANGES = {

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 from bridge_rig import HOVER, RAW_STEP, Rig, free_port, unknown_frame
+
 from dobcbf.bridge.mavlink_link import mavlink2
 from dobcbf.bridge.params import PARAMS
 from dobcbf.bridge.services import SENSOR_FILTER, SENSOR_STATE

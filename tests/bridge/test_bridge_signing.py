@@ -5,6 +5,7 @@ import time
 import numpy as np
 import pytest
 from bridge_rig import HOVER, RAW_STEP, Rig, unknown_frame
+
 from dobcbf.bridge.mavlink_link import load_signing_key, mavlink2
 
 KEY = bytes(range(32))

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from dobcbf.bridge import wire
 from dobcbf.bridge.config import load_config, parse_override, to_toml
 from dobcbf.bridge.failsafe import SafeCommand
 from dobcbf.bridge.mavlink_link import Frame, mavlink2
 from dobcbf.bridge.routing import Router
 from dobcbf.bridge.transport import open_transport, parse_address
-
 from dobcbf.models import Quadrotor2D, Unicycle
 
 # ------------------------------------------------------------------------------------ config

@@ -13,9 +13,10 @@ import time
 import dronecan
 import numpy as np
 import pytest
+from hil_harness import Chain
+
 from dobcbf.bridge import can_bus, wire
 from dobcbf.bridge.dronecan_link import RAW_COMMAND_MAX
-from hil_harness import Chain
 
 BRIDGE_NODE, PLANT_NODE, TEST_NODE = 10, 20, 100
 U_MAX, IDLE = 2.0, 0.05  # the quadrotor's rotor thrust limit, N; the default idle throttle

@@ -83,8 +83,9 @@ def test_default_ports_find_each_other(tmp_path):
 
 def test_sac_policy_drives_the_plant(tmp_path, chain_factory):
     """A saved SAC policy (untrained, but a real network) in the loop, loaded by dobcbf-policy."""
-    from dobcbf.sim.rl.train import TrainConfig, make_env
     from stable_baselines3 import SAC
+
+    from dobcbf.sim.rl.train import TrainConfig, make_env
 
     env = make_env(TrainConfig(env="quadrotor2d", filter="none").validate())
     sac = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [16, 16]}, device="cpu", seed=0)

@@ -8,8 +8,9 @@ goes silent.
 import re
 
 import pytest
-from dobcbf.bridge.params import PARAMS
 from hil_harness import Chain
+
+from dobcbf.bridge.params import PARAMS
 
 
 @pytest.mark.slow

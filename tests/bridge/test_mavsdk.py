@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bridge_rig import HOVER, Rig
-from dobcbf.bridge.mavlink_link import mavlink2 as M
 from hil_harness import Chain, free_port
+
+from dobcbf.bridge.mavlink_link import mavlink2 as M
 
 STEPS = 60  # lockstep plant steps (one per filtered setpoint)
 

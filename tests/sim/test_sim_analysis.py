@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from dobcbf.sim.experiments import analysis as an
 from dobcbf.sim.experiments.protocol import (
     PAPER,
@@ -126,8 +127,9 @@ def test_quick_protocol_is_labelled_a_smoke_run():
 def test_expected_gp_warnings_are_silenced_and_counted_others_shown():
     import warnings
 
-    from dobcbf.sim.experiments.jobs import quiet_gp_fits, report_silenced
     from sklearn.exceptions import ConvergenceWarning
+
+    from dobcbf.sim.experiments.jobs import quiet_gp_fits, report_silenced
 
     with pytest.warns(UserWarning, match="keep me"):
         with quiet_gp_fits() as quiet:

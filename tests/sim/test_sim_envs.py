@@ -1,11 +1,12 @@
 """The benchmark envs: gymnasium contract, seeding, task rules, info keys, rendering."""
 
-import dobcbf.sim  # noqa: F401  (registers the ids)
 import gymnasium as gym
 import numpy as np
 import pytest
-from dobcbf.sim import Quadrotor2DEnv, UnicycleEnv
 from gymnasium.utils.env_checker import check_env
+
+import dobcbf.sim  # noqa: F401  (registers the ids)
+from dobcbf.sim import Quadrotor2DEnv, UnicycleEnv
 
 IDS = ["dobcbf/Unicycle-v0", "dobcbf/UnicycleDraft-v0", "dobcbf/Quadrotor2D-v0"]
 
@@ -126,9 +127,8 @@ def test_unicycle_goal_is_reachable_through_the_dob_cbf_filter_and_pays_best():
     """A scripted follower through either gap reaches the goal behind the DOB-CBF filter with
     every margin barrier >= 0; heading straight at the goal stops in front of the central disc.
     The progress reward telescopes, so the goal's return (distance + 1) beats stopping."""
-    from dobcbf.sim.envs.unicycle_arena import GAP_ROUTES, follow_waypoints
-
     from dobcbf.filter import DobCbfFilter
+    from dobcbf.sim.envs.unicycle_arena import GAP_ROUTES, follow_waypoints
 
     env = UnicycleEnv()
     filt = DobCbfFilter.for_model(env.model)

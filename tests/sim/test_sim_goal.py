@@ -3,6 +3,7 @@
 import json
 
 import pytest
+
 from dobcbf.sim.experiments.goal_reach import goal_reach, policies, snapshot_name
 from dobcbf.sim.rl.train import TrainConfig, train
 
@@ -48,11 +49,11 @@ def test_goal_reach_is_a_unicycle_measure(tmp_path):
 
 def test_a_frozen_gp_state_neither_records_nor_refits():
     import numpy as np
+
+    from dobcbf.models import Unicycle
     from dobcbf.sim.envs.filter_wrapper import make_filter
     from dobcbf.sim.experiments.goal_reach import frozen
     from dobcbf.sim.rl.train import _filter_state, _restore_filter
-
-    from dobcbf.models import Unicycle
 
     model = Unicycle()
     gp = make_filter("gp-cbf", model)

@@ -2,6 +2,7 @@
 ``ray`` extra is installed: ``pip install 'dobcbf[ray]'``)."""
 
 import pytest
+
 from dobcbf.sim.experiments.jobs import run_jobs
 from dobcbf.sim.rl.episode_log import read_episodes
 from dobcbf.sim.rl.train import TrainConfig

@@ -1,6 +1,7 @@
 """The SAC timing the filter-overhead benchmarks share: a warmed-up model, timed windows."""
 
 import pytest
+
 from dobcbf.sim.rl.sac_timing import time_steps, warm_model
 from dobcbf.sim.rl.train import TrainConfig
 

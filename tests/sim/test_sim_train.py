@@ -2,16 +2,17 @@
 
 import csv
 
-import dobcbf.sim  # noqa: F401
 import gymnasium as gym
 import numpy as np
 import pytest
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import dobcbf.sim  # noqa: F401
 from dobcbf.sim import FILTER_CHOICES, SafetyFilterWrapper
 from dobcbf.sim.rl.episode_log import CSV_COLUMNS, _EpisodeAccumulator, read_episodes
 from dobcbf.sim.rl.safe_sac import SafeSAC
 from dobcbf.sim.rl.train import TrainConfig, train, violation_rates
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 TINY = dict(net_arch=(16, 16), learning_starts=50, batch_size=16, tensorboard=False,
             progress=False, buffer_size=5000)  # fmt: skip
@@ -203,10 +204,9 @@ def test_run_resumes_from_its_checkpoint_and_skips_when_done(tmp_path):
 
 
 def test_gp_filter_data_survives_a_resume(tmp_path):
+    from dobcbf.models import Unicycle
     from dobcbf.sim.envs.filter_wrapper import make_filter
     from dobcbf.sim.rl.train import _filter_state, _restore_filter
-
-    from dobcbf.models import Unicycle
 
     model = Unicycle()
     gp = make_filter("gp-cbf", model)

@@ -1,13 +1,13 @@
 """SafetyFilterWrapper: filter choices, observer reset, info keys, errors."""
 
-import dobcbf.sim  # noqa: F401
 import gymnasium as gym
 import numpy as np
 import pytest
+
+import dobcbf.sim  # noqa: F401
+from dobcbf.filter import DobCbfFilter, GpCbfFilter
 from dobcbf.sim import FILTER_CHOICES, SafetyFilterWrapper
 from dobcbf.sim.envs.filter_wrapper import NoFilter
-
-from dobcbf.filter import DobCbfFilter, GpCbfFilter
 
 
 def _wrapped(filter="dob-cbf", env_id="dobcbf/Unicycle-v0", **kw):
