@@ -219,8 +219,12 @@ class DobCbfFilter:
         centre = 0.5 * (self.model.u_min + self.model.u_max)
         return self._check_qp.solve(centre, A, b).status in ("unchanged", "solved")
 
-    def reset(self, x0) -> None:
-        """Start a run at ``x0`` (resets the observer)."""
+    def reset(self, x0, u_applied=None) -> None:
+        """Start a run at ``x0`` (resets the observer). ``u_applied``, the command the actuators
+        hold (:class:`dobcbf.interface.SafetyFilter`), is checked but changes nothing: in the
+        ideal loop this filter certifies, the first step's command acts from ``x0`` on."""
+        if u_applied is not None:
+            check_finite_array("u_applied", u_applied, (self.model.m,))
         self._x0 = check_finite_array("x0", x0, (self.model.n,))
         if self.observer is not None:
             self.observer.reset(self._x0)
@@ -277,6 +281,8 @@ class GpCbfFilter:
     ``learn_episodes`` episodes.
     """
 
+    backend = "python"  # the numpy reference (dobcbf.core.CoreFilter: "c")
+
     def __init__(
         self,
         model: ControlAffineModel,
@@ -320,10 +326,10 @@ class GpCbfFilter:
     def learning(self) -> bool:
         return self.episodes <= self.learn_episodes
 
-    def reset(self, x0) -> None:
+    def reset(self, x0, u_applied=None) -> None:
         if self._new_points and self.refit_every is None and self.learning:
             self.fit()
-        self._inner.reset(x0)
+        self._inner.reset(x0, u_applied)
         self.episodes += 1
         self._x_prev = None
         self._u_prev = None

@@ -77,6 +77,8 @@ class RobustUnicycleFilter:
     towards it by bisection (``"solved"``); nothing passes (only outside the certified set): the
     backup, ``"infeasible_relaxed"`` with ``slack = -W`` of its worst case."""
 
+    backend = "python"  # the numpy reference (dobcbf.core.CoreFilter: "c")
+
     config = "robust"
 
     def __init__(
