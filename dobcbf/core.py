@@ -27,7 +27,7 @@ from dobcbf._validate import check_finite_array
 # Overrides where the library is loaded from (e.g. a build/fmu/libdobcbf_core.so).
 LIBRARY_ENV = "DOBCBF_CORE_LIBRARY"
 LIBRARY_NAME = "libdobcbf_core" + (".dylib" if sys.platform == "darwin" else ".so")
-ABI = 3  # DOBCBF_CORE_ABI of fmu_src/src/dobcbf_core.h
+ABI = 4  # DOBCBF_CORE_ABI of fmu_src/src/dobcbf_core.h
 MODEL_CODES = {"Unicycle": 1, "Quadrotor2D": 2}
 CONFIG_CODES = {"paper": 1, "nominal": 2, "robust": 3}
 STATUS_NAMES = ("unchanged", "solved", "infeasible_relaxed", "solver_failed", "out_of_class")
@@ -194,6 +194,8 @@ def load_library() -> ctypes.CDLL:
     lib.dobcbf_core_set_applied.argtypes = [vp, vp]
     lib.dobcbf_core_certified.restype = _int
     lib.dobcbf_core_certified.argtypes = [vp, vp, vp]
+    lib.dobcbf_core_step_batch.restype = _int
+    lib.dobcbf_core_step_batch.argtypes = [vp, _int, vp, vp, vp, vp, vp, vp, vp]
     found = (lib.dobcbf_core_abi(), lib.dobcbf_core_params_size(), lib.dobcbf_core_output_size())
     want = (ABI, ctypes.sizeof(CoreParams), ctypes.sizeof(CoreOutput))
     if found != want:
@@ -521,6 +523,122 @@ class CoreFilter:
         if self.reference is None:
             raise AttributeError("first_step_rows needs the reference (not kept by a copy)")
         return self.reference.first_step_rows(x)
+
+
+def _destroy_all(lib, handles) -> None:
+    for h in handles:
+        if h:
+            lib.dobcbf_core_destroy(h)
+
+
+class CoreBatch:
+    """``n`` instances of one compiled filter configuration stepped together, one C call per
+    step for the whole batch (``dobcbf_core_step_batch``): a sweep's rollouts, each with its own
+    observer, actuator pipeline and class monitor, exactly as ``n`` :class:`CoreFilter` would
+    step them.
+
+    ``filt``: a :class:`CoreFilter` or a reference filter it is built from (kept as
+    :attr:`filter`, e.g. for ``sample_certified``). ``reset(x0 (n, nx), u_applied=None)``;
+    ``step(x (n, nx), u_rl (n, m)) -> (u_safe (n, m), status (n,) names, slack (n,))`` as
+    :func:`dobcbf.robust.filter_inputs` returns them (slack ``inf`` outside the envelope), and
+    the class monitor of that step in :attr:`in_class` and :attr:`out_of_class` (bool ``(n,)``).
+    Bad input raises before any instance steps, naming the rollout.
+    """
+
+    backend = "c"
+
+    def __init__(self, filt, n: int):
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n must be an integer >= 1, got {n!r}")
+        core = filt if isinstance(filt, CoreFilter) else from_reference(filt)
+        self.filter, self.model, self.n = core, core.model, int(n)
+        self._nx, self._m = core.model.n, core.model.m
+        lib = load_library()
+        err = ctypes.create_string_buffer(512)
+        handles = (ctypes.c_void_p * self.n)()
+        self._finalizer = weakref.finalize(self, _destroy_all, lib, handles)
+        for i in range(self.n):
+            h = lib.dobcbf_core_create(ctypes.byref(core._params), err, len(err))
+            if not h:
+                raise ValueError(f"compiled core: {err.value.decode()}")
+            handles[i] = h
+        self._lib, self._handles = lib, handles
+        self._u = np.zeros((self.n, self._m))
+        self._status = np.zeros(self.n, np.intc)
+        self._slack = np.zeros(self.n)
+        self._flags = np.zeros(self.n, np.intc)
+        self._failed = _int(-1)
+        self.in_class = np.ones(self.n, bool)
+        self.out_of_class = np.zeros(self.n, bool)
+        self._is_reset = False
+
+    def _rows(self, name: str, value, width: int) -> np.ndarray:
+        a = np.ascontiguousarray(value, dtype=float)
+        if a.shape != (self.n, width):
+            raise ValueError(f"{name} must have shape ({self.n}, {width}), got {a.shape}")
+        return a
+
+    def _finite_rows(self, name: str, value, width: int) -> np.ndarray:
+        a = self._rows(name, value, width)
+        bad = np.nonzero(~np.all(np.isfinite(a), 1))[0]
+        if bad.size:
+            raise ValueError(f"{name} of rollout {bad[0]} must be finite, got {a[bad[0]].tolist()}")
+        return a
+
+    def reset(self, x0, u_applied=None) -> None:
+        """Start every instance's run: row ``i`` of ``x0`` for instance ``i``; ``u_applied``
+        (``(m,)`` for all or ``(n, m)``, default ``None``: hover / zero as
+        :meth:`CoreFilter.reset`) the command its actuators hold."""
+        x0 = self._finite_rows("x0", x0, self._nx)
+        if u_applied is not None:
+            u = np.asarray(u_applied, float)
+            u = u if u.ndim == 2 else np.tile(u, (self.n, 1))
+            u_applied = self._finite_rows("u_applied", u, self._m)
+        x_buf, u_buf = (_dbl * self._nx)(), (_dbl * self._m)()
+        for i, h in enumerate(self._handles):
+            x_buf[:] = x0[i].tolist()
+            ptr = None
+            if u_applied is not None:
+                u_buf[:] = u_applied[i].tolist()
+                ptr = ctypes.addressof(u_buf)
+            self._lib.dobcbf_core_reset(h, ctypes.addressof(x_buf), ptr)
+        self._is_reset = True
+
+    def step(self, x, u_rl):
+        """One filter step of every instance: ``(u_safe, status, slack)``."""
+        if not self._is_reset:
+            raise RuntimeError("CoreBatch.step called before reset(x0)")
+        x = self._rows("x", x, self._nx)
+        u_rl = self._rows("u_rl", u_rl, self._m)
+        out = (self._u, self._status, self._slack, self._flags)
+        rc = self._lib.dobcbf_core_step_batch(
+            ctypes.addressof(self._handles),
+            self.n,
+            x.ctypes.data,
+            u_rl.ctypes.data,
+            *(a.ctypes.data for a in out),
+            ctypes.byref(self._failed),
+        )
+        if rc != 0:
+            self._raise(rc, self._failed.value, x, u_rl)
+        self.in_class = (self._flags & 1) != 0
+        self.out_of_class = (self._flags & 2) != 0
+        slack = np.where(self._slack >= SLACK_OUTSIDE_ENVELOPE, math.inf, self._slack)
+        return self._u.copy(), _STATUS_ARRAY[self._status], slack
+
+    def _raise(self, rc: int, i: int, x, u_rl):
+        if rc == -2:
+            bad, row = ("x", x[i]) if not np.all(np.isfinite(x[i])) else ("u_rl", u_rl[i])
+            raise ValueError(f"{bad} of rollout {i} must be finite, got {row.tolist()}")
+        if rc == -3:
+            raise FloatingPointError(
+                f"the filter rows overflow at rollout {i}, x = {x[i].tolist()} (the rollouts "
+                f"before it have stepped)"
+            )
+        raise RuntimeError(f"compiled core batch step failed with code {rc} at rollout {i}")
+
+
+_STATUS_ARRAY = np.array(STATUS_NAMES, dtype=object)
 
 
 def from_reference(filt) -> CoreFilter:

@@ -34,7 +34,7 @@ from dobcbf.filter import CONFIGS as FILTER_CONFIGS
 from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 from dobcbf.robust import DisturbanceClass, RobustQuadrotorFilter, filter_inputs
-from dobcbf.verify_deployed import OUT_OF_CLASS
+from dobcbf.verify_deployed import BACKENDS, OUT_OF_CLASS
 
 MODELS = ("quadrotor2d", "unicycle")
 POLICIES = ("random", "outward", "tracking")
@@ -418,6 +418,13 @@ def register(sub) -> None:
         metavar="N",
         help="also search N command sequences (cross-entropy) for the worst case",
     )
+    g.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="c",
+        help="who decides: the compiled core (one call per step for the whole batch) or the "
+        "numpy reference (the same decisions, slower)",
+    )
     p.set_defaults(func=_main)
 
 
@@ -488,12 +495,15 @@ def _deployed_main(args) -> int:
                 args.seed,
                 disturbance=args.disturbance,
                 recovery=rec,
+                backend=args.backend,
                 **loop,
             )
             print(format_deployed_row(s), flush=True)
             out["results"].append(s)
     if args.adversarial:
-        adv = adversarial_search(args.adversarial, seed=args.seed, steps=args.steps, **loop)
+        adv = adversarial_search(
+            args.adversarial, seed=args.seed, steps=args.steps, backend=args.backend, **loop
+        )
         print(
             f"adversarial search: {adv['sequences']} sequences, {adv['violations']} violating, "
             f"worst h {adv['worst_h']:+.4f}, relaxed steps {adv['relaxed_steps']}"
@@ -516,7 +526,14 @@ def _deployed_unicycle_main(args) -> int:
     out = {"model": args.model, "results": []}
     for policy in POLICIES if args.policy == "all" else (args.policy,):
         s = run_deployed_unicycle(
-            policy, args.samples, args.steps, args.seed, latency, args.latency_min, args.state_error
+            policy,
+            args.samples,
+            args.steps,
+            args.seed,
+            latency,
+            args.latency_min,
+            args.state_error,
+            backend=args.backend,
         )
         print(format_deployed_row(s), flush=True)
         out["results"].append(s)

@@ -5,9 +5,13 @@ command sequences.
 A sweep runs a batch of rollouts from random states of the (shrunken) certified set. Each
 rollout has its own constant latency, spread over ``[latency_min, latency]`` with both ends
 included, its own class member (or a named out-of-class disturbance) and, with ``state_error``,
-measurements off by up to the bound (at the bound's edge half the time). In-class sweeps decide
-for the whole batch at once (:func:`dobcbf.robust.filter_inputs`); out-of-class sweeps step one
-filter per rollout, because the class monitor lives in each filter's observer.
+measurements off by up to the bound (at the bound's edge half the time). The decisions come from
+the compiled core (``backend="c"``, default: one :class:`~dobcbf.core.CoreBatch` instance per
+rollout, one C call per step for the whole batch) or the numpy reference (``backend="python"``:
+in class :func:`dobcbf.robust.filter_inputs` for the whole batch at once, out of class one filter
+per rollout); the plant is :func:`dobcbf.deployed.delayed_batch` either way. In class the filter
+runs without its observer (the certified decision alone, which never reads it); out of class
+with it, because the class monitor lives in each rollout's observer.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import time
 import numpy as np
 
 from dobcbf.controllers import quadrotor_reference
+from dobcbf.core import CoreBatch
 from dobcbf.deployed import delayed_batch, measure
 from dobcbf.models import Quadrotor2D, simulate_step
 from dobcbf.robust import DisturbanceClass, filter_inputs, robust_filter
@@ -31,6 +36,12 @@ OUT_OF_CLASS = {
     "rotor25": "25 % thrust loss on one rotor (thrust and moment)",
 }
 LATENCY_LEVELS = 5  # distinct latencies per sweep, both ends of the window included
+BACKENDS = ("c", "python")  # who decides: the compiled core (batched) or the numpy reference
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
 
 
 def flip_policy(n: int):
@@ -110,22 +121,28 @@ def run_deployed_sweep(
     disturbance: str | None = None,
     recovery: bool = True,
     progress: bool = True,
+    backend: str = "c",
 ) -> dict:
-    """One sweep of the robust quadrotor filter in the deployed loop; returns its summary."""
+    """One sweep of the robust quadrotor filter in the deployed loop; returns its summary.
+    ``backend``: who decides, ``"c"`` (the compiled core, batched) or ``"python"`` (numpy)."""
     from dobcbf.verify import batch_policy
 
+    _check_backend(backend)
     model, rng, n = Quadrotor2D(), np.random.default_rng(seed), int(samples)
     if n < 1 or steps < 1:
         raise ValueError(f"samples and steps must be >= 1, got {samples!r}, {steps!r}")
     loop = {"latency": latency, "latency_min": latency_min, "state_error": state_error}
-    filt = robust_filter(model, recovery=recovery, **loop)
-    x = filt.sample_certified(rng, n)
+    per_instance = disturbance is not None  # the class monitor needs each rollout's observer
+    filt = robust_filter(model, recovery=recovery, observer=per_instance, **loop)
+    batch = CoreBatch(filt, n) if backend == "c" else None
+    x = (batch.filter if batch is not None else filt).sample_certified(rng, n)
     members = disturbance_members(model, disturbance, rng, n)
     lat = _latencies(n, latency, latency_min)
     pol = flip_policy(n) if policy == "flip" else batch_policy(model, policy, n, rng)
-    per_instance = disturbance is not None  # the class monitor needs each rollout's observer
     filters = []
-    if per_instance:
+    if batch is not None:
+        batch.reset(x)
+    elif per_instance:
         for i in range(n):
             f = robust_filter(model, recovery=recovery, **loop)
             f.reset(x[i])
@@ -148,7 +165,11 @@ def run_deployed_sweep(
         t = k * model.dt
         u_rl = pol(t, x)
         xm = measure(x, state_error, rng)
-        if per_instance:
+        if batch is not None:
+            u, status, _ = batch.step(xm, u_rl)
+            if per_instance:
+                first_flag = np.where(~batch.in_class & ~np.isfinite(first_flag), t, first_flag)
+        elif per_instance:
             u = np.empty_like(u_rl)
             status = np.empty(n, object)
             for i, f in enumerate(filters):
@@ -188,6 +209,7 @@ def run_deployed_sweep(
         "state_error": None if state_error is None else list(map(float, state_error)),
         "disturbance": disturbance or "class (random member)",
         "recovery": recovery,
+        "backend": backend,
         "violations": int(np.sum(violated)),
         "worst_h": float(np.min(min_h)),
         "intervention_rate": counts["changed"] / active_steps,
@@ -217,19 +239,27 @@ def run_deployed_unicycle(
     latency: float = 0.0,
     latency_min: float = 0.0,
     state_error=None,
+    progress: bool = True,
+    backend: str = "c",
 ) -> dict:
     """The robust unicycle filter in the delayed (and noisy) loop: violations of the margin discs
     at every measurement, and ``W`` where each command starts acting (the certified set's claim:
-    it never goes negative)."""
+    it never goes negative). ``backend`` as :func:`run_deployed_sweep`."""
     from dobcbf.models import Unicycle
     from dobcbf.unicycle_robust import RobustUnicycleFilter
     from dobcbf.verify import UNICYCLE_SLIP_MAX, batch_policy, unicycle_disturbance
 
+    _check_backend(backend)
     model, rng, n = Unicycle(), np.random.default_rng(seed), int(samples)
+    if n < 1 or steps < 1:
+        raise ValueError(f"samples and steps must be >= 1, got {samples!r}, {steps!r}")
     filt = RobustUnicycleFilter(
         model, latency=latency, latency_min=latency_min, state_error=state_error
     )
-    x = filt.sample_certified(rng, n)
+    batch = CoreBatch(filt, n) if backend == "c" else None
+    x = (batch.filter if batch is not None else filt).sample_certified(rng, n)
+    if batch is not None:
+        batch.reset(x)  # the pending command: (0, 0), as cmds below
     slip = rng.uniform(0.0, UNICYCLE_SLIP_MAX, n)
     slip[: n // 4], slip[n // 4 : n // 2] = UNICYCLE_SLIP_MAX, 0.0  # the class's edges
     lat = _latencies(n, latency, latency_min)
@@ -239,9 +269,18 @@ def run_deployed_unicycle(
     min_clear, min_w = filt.clearance(x[:, :2]), np.inf
     changed = relaxed = 0
     t0 = time.perf_counter()
-    for k in range(steps):
+    it = range(steps)
+    if progress:
+        from dobcbf.progress import progress as progress_bar
+
+        it = progress_bar(it, desc=f"deployed unicycle {policy}", unit="step")
+    for k in it:
         u_rl = pol(k * model.dt, x)
-        u, status, _ = filt.decide(measure(x, state_error, rng), u_rl, cmds[0])
+        xm = measure(x, state_error, rng)
+        if batch is not None:
+            u, status, _ = batch.step(xm, u_rl)
+        else:
+            u, status, _ = filt.decide(xm, u_rl, cmds[0])
         changed += int(np.sum(status != "unchanged"))
         relaxed += int(np.sum(status == "infeasible_relaxed"))
         cmds = [u, cmds[0], cmds[1]]
@@ -259,6 +298,7 @@ def run_deployed_unicycle(
         "state_error": None if state_error is None else list(map(float, state_error)),
         "disturbance": f"slip in [0, {UNICYCLE_SLIP_MAX}]",
         "recovery": False,
+        "backend": backend,
         "violations": int(np.sum(min_clear < 0)),
         "worst_h": float(np.min(min_clear)),
         "min_W_at_switch": min_w,
@@ -300,6 +340,7 @@ def adversarial_search(
     latency_min: float = 0.0,
     state_error=None,
     progress: bool = True,
+    backend: str = "c",
 ) -> dict:
     """Cross-entropy search over piecewise-constant rotor commands (``segments`` pieces over the
     rollout) for the sequence that brings the vehicle closest to leaving, against the filter in
@@ -307,9 +348,11 @@ def adversarial_search(
     for that step (loss 0 or max, drag 0 or max, wind at the box's outward corner: the member whose
     successor has the largest ``W``), a stronger adversary than any constant member (the
     certificate bounds every step over the whole class, so it covers a member that changes).
-    Returns the worst found."""
+    Returns the worst found. ``backend`` as :func:`run_deployed_sweep`."""
+    _check_backend(backend)
     model, rng = Quadrotor2D(), np.random.default_rng(seed)
-    filt = robust_filter(model, latency=latency, latency_min=latency_min, state_error=state_error)
+    loop = {"latency": latency, "latency_min": latency_min, "state_error": state_error}
+    filt = robust_filter(model, observer=False, **loop)
     dc = filt.params.disturbance
     # the member pushing outward hardest: loss 0 or max, drag 0 or max, wind at the corner of
     # the box pointing away from the centre (chosen per rollout and step)
@@ -317,7 +360,9 @@ def adversarial_search(
     pop = max(int(sequences) // int(generations), 8)
     mean, std = np.full(2 * segments, 1.0), np.full(2 * segments, 0.8)
     worst = {"h": math.inf}
-    x0 = filt.sample_certified(rng, pop)  # fixed starts: the search is over commands
+    batch = CoreBatch(filt, pop) if backend == "c" else None
+    # fixed starts: the search is over commands
+    x0 = (batch.filter if batch is not None else filt).sample_certified(rng, pop)
     lat = _latencies(pop, latency, latency_min)
     gens = range(int(generations))
     if progress:
@@ -328,7 +373,7 @@ def adversarial_search(
     for _ in gens:
         genes = np.clip(mean + std * rng.standard_normal((pop, 2 * segments)), 0.0, 2.0)
         h_min, rel = _rollout_worst_member(
-            model, filt, x0, genes, segments, steps, lat, extremes, state_error, rng
+            model, filt, batch, x0, genes, segments, steps, lat, extremes, state_error, rng
         )
         total += pop
         violations += int(np.sum(h_min < 0))
@@ -349,12 +394,17 @@ def adversarial_search(
         "relaxed_steps": relaxed,
         "latency": [latency_min, latency],
         "state_error": None if state_error is None else list(map(float, state_error)),
+        "backend": backend,
         "worst": worst,
     }
 
 
-def _rollout_worst_member(model, filt, x0, genes, segments, steps, lat, extremes, state_error, rng):
+def _rollout_worst_member(
+    model, filt, batch, x0, genes, segments, steps, lat, extremes, state_error, rng
+):
     n, x = len(x0), x0.copy()
+    if batch is not None:
+        batch.reset(x0)  # hover held, as cmds below
     hover = np.full((n, 2), model.hover_thrust)
     cmds = [hover, hover, hover]
     r = model.safe_radius
@@ -365,7 +415,9 @@ def _rollout_worst_member(model, filt, x0, genes, segments, steps, lat, extremes
         s = min(k // seg_len, segments - 1)
         u_rl = genes[:, 2 * s : 2 * s + 2]
         xm = measure(x, state_error, rng)
-        if filt.deployed:
+        if batch is not None:
+            u, status, _ = batch.step(xm, u_rl)
+        elif filt.deployed:
             boxes = filt.deployed_boxes(xm, cmds[:2])
             u, status, _ = filter_inputs(filt, boxes.centre, u_rl, boxes=boxes)
         else:

@@ -441,3 +441,148 @@ def test_for_model_steps_the_core_by_default_and_falls_back_by_itself():
         DobCbfFilter.for_model(Quadrotor2D(), config="paper", latency=DT)
     with pytest.raises(ValueError, match="backend must be 'c' or 'python'"):
         DobCbfFilter.for_model(Quadrotor2D(), backend="fmu")
+
+
+# ---- CoreBatch: n instances stepped by one call (dobcbf_core_step_batch) ----------------------
+# Quadrotor loops of the batch lock-step: loop keywords, out-of-class disturbance (None: in class).
+BATCH_LOOPS = {
+    "known-latency": ({"latency": DT, "latency_min": DT}, None),
+    "latency-window": ({"latency": DT}, None),
+    "state-error": ({"state_error": SE}, None),
+    "out-of-class": ({"latency": DT}, "loss45"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BATCH_LOOPS))
+def test_batch_decides_as_the_reference_in_the_loop_as_deployed(name):
+    """A small deployed sweep in lock-step: the numpy reference decides (in class the batch
+    decision ``filter_inputs`` from the boxes, out of class one filter per rollout with its
+    monitor), the batch of compiled instances decides on the same measurement, and the plant
+    runs on the reference's commands. Commands agree to 1e-9, statuses and monitor flags
+    exactly."""
+    from dobcbf.core import CoreBatch
+    from dobcbf.deployed import delayed_batch
+    from dobcbf.robust import filter_inputs
+    from dobcbf.verify_deployed import batch_disturbance, disturbance_members, flip_policy
+
+    loop, disturbance = BATCH_LOOPS[name]
+    model, rng, n = Quadrotor2D(), np.random.default_rng(3), 32
+    ref = robust_filter(model, observer=disturbance is not None, **loop)
+    batch = CoreBatch(ref, n)
+    x = ref.sample_certified(rng, n)
+    batch.reset(x)
+    refs = []
+    if disturbance is not None:
+        for xi in x:
+            refs.append(robust_filter(model, **loop))
+            refs[-1].reset(xi)
+    members = disturbance_members(model, disturbance, rng, n)
+    lat = np.where(np.arange(n) % 2 == 0, ref.latency_min, ref.latency)
+    flip, ctrl = flip_policy(n), QuadrotorOutward(model)
+    hover = np.full((n, 2), model.hover_thrust)
+    cmds, worst, statuses = [hover, hover, hover], 0.0, {}
+    for k in range(60):
+        y = measure(x, ref.state_error, rng)
+        u_rl = flip(0, y) if k % 2 else np.array([ctrl(k * DT, yi) for yi in y])
+        u_c, st_c, sl_c = batch.step(y, u_rl)
+        if refs:
+            out = [f.step(y[i], u_rl[i]) for i, f in enumerate(refs)]
+            u_r = np.array([u for u, _ in out])
+            st_r = np.array([info["status"] for _, info in out], object)
+            assert np.array_equal(batch.in_class, [i["disturbance_in_class"] for _, i in out])
+            assert np.array_equal(batch.out_of_class, [i["out_of_class"] for _, i in out])
+        elif ref.deployed:
+            boxes = ref.deployed_boxes(y, cmds[:2])
+            u_r, st_r, sl_r = filter_inputs(ref, boxes.centre, u_rl, boxes=boxes)
+            worst = max(worst, _close(sl_c, sl_r))
+        assert np.array_equal(st_c, st_r), (k, st_c, st_r)
+        worst = max(worst, _close(u_c, u_r))
+        for s in st_r:
+            statuses[s] = statuses.get(s, 0) + 1
+        cmds = [u_r, cmds[0], cmds[1]]
+        x, _ = delayed_batch(model, x, cmds, lat, lambda j: batch_disturbance(model, members, j, 0))
+    assert worst <= TOL, worst
+    wanted = ("out_of_class",) if disturbance else ("unchanged", "solved")
+    assert min(statuses.get(s, 0) for s in wanted) >= 20, statuses
+
+
+def test_batch_decides_as_the_reference_for_the_unicycle_with_latency():
+    from dobcbf.core import CoreBatch
+    from dobcbf.deployed import delayed_batch
+    from dobcbf.unicycle_robust import RobustUnicycleFilter
+    from dobcbf.verify import unicycle_disturbance
+
+    model, rng, n = Unicycle(), np.random.default_rng(4), 32
+    ref = RobustUnicycleFilter(model, latency=0.2, latency_min=0.1)
+    batch = CoreBatch(ref, n)
+    x = ref.sample_certified(rng, n)
+    batch.reset(x)
+    slip, lat = rng.uniform(0.0, 0.4, n), np.where(np.arange(n) % 2 == 0, 0.1, 0.2)
+    ctrl = UnicycleAdversarial(model)
+    zero = np.zeros((n, 2))
+    cmds, worst, statuses = [zero, zero, zero], 0.0, {}
+    for k in range(60):
+        u_rl = rng.uniform(model.u_min, model.u_max, (n, 2))
+        u_rl[::2] = [ctrl(k * model.dt, xi) for xi in x[::2]]
+        u_c, st_c, _ = batch.step(x, u_rl)
+        u_r, st_r, _ = ref.decide(x, u_rl, cmds[0])
+        assert np.array_equal(st_c, st_r), k
+        worst = max(worst, _close(u_c, u_r))
+        for s in st_r:
+            statuses[s] = statuses.get(s, 0) + 1
+        cmds = [u_r, cmds[0], cmds[1]]
+        x, _ = delayed_batch(model, x, cmds, lat, lambda j: unicycle_disturbance(slip[j]))
+    assert worst <= TOL, worst
+    assert min(statuses.get(s, 0) for s in ("unchanged", "solved")) >= 20, statuses
+
+
+def test_batch_refuses_bad_input_by_rollout_and_steps_nothing():
+    from dobcbf.core import CoreBatch
+
+    ref = robust_filter(Quadrotor2D(), latency=DT, observer=False)
+    with pytest.raises(ValueError, match="n must be an integer >= 1"):
+        CoreBatch(ref, 0)
+    batch, twin = CoreBatch(ref, 3), CoreBatch(ref, 3)
+    x = np.zeros((3, 6))
+    u = np.full((3, 2), 2.0)
+    with pytest.raises(RuntimeError, match="before reset"):
+        batch.step(x, u)
+    with pytest.raises(ValueError, match=r"x0 must have shape \(3, 6\)"):
+        batch.reset(np.zeros((2, 6)))
+    with pytest.raises(ValueError, match="u_applied of rollout 1 must be finite"):
+        batch.reset(x, [[0.5, 0.5], [np.nan, 0.5], [0.5, 0.5]])
+    batch.reset(x)
+    twin.reset(x)
+    bad = x.copy()
+    bad[2, 4] = np.inf
+    with pytest.raises(ValueError, match=r"x of rollout 2 must be finite, got \[0.0"):
+        batch.step(bad, u)
+    with pytest.raises(ValueError, match="u_rl of rollout 0 must be finite"):
+        batch.step(x, [[np.nan, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"u_rl must have shape \(3, 2\)"):
+        batch.step(x, np.zeros((3, 3)))
+    # nothing stepped: the pipelines are still the twin's, which saw no bad input
+    for _ in range(3):
+        a, b = batch.step(x, u), twin.step(x, u)
+        assert all(np.array_equal(p, q) for p, q in zip(a, b))
+
+
+def test_the_batch_entry_point_checks_its_arguments_in_c():
+    """The C function itself (not only its binding): NULL arrays, negative n and instances of
+    two models are refused with DOBCBF_CORE_BAD_ARGUMENT, naming the instance at fault."""
+    lib = load_library()
+    quad = make_core_filter(Quadrotor2D())
+    uni = make_core_filter(Unicycle())
+    quad.reset(np.zeros(6))
+    uni.reset(np.zeros(3))
+    handles = (ctypes.c_void_p * 2)(quad._handle, uni._handle)
+    x, u = np.zeros(12), np.zeros(4)
+    out_u, status, failed = np.zeros(4), np.zeros(2, np.intc), ctypes.c_int(7)
+    ptrs = (x.ctypes.data, u.ctypes.data, out_u.ctypes.data, status.ctypes.data, None, None)
+    addr = ctypes.addressof(handles)
+    assert lib.dobcbf_core_step_batch(addr, 2, *ptrs, ctypes.byref(failed)) == -4
+    assert failed.value == 1
+    assert lib.dobcbf_core_step_batch(addr, -1, *ptrs, ctypes.byref(failed)) == -4
+    assert lib.dobcbf_core_step_batch(addr, 1, None, *ptrs[1:], ctypes.byref(failed)) == -4
+    assert lib.dobcbf_core_step_batch(addr, 1, *ptrs, None) == 0  # one quadrotor: fine
+    assert status[0] in (0, 1)

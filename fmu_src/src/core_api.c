@@ -557,6 +557,65 @@ int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
     return DOBCBF_CORE_OK;
 }
 
+/* The checks dobcbf_core_step makes, for every instance before any steps. */
+static int check_batch(DobcbfCore *const *cores, int n, const double *x, const double *u_rl,
+                       const double *u_safe, const int *status, int *failed) {
+    int i, nx, m;
+    if (n < 0 || (n > 0 && (cores == NULL || x == NULL || u_rl == NULL || u_safe == NULL ||
+                            status == NULL))) {
+        return DOBCBF_CORE_BAD_ARGUMENT;
+    }
+    for (i = 0; i < n; i++) {
+        if (cores[i] == NULL || cores[i]->model != cores[0]->model) {
+            *failed = i;
+            return DOBCBF_CORE_BAD_ARGUMENT;
+        }
+    }
+    nx = n > 0 ? cores[0]->n : 0;
+    m = n > 0 ? cores[0]->m : 0;
+    for (i = 0; i < n; i++) {
+        if (!cores[i]->is_reset) {
+            *failed = i;
+            return DOBCBF_CORE_NOT_RESET;
+        }
+        if (!all_finite(x + (size_t)i * nx, nx) || !all_finite(u_rl + (size_t)i * m, m)) {
+            *failed = i;
+            return DOBCBF_CORE_NON_FINITE;
+        }
+    }
+    return DOBCBF_CORE_OK;
+}
+
+int dobcbf_core_step_batch(DobcbfCore *const *cores, int n, const double *x, const double *u_rl,
+                           double *u_safe, int *status, double *slack, int *flags, int *failed) {
+    DobcbfCoreOutput out;
+    int i, j, nx, m, rc, where = -1;
+    rc = check_batch(cores, n, x, u_rl, u_safe, status, &where);
+    for (i = 0; rc == DOBCBF_CORE_OK && i < n; i++) {
+        nx = cores[i]->n;
+        m = cores[i]->m;
+        rc = dobcbf_core_step(cores[i], x + (size_t)i * nx, u_rl + (size_t)i * m, &out);
+        if (rc != DOBCBF_CORE_OK) {
+            where = i;
+            break;
+        }
+        for (j = 0; j < m; j++) {
+            u_safe[(size_t)i * m + j] = out.u_safe[j];
+        }
+        status[i] = out.status;
+        if (slack != NULL) {
+            slack[i] = out.slack;
+        }
+        if (flags != NULL) {
+            flags[i] = (out.in_class ? 1 : 0) | (out.out_of_class ? 2 : 0);
+        }
+    }
+    if (failed != NULL) {
+        *failed = where;
+    }
+    return rc;
+}
+
 int dobcbf_core_set_applied(DobcbfCore *core, const double *u) {
     if (!core->is_reset || !core->has_u_prev) {
         return DOBCBF_CORE_NOT_RESET;

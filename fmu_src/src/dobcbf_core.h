@@ -6,6 +6,7 @@
  *   DobcbfCore *c = dobcbf_core_create(&p, err, sizeof err);   NULL + message on bad params
  *   dobcbf_core_reset(c, x0, NULL);                           NULL: the actuators hold hover
  *   dobcbf_core_step(c, x, u_rl, &out);                       once per sampling period
+ *   dobcbf_core_step_batch(cs, n, x, u_rl, u, status, ...);   or n instances in one call
  *   dobcbf_core_destroy(c);
  *
  * Shipped models and configurations: unicycle paper / nominal / robust (the stopping-backup
@@ -23,8 +24,9 @@
 #define DOBCBF_CORE_API
 #endif
 
-/* Bumped whenever a struct below changes layout; create refuses a mismatch. */
-#define DOBCBF_CORE_ABI 3
+/* Bumped whenever a struct below changes layout or the exported functions change; create
+ * refuses a mismatch. 4: dobcbf_core_step_batch, DOBCBF_CORE_BAD_ARGUMENT. */
+#define DOBCBF_CORE_ABI 4
 
 enum { DOBCBF_CORE_UNICYCLE = 1, DOBCBF_CORE_QUADROTOR = 2 };
 /* The same codes as the FMUs' FilterConfiguration enumeration. */
@@ -129,7 +131,8 @@ enum {
     DOBCBF_CORE_OK = 0,
     DOBCBF_CORE_NOT_RESET = -1,  /* step before reset */
     DOBCBF_CORE_NON_FINITE = -2, /* x or u_rl not finite */
-    DOBCBF_CORE_OVERFLOW = -3    /* the state is so large that the rows overflow */
+    DOBCBF_CORE_OVERFLOW = -3,   /* the state is so large that the rows overflow */
+    DOBCBF_CORE_BAD_ARGUMENT = -4 /* step_batch: a NULL pointer, n < 0, mixed models */
 };
 
 DOBCBF_CORE_API int dobcbf_core_abi(void);
@@ -150,6 +153,18 @@ DOBCBF_CORE_API int dobcbf_core_reset(DobcbfCore *core, const double *x0,
 /* One filter step: the observer takes x and the last u_safe, then the QP / certificate. */
 DOBCBF_CORE_API int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
                                      DobcbfCoreOutput *out);
+/* dobcbf_core_step for n instances of one model in one call (a sweep's rollouts, each its own
+ * instance with its own observer and pipeline): instance i reads row i of x (n rows of the
+ * model's states) and u_rl (n rows of its inputs) and writes row i of u_safe, status[i] (as
+ * DobcbfCoreOutput.status) and, where not NULL, slack[i] (1e300: outside the envelope) and
+ * flags[i] (bit 0: in_class, bit 1: out_of_class). Before stepping any instance it checks them
+ * all (non-NULL, one model, reset, finite inputs) and returns that check's code with *failed
+ * (if not NULL) the first instance at fault, nothing stepped; DOBCBF_CORE_OVERFLOW at instance
+ * *failed leaves the instances before it stepped and the rest untouched. *failed = -1 on
+ * DOBCBF_CORE_OK. */
+DOBCBF_CORE_API int dobcbf_core_step_batch(DobcbfCore *const *cores, int n, const double *x,
+                                           const double *u_rl, double *u_safe, int *status,
+                                           double *slack, int *flags, int *failed);
 /* The command actually applied over the step that follows the last dobcbf_core_step, when it
  * is not the returned u_safe (a saturated actuator, a failsafe): the observer's next update
  * integrates this one (robust quadrotor: it also replaces the newest command in the actuator
