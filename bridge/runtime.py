@@ -16,6 +16,7 @@ import logging
 import math
 import os
 import select
+import statistics
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -202,15 +203,16 @@ class Bridge:
         32 intervals; dt until 4 are known)."""
         if len(self._state_dts) < 4:
             return self.dt
-        return float(np.median(self._state_dts))
+        return statistics.median(self._state_dts)
 
     def time_scale(self) -> float:
         """Wall-clock seconds per vehicle second, measured (a plant run with ``--time-scale``):
         the median read interval over the median sampling interval, at least 1."""
         if len(self._state_dts) < 4 or len(self._wall_dts) < 4:
             return 1.0
-        plant = float(np.median(self._state_dts))
-        return min(100.0, max(1.0, float(np.median(self._wall_dts)) / plant)) if plant else 1.0
+        # statistics.median: 32 floats, once per sample; np.median costs 20x more on a deque
+        plant = statistics.median(self._state_dts)
+        return min(100.0, max(1.0, statistics.median(self._wall_dts) / plant)) if plant else 1.0
 
     def auto_latency(self) -> float:
         """``engine.latency = "auto"``: one state period, at least dt, at most 2 dt."""

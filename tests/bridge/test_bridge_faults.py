@@ -86,6 +86,19 @@ def test_delayed_state_within_timeout_keeps_filtering():
         rig.close()
 
 
+def test_state_period_and_time_scale_are_measured_from_the_stream(rig):
+    """Samples dt apart in the plant's time, read 5 dt apart: the period is dt (the samples'
+    own timestamps), the time scale about 5 (the read intervals over them; wall-clock jitter
+    only makes the read intervals longer)."""
+    assert rig.bridge.state_period() == rig.model.dt and rig.bridge.time_scale() == 1.0
+    for _ in range(12):
+        rig.send_state(HOVER)
+        rig.wait_until(lambda: rig.bridge.x_time_usec == rig.t_usec)
+        time.sleep(5 * rig.model.dt)
+    assert rig.bridge.state_period() == pytest.approx(rig.model.dt, rel=1e-9)
+    assert 4.5 <= rig.bridge.time_scale() <= 10.0
+
+
 def test_silent_upstream_gives_periodic_safe_commands(rig):
     rig.step(HOVER, np.array([1.5, 1.5]))
     t0 = time.monotonic()
