@@ -223,6 +223,15 @@ class ThrustCurve:
         s = np.divide(2.0 * f, den, out=np.zeros_like(f), where=den > 0.0)
         return self.idle + (1.0 - self.idle) * s
 
+    def throttle_of(self, f: float) -> float:
+        """:meth:`throttle` of one float, in plain floats (the bridge's per-command path: numpy's
+        per-call cost on two values is most of the time); the same operations, the same result."""
+        f = min(max(float(f), 0.0), 1.0)  # as np.clip (NaN stays NaN)
+        k = self.k
+        den = (1.0 - k) + math.sqrt((1.0 - k) ** 2 + 4.0 * k * f)
+        s = 2.0 * f / den if den > 0.0 else 0.0
+        return self.idle + (1.0 - self.idle) * s
+
     def thrust(self, throttle):
         """Normalised thrust for ``throttle`` (below idle: 0)."""
         t = np.clip(np.asarray(throttle, float), 0.0, 1.0)
@@ -239,6 +248,9 @@ class ActuatorMap:
         self.u_min = np.asarray(model.u_min, float)
         self.u_max = np.asarray(model.u_max, float)
         self.curve = thrust_curve if thrust_curve is not None else ThrustCurve()
+        # the same bounds as plain floats, for the per-command conversions
+        self._lo_f = [float(v) for v in self.u_min]
+        self._hi_f = [float(v) for v in self.u_max]
         if self.kind == "quadrotor2d":
             self.control_range = (0.0, 1.0)
         else:
@@ -257,16 +269,19 @@ class ActuatorMap:
     def controls_to_input(self, controls) -> np.ndarray:
         """Raise ValueError (naming the channel) for NaN/inf or out-of-range controls."""
         lo, hi = self.control_range
-        c = np.asarray(list(controls)[: self.m], dtype=float)
-        if c.shape != (self.m,):
-            raise ValueError(f"expected {self.m} controls, got {c.size}")
+        c = [float(v) for v in list(controls)[: self.m]]  # plain floats: one call per command
+        if len(c) != self.m:
+            raise ValueError(f"expected {self.m} controls, got {len(c)}")
         for i, v in enumerate(c):
             if not math.isfinite(v):
                 raise ValueError(f"controls[{i}] is {v}")
             if v < lo - _RANGE_TOLERANCE or v > hi + _RANGE_TOLERANCE:
                 raise ValueError(f"controls[{i}] = {v:.6g} outside [{lo:g}, {hi:g}]")
-        c = np.clip(c, lo, hi)  # only the float32 tolerance above can be clipped here
-        return self.u_min + (c - lo) / (hi - lo) * (self.u_max - self.u_min)
+        u = []
+        for v, u_lo, u_hi in zip(c, self._lo_f, self._hi_f):
+            v = min(max(v, lo), hi)  # only the float32 tolerance above can be clipped here
+            u.append(u_lo + (v - lo) / (hi - lo) * (u_hi - u_lo))
+        return np.array(u)
 
     def target_controls_to_input(self, group: int, controls) -> np.ndarray:
         """SET_ACTUATOR_CONTROL_TARGET (MAVSDK ``offboard.set_actuator_control``): group 0,
@@ -276,13 +291,13 @@ class ActuatorMap:
             raise ValueError(f"SET_ACTUATOR_CONTROL_TARGET group {group}: only group 0 drives")
         if self.kind == "unicycle":
             return self.controls_to_input(controls)
-        c = np.asarray(list(controls)[: self.m], dtype=float)
+        c = [float(v) for v in list(controls)[: self.m]]
         for i, v in enumerate(c):
             if not math.isfinite(v):
                 raise ValueError(f"controls[{i}] is {v}")
             if not -1 - _RANGE_TOLERANCE <= v <= 1 + _RANGE_TOLERANCE:
                 raise ValueError(f"controls[{i}] = {v:.6g} outside [-1, 1]")
-        return self.controls_to_input(np.clip((c + 1.0) / 2.0, 0.0, 1.0))
+        return self.controls_to_input([min(max((v + 1.0) / 2.0, 0.0), 1.0) for v in c])
 
     def input_to_controls(self, u) -> list[float]:
         lo, hi = self.control_range
@@ -303,15 +318,16 @@ class ActuatorMap:
 
     # DroneCAN RawCommand -----------------------------------------------------
     def input_to_raw(self, u) -> list[int]:
-        u = np.asarray(u, float)
-        if self.kind == "quadrotor2d":
-            scaled = self.curve.throttle(u / self.u_max)  # the ESC's throttle for this thrust
+        """RawCommand counts for input ``u``, in plain floats (once per command): the array
+        formulas' results (``np.clip``, ``np.rint``: half to even) at a fifth of their cost."""
+        u = [float(v) for v in u]
+        if self.kind == "quadrotor2d":  # the ESC's throttle for each rotor's thrust
+            scaled = [self.curve.throttle_of(v / hi) for v, hi in zip(u, self._hi_f)]
         else:
             v, om = u
-            half = 0.5 * self.wheel_track
-            scaled = np.array([v - om * half, v + om * half]) / self.max_wheel_speed
-        raw = np.rint(np.clip(scaled, -1.0, 1.0) * RAW_COMMAND_MAX).astype(int)
-        return [int(r) for r in raw]
+            half, top = 0.5 * self.wheel_track, self.max_wheel_speed
+            scaled = [(v - om * half) / top, (v + om * half) / top]
+        return [round(min(max(s, -1.0), 1.0) * RAW_COMMAND_MAX) for s in scaled]
 
     def raw_to_input(self, raw) -> np.ndarray:
         r = np.asarray(list(raw), float)

@@ -168,6 +168,34 @@ def test_actuator_maps_follow_px4_ranges():
         quad.controls_to_input([0.1, 1.5])
 
 
+@pytest.mark.parametrize("quadratic, idle", [(1.0, 0.05), (0.0, 0.0), (0.4, 0.1)])
+def test_per_command_conversions_equal_the_array_formulas(quadratic, idle):
+    """The bridge converts each command in plain floats; the results are the array formulas'
+    (ThrustCurve.throttle, np.clip, np.rint half to even) to the last bit and the last count."""
+    rng = np.random.default_rng(7)
+    curve = wire.ThrustCurve(quadratic, idle)
+    for amap in (wire.ActuatorMap(Quadrotor2D(), thrust_curve=curve), wire.ActuatorMap(Unicycle())):
+        lo, hi = amap.control_range
+        for _ in range(2000):
+            u = rng.uniform(amap.u_min - 0.5, amap.u_max + 0.5)  # past the box too: clipped
+            if amap.kind == "quadrotor2d":
+                scaled = curve.throttle(u / amap.u_max)
+            else:
+                half = 0.5 * amap.wheel_track
+                scaled = np.array([u[0] - u[1] * half, u[0] + u[1] * half]) / amap.max_wheel_speed
+            expected = np.rint(np.clip(scaled, -1.0, 1.0) * 8191).astype(int).tolist()
+            assert amap.input_to_raw(u) == expected
+            c = rng.uniform(lo, hi, amap.m)
+            ref = amap.u_min + (c - lo) / (hi - lo) * (amap.u_max - amap.u_min)
+            assert np.array_equal(amap.controls_to_input(list(c)), ref)
+        f = np.append(rng.uniform(-0.2, 1.2, 500), [math.inf, -math.inf])
+        assert [curve.throttle_of(v) for v in f] == curve.throttle(f).tolist()
+    quad = wire.ActuatorMap(Quadrotor2D())
+    with pytest.raises(ValueError, match=r"controls\[1\] = -1.5 outside \[-1, 1\]"):
+        quad.target_controls_to_input(0, [0.0, -1.5])
+    assert np.array_equal(quad.target_controls_to_input(0, [-1.0, 1.0]), [0.0, 2.0])
+
+
 def test_unicycle_wheels_are_differential_drive():
     uni = wire.ActuatorMap(Unicycle(), wheel_track=0.4)
     left, right = uni.input_to_raw([0.0, 1.0])  # turning on the spot: opposite wheels
