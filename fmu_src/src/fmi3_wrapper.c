@@ -1,33 +1,37 @@
-/* FMI 3.0 co-simulation interface over the shared model layer (model.h). */
-#include <stdlib.h>
-#include <string.h>
-
+/* FMI 3.0 co-simulation interface: FMI 3 signatures, types and status codes over the shared
+ * layer (fmu_common.h), which holds the logic. */
 #include "fmi3Functions.h"
-#include "model.h"
-
-typedef struct {
-    ModelState state;
-} Fmi3SavedState;
-
-static void log_sink(ModelInstance *inst, int status, const char *category, const char *message) {
-    fmi3LogMessageCallback logger = (fmi3LogMessageCallback)inst->log_fn;
-    if (logger != NULL) {
-        logger((fmi3InstanceEnvironment)inst->log_env, (fmi3Status)status, category, message);
-    }
-}
+#include "fmu_common.h"
 
 #define INST ((ModelInstance *)instance)
-#define CHECK_INSTANCE()            \
-    do {                            \
-        if (instance == NULL) {     \
-            return fmi3Error;       \
-        }                           \
-    } while (0)
+#define STATUS(rc) ((fmi3Status)(rc))
+
+static void sink(const FmuLogger *logger, const char *instance_name, int status,
+                 const char *category, const char *message) {
+    (void)instance_name; /* FMI 3 loggers identify the instance by its environment */
+    ((fmi3LogMessageCallback)logger->callback)((fmi3InstanceEnvironment)logger->env,
+                                               (fmi3Status)status, category, message);
+}
 
 static fmi3Status unsupported(fmi3Instance instance, const char *what) {
-    CHECK_INSTANCE();
-    model_log(INST, STATUS_ERROR, LOG_ERROR, "%s is not supported by %s", what, MODEL_IDENTIFIER);
-    return fmi3Error;
+    return STATUS(fmu_unsupported(INST, what));
+}
+
+static fmi3Instance instantiate(fmi3String instanceName, int co_simulation,
+                                fmi3String instantiationToken, const char *lacking,
+                                fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                                fmi3LogMessageCallback logMessage) {
+    FmuRequest request;
+    request.instance_name = instanceName;
+    request.logger.sink = sink;
+    request.logger.env = instanceEnvironment;
+    request.logger.callback = (void (*)(void))logMessage;
+    request.co_simulation = co_simulation;
+    request.token_name = "instantiationToken";
+    request.token = instantiationToken;
+    request.lacking = lacking;
+    request.logging_on = loggingOn;
+    return fmu_instantiate(&request);
 }
 
 const char *fmi3GetVersion(void) {
@@ -36,30 +40,7 @@ const char *fmi3GetVersion(void) {
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {
-    size_t i;
-    int k;
-    CHECK_INSTANCE();
-    INST->logging_on = loggingOn ? 1 : 0;
-    if (nCategories == 0) {
-        INST->log_mask = (1u << NUMBER_OF_LOG_CATEGORIES) - 1u;
-        return fmi3OK;
-    }
-    INST->log_mask = 0;
-    for (i = 0; i < nCategories; i++) {
-        int found = 0;
-        for (k = 0; k < NUMBER_OF_LOG_CATEGORIES; k++) {
-            if (categories[i] != NULL && strcmp(categories[i], dobcbf_log_category_names[k]) == 0) {
-                INST->log_mask |= 1u << (unsigned)k;
-                found = 1;
-            }
-        }
-        if (!found) {
-            model_log(INST, STATUS_ERROR, LOG_ERROR, "setDebugLogging: unknown log category '%s'",
-                      categories[i] != NULL ? categories[i] : "(null)");
-            return fmi3Error;
-        }
-    }
-    return fmi3OK;
+    return STATUS(fmu_set_debug_logging(INST, loggingOn, nCategories, categories));
 }
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
@@ -67,16 +48,10 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
-    (void)instanceName;
-    (void)instantiationToken;
     (void)resourcePath;
     (void)visible;
-    (void)loggingOn;
-    if (logMessage != NULL) {
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   MODEL_IDENTIFIER " supports co-simulation only");
-    }
-    return NULL;
+    return instantiate(instanceName, 0, instantiationToken, NULL, loggingOn, instanceEnvironment,
+                       logMessage);
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -88,39 +63,15 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3InstanceEnvironment instanceEnvironment,
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
-    ModelInstance *inst;
+    const int lacking = eventModeUsed || nRequiredIntermediateVariables > 0;
     (void)resourcePath;
     (void)visible;
     (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables;
     (void)intermediateUpdate;
-    if (instantiationToken == NULL || strcmp(instantiationToken, INSTANTIATION_TOKEN) != 0) {
-        if (logMessage != NULL) {
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       "instantiationToken does not match this binary (" INSTANTIATION_TOKEN ")");
-        }
-        return NULL;
-    }
-    if (eventModeUsed || nRequiredIntermediateVariables > 0) {
-        if (logMessage != NULL) {
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       MODEL_IDENTIFIER " has no event mode and no intermediate variables");
-        }
-        return NULL;
-    }
-    inst = (ModelInstance *)calloc(1, sizeof(ModelInstance));
-    if (inst == NULL) {
-        return NULL;
-    }
-    strncpy(inst->instance_name, instanceName != NULL ? instanceName : "",
-            sizeof(inst->instance_name) - 1);
-    inst->log_sink = log_sink;
-    inst->log_env = instanceEnvironment;
-    inst->log_fn = (void (*)(void))logMessage;
-    inst->logging_on = loggingOn ? 1 : 0;
-    inst->log_mask = (1u << NUMBER_OF_LOG_CATEGORIES) - 1u;
-    model_reset(inst);
-    return inst;
+    return instantiate(instanceName, 1, instantiationToken,
+                       lacking ? "event mode and no intermediate variables" : NULL, loggingOn,
+                       instanceEnvironment, logMessage);
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(
@@ -128,23 +79,17 @@ fmi3Instance fmi3InstantiateScheduledExecution(
     fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
     fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
     fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption) {
-    (void)instanceName;
-    (void)instantiationToken;
     (void)resourcePath;
     (void)visible;
-    (void)loggingOn;
     (void)clockUpdate;
     (void)lockPreemption;
     (void)unlockPreemption;
-    if (logMessage != NULL) {
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   MODEL_IDENTIFIER " supports co-simulation only");
-    }
-    return NULL;
+    return instantiate(instanceName, 0, instantiationToken, NULL, loggingOn, instanceEnvironment,
+                       logMessage);
 }
 
 void fmi3FreeInstance(fmi3Instance instance) {
-    free(instance);
+    fmu_free_instance(INST);
 }
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
@@ -154,16 +99,11 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     (void)tolerance;
     (void)stopTimeDefined;
     (void)stopTime;
-    CHECK_INSTANCE();
-    if (INST->state.mode == MODE_INSTANTIATED) {
-        INST->state.time = startTime;
-    }
-    return (fmi3Status)model_enter_initialization(INST);
+    return STATUS(fmu_enter_initialization(INST, &startTime));
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    CHECK_INSTANCE();
-    return (fmi3Status)model_exit_initialization(INST);
+    return STATUS(fmu_exit_initialization(INST));
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
@@ -171,157 +111,86 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
-    CHECK_INSTANCE();
-    INST->state.mode = MODE_TERMINATED;
-    return fmi3OK;
+    return STATUS(fmu_terminate(INST));
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
-    CHECK_INSTANCE();
-    model_reset(INST);
-    model_log(INST, STATUS_OK, LOG_EVENTS, "reset");
-    return fmi3OK;
+    return STATUS(fmu_reset(INST));
 }
 
-static fmi3Status check_count(fmi3Instance instance, size_t nvr, size_t nValues) {
-    if (nvr != nValues) {
-        model_log(INST, STATUS_ERROR, LOG_ERROR,
-                  "%lu value references but %lu values (all variables are scalars)",
-                  (unsigned long)nvr, (unsigned long)nValues);
-        return fmi3Error;
-    }
-    return fmi3OK;
-}
+/* ---- values: Float64, Int32, Int64 (the enumerations) and Boolean variables ---- */
 
-fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                          fmi3Float64 values[], size_t nValues) {
-    size_t i;
-    int worst = STATUS_OK;
-    CHECK_INSTANCE();
-    if (check_count(instance, nvr, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    for (i = 0; i < nvr; i++) {
-        int rc = model_get(INST, vr[i], T_REAL, &values[i]);
-        worst = rc > worst ? rc : worst;
-        if (rc >= STATUS_ERROR) {
-            break;
-        }
-    }
-    return (fmi3Status)worst;
-}
-
-fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                          const fmi3Float64 values[], size_t nValues) {
-    size_t i;
-    int worst = STATUS_OK;
-    CHECK_INSTANCE();
-    if (check_count(instance, nvr, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    for (i = 0; i < nvr; i++) {
-        int rc = model_set(INST, vr[i], T_REAL, values[i]);
-        worst = rc > worst ? rc : worst;
-    }
-    return (fmi3Status)worst;
-}
-
-/* Integer-valued getters/setters: Int32 variables, Int64 for enumerations, and Boolean. */
-#define DEFINE_INT_ACCESS(GetName, SetName, CType, VType)                                          \
-    fmi3Status GetName(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,           \
-                       CType values[], size_t nValues) {                                           \
-        size_t i;                                                                                  \
-        int worst = STATUS_OK;                                                                     \
-        CHECK_INSTANCE();                                                                          \
-        if (check_count(instance, nvr, nValues) != fmi3OK) {                                       \
-            return fmi3Error;                                                                      \
-        }                                                                                          \
-        for (i = 0; i < nvr; i++) {                                                                \
-            double v = 0.0;                                                                        \
-            int rc = model_get(INST, vr[i], VType, &v);                                            \
-            worst = rc > worst ? rc : worst;                                                       \
-            if (rc >= STATUS_ERROR) {                                                              \
-                break;                                                                             \
-            }                                                                                      \
-            values[i] = (CType)v;                                                                  \
-        }                                                                                          \
-        return (fmi3Status)worst;                                                                  \
+#define DEFINE_ACCESS(Name, CType, Access)                                                         \
+    static void store_##Name(void *values, size_t i, double v) {                                   \
+        ((CType *)values)[i] = (CType)v;                                                           \
     }                                                                                              \
-    fmi3Status SetName(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,           \
-                       const CType values[], size_t nValues) {                                     \
-        size_t i;                                                                                  \
-        int worst = STATUS_OK;                                                                     \
-        CHECK_INSTANCE();                                                                          \
-        if (check_count(instance, nvr, nValues) != fmi3OK) {                                       \
-            return fmi3Error;                                                                      \
-        }                                                                                          \
-        for (i = 0; i < nvr; i++) {                                                                \
-            int rc = model_set(INST, vr[i], VType, (double)values[i]);                             \
-            worst = rc > worst ? rc : worst;                                                       \
-        }                                                                                          \
-        return (fmi3Status)worst;                                                                  \
+    static double load_##Name(const void *values, size_t i) {                                      \
+        return (double)((const CType *)values)[i];                                                 \
+    }                                                                                              \
+    fmi3Status fmi3Get##Name(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,     \
+                             CType values[], size_t nValues) {                                     \
+        return STATUS(fmu_get_values(INST, vr, nvr, nValues, Access, values, store_##Name));       \
+    }                                                                                              \
+    fmi3Status fmi3Set##Name(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,     \
+                             const CType values[], size_t nValues) {                               \
+        return STATUS(fmu_set_values(INST, vr, nvr, nValues, Access, values, load_##Name));        \
     }
 
-DEFINE_INT_ACCESS(fmi3GetInt32, fmi3SetInt32, fmi3Int32, T_INTEGER)
-DEFINE_INT_ACCESS(fmi3GetInt64, fmi3SetInt64, fmi3Int64, T_ENUM)
-DEFINE_INT_ACCESS(fmi3GetBoolean, fmi3SetBoolean, fmi3Boolean, T_BOOLEAN)
+DEFINE_ACCESS(Float64, fmi3Float64, ACCESS_REAL)
+DEFINE_ACCESS(Int32, fmi3Int32, ACCESS_INTEGER)
+DEFINE_ACCESS(Int64, fmi3Int64, ACCESS_ENUM)
+DEFINE_ACCESS(Boolean, fmi3Boolean, ACCESS_BOOLEAN)
 
 /* Types this FMU has no variables of: any non-empty request is an error. */
-#define DEFINE_NO_ACCESS(GetName, SetName, CType)                                                  \
-    fmi3Status GetName(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,           \
-                       CType values[], size_t nValues) {                                           \
-        (void)vr;                                                                                  \
+#define DEFINE_NO_ACCESS(Name, CType)                                                              \
+    fmi3Status fmi3Get##Name(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,     \
+                             CType values[], size_t nValues) {                                     \
         (void)values;                                                                              \
         (void)nValues;                                                                             \
-        return nvr == 0 ? fmi3OK : unsupported(instance, #GetName " (no such variables)");        \
+        return STATUS(fmu_no_variables(INST, "get" #Name, #Name, vr, nvr));                        \
     }                                                                                              \
-    fmi3Status SetName(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,           \
-                       const CType values[], size_t nValues) {                                     \
-        (void)vr;                                                                                  \
+    fmi3Status fmi3Set##Name(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,     \
+                             const CType values[], size_t nValues) {                               \
         (void)values;                                                                              \
         (void)nValues;                                                                             \
-        return nvr == 0 ? fmi3OK : unsupported(instance, #SetName " (no such variables)");        \
+        return STATUS(fmu_no_variables(INST, "set" #Name, #Name, vr, nvr));                        \
     }
 
-DEFINE_NO_ACCESS(fmi3GetFloat32, fmi3SetFloat32, fmi3Float32)
-DEFINE_NO_ACCESS(fmi3GetInt8, fmi3SetInt8, fmi3Int8)
-DEFINE_NO_ACCESS(fmi3GetUInt8, fmi3SetUInt8, fmi3UInt8)
-DEFINE_NO_ACCESS(fmi3GetInt16, fmi3SetInt16, fmi3Int16)
-DEFINE_NO_ACCESS(fmi3GetUInt16, fmi3SetUInt16, fmi3UInt16)
-DEFINE_NO_ACCESS(fmi3GetUInt32, fmi3SetUInt32, fmi3UInt32)
-DEFINE_NO_ACCESS(fmi3GetUInt64, fmi3SetUInt64, fmi3UInt64)
-DEFINE_NO_ACCESS(fmi3GetString, fmi3SetString, fmi3String)
+DEFINE_NO_ACCESS(Float32, fmi3Float32)
+DEFINE_NO_ACCESS(Int8, fmi3Int8)
+DEFINE_NO_ACCESS(UInt8, fmi3UInt8)
+DEFINE_NO_ACCESS(Int16, fmi3Int16)
+DEFINE_NO_ACCESS(UInt16, fmi3UInt16)
+DEFINE_NO_ACCESS(UInt32, fmi3UInt32)
+DEFINE_NO_ACCESS(UInt64, fmi3UInt64)
+DEFINE_NO_ACCESS(String, fmi3String)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                          size_t valueSizes[], fmi3Binary values[], size_t nValues) {
-    (void)vr;
     (void)valueSizes;
     (void)values;
     (void)nValues;
-    return nvr == 0 ? fmi3OK : unsupported(instance, "getBinary (no such variables)");
+    return STATUS(fmu_no_variables(INST, "getBinary", "Binary", vr, nvr));
 }
 
 fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                          const size_t valueSizes[], const fmi3Binary values[], size_t nValues) {
-    (void)vr;
     (void)valueSizes;
     (void)values;
     (void)nValues;
-    return nvr == 0 ? fmi3OK : unsupported(instance, "setBinary (no such variables)");
+    return STATUS(fmu_no_variables(INST, "setBinary", "Binary", vr, nvr));
 }
 
 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                         fmi3Clock values[]) {
-    (void)vr;
     (void)values;
-    return nvr == 0 ? fmi3OK : unsupported(instance, "getClock (no clocks)");
+    return STATUS(fmu_no_variables(INST, "getClock", "Clock", vr, nvr));
 }
 
 fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                         const fmi3Clock values[]) {
-    (void)vr;
     (void)values;
-    return nvr == 0 ? fmi3OK : unsupported(instance, "setClock (no clocks)");
+    return STATUS(fmu_no_variables(INST, "setClock", "Clock", vr, nvr));
 }
 
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance,
@@ -348,80 +217,31 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
 }
 
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    Fmi3SavedState *saved;
-    CHECK_INSTANCE();
-    if (FMUState == NULL) {
-        return fmi3Error;
-    }
-    saved = (Fmi3SavedState *)*FMUState;
-    if (saved == NULL) {
-        saved = (Fmi3SavedState *)calloc(1, sizeof(Fmi3SavedState));
-        if (saved == NULL) {
-            model_log(INST, STATUS_ERROR, LOG_ERROR, "getFMUState: out of memory");
-            return fmi3Error;
-        }
-    }
-    saved->state = INST->state;
-    *FMUState = saved;
-    return fmi3OK;
+    return STATUS(fmu_get_state(INST, "getFMUState", FMUState));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
-    CHECK_INSTANCE();
-    if (FMUState == NULL) {
-        model_log(INST, STATUS_ERROR, LOG_ERROR, "setFMUState: state is NULL");
-        return fmi3Error;
-    }
-    INST->state = ((Fmi3SavedState *)FMUState)->state;
-    return fmi3OK;
+    return STATUS(fmu_set_state(INST, "setFMUState", FMUState));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    CHECK_INSTANCE();
-    if (FMUState != NULL) {
-        free(*FMUState);
-        *FMUState = NULL;
-    }
-    return fmi3OK;
+    return STATUS(fmu_free_state(INST, FMUState));
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
-    (void)FMUState;
-    CHECK_INSTANCE();
-    *size = model_serialized_size();
-    return fmi3OK;
+    (void)FMUState; /* every state has the same size */
+    return STATUS(fmu_serialized_state_size(INST, size));
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
                                  fmi3Byte serializedState[], size_t size) {
-    ModelInstance tmp;
-    CHECK_INSTANCE();
-    if (FMUState == NULL || size < model_serialized_size()) {
-        model_log(INST, STATUS_ERROR, LOG_ERROR, "serializeFMUState: need %lu bytes, got %lu",
-                  (unsigned long)model_serialized_size(), (unsigned long)size);
-        return fmi3Error;
-    }
-    tmp.state = ((Fmi3SavedState *)FMUState)->state;
-    model_serialize(&tmp, (unsigned char *)serializedState);
-    return fmi3OK;
+    return STATUS(fmu_serialize_state(INST, "serializeFMUState", FMUState, serializedState, size));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *FMUState) {
-    ModelInstance tmp;
-    Fmi3SavedState *saved;
-    CHECK_INSTANCE();
-    memcpy(&tmp, INST, sizeof(tmp));
-    if (model_deserialize(&tmp, (const unsigned char *)serializedState, size) != STATUS_OK) {
-        return fmi3Error;
-    }
-    saved = (Fmi3SavedState *)calloc(1, sizeof(Fmi3SavedState));
-    if (saved == NULL) {
-        return fmi3Error;
-    }
-    saved->state = tmp.state;
-    *FMUState = saved;
-    return fmi3OK;
+    return STATUS(
+        fmu_deserialize_state(INST, "deserializeFMUState", serializedState, size, FMUState));
 }
 
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
@@ -608,15 +428,11 @@ fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 
 }
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
-    CHECK_INSTANCE();
-    *nEventIndicators = 0;
-    return fmi3OK;
+    return STATUS(fmu_count_none(INST, nEventIndicators));
 }
 
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
-    CHECK_INSTANCE();
-    *nContinuousStates = 0;
-    return fmi3OK;
+    return STATUS(fmu_count_none(INST, nContinuousStates));
 }
 
 fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
@@ -639,10 +455,10 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                       fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
                       fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
-    int rc;
+    const int rc = fmu_do_step(INST, currentCommunicationPoint, communicationStepSize,
+                               lastSuccessfulTime);
     (void)noSetFMUStatePriorToCurrentPoint;
-    CHECK_INSTANCE();
-    rc = model_step(INST, currentCommunicationPoint, communicationStepSize);
+    /* no event mode, never a request to stop, never an early return */
     if (eventHandlingNeeded != NULL) {
         *eventHandlingNeeded = fmi3False;
     }
@@ -652,10 +468,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     if (earlyReturn != NULL) {
         *earlyReturn = fmi3False;
     }
-    if (lastSuccessfulTime != NULL) {
-        *lastSuccessfulTime = INST->state.time;
-    }
-    return (fmi3Status)rc;
+    return STATUS(rc);
 }
 
 fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,

@@ -1,10 +1,15 @@
-/* What every FMU model provides to the shared FMI 2.0 / 3.0 wrappers.
+/* What every FMU model provides, and the model layer the FMI instance layer builds on.
  *
  * A model is a table of variables (config.h, an X-macro MODEL_VARIABLES) plus a few functions
  * (model.c). All instance data lives in one ModelInstance; there are no globals, so several
  * instances can run in one process. Every variable value is stored as a double in
  * ModelInstance.state.v, indexed by value reference, so getting and setting the FMU state is a
  * copy of one plain struct.
+ *
+ * Layers: models/<Model>/model.c and filter_fmu.c / plant_fmu.c (the model) -> model_common.c
+ * (table, state machine, one checked variable, logging, serialization) -> fmu_common.c (the
+ * FMI calls without their version: instantiation, value arrays, FMU state) -> fmi2_wrapper.c /
+ * fmi3_wrapper.c (each version's signatures, C types and status codes only).
  */
 #ifndef DOBCBF_MODEL_H
 #define DOBCBF_MODEL_H
@@ -28,6 +33,9 @@ typedef struct {
 } VarInfo;
 
 #include "config.h" /* the model: MODEL_IDENTIFIER, MODEL_VARIABLES, ModelData, ... */
+#ifdef INSTANTIATION_TOKEN
+#error "INSTANTIATION_TOKEN comes from fmu_token.h (xmlgen hashes the table), not config.h"
+#endif
 #ifndef DOBCBF_XMLGEN
 #include "fmu_token.h" /* INSTANTIATION_TOKEN: xmlgen derives it from this table at build time */
 #endif
@@ -69,15 +77,18 @@ typedef struct {
     ModelData data;
 } ModelState;
 
-struct ModelInstance;
-typedef void (*LogSink)(struct ModelInstance *inst, int status, const char *category,
-                        const char *message);
+/* Where messages go: the importer's logger, called through the sink of the wrapper that set it
+ * up (the FMI 2 and FMI 3 loggers have different signatures). */
+typedef struct FmuLogger {
+    void (*sink)(const struct FmuLogger *logger, const char *instance_name, int status,
+                 const char *category, const char *message);
+    void *env;              /* the importer's environment pointer */
+    void (*callback)(void); /* the importer's logger (NULL: none), cast back by the sink */
+} FmuLogger;
 
 typedef struct ModelInstance {
     char instance_name[128];
-    LogSink log_sink;
-    void *log_env;    /* the importer's environment pointer */
-    void (*log_fn)(void); /* the importer's logger, cast back by the wrapper that set it */
+    FmuLogger logger;
     int logging_on;
     unsigned log_mask; /* enabled categories */
     ModelState state;
@@ -106,6 +117,12 @@ void model_log(ModelInstance *inst, int status, int category, const char *fmt, .
     __attribute__((format(printf, 4, 5)))
 #endif
     ;
+/* An error before an instance exists (instantiation refused): always delivered. */
+void logger_error(const FmuLogger *logger, const char *instance_name, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 3, 4)))
+#endif
+    ;
 void model_reset(ModelInstance *inst);
 int model_enter_initialization(ModelInstance *inst);
 int model_exit_initialization(ModelInstance *inst);
@@ -117,7 +134,8 @@ int model_ensure_outputs(ModelInstance *inst);
 
 /* Serialized state: a small header and the ModelState bytes. */
 size_t model_serialized_size(void);
-void model_serialize(const ModelInstance *inst, unsigned char *out);
-int model_deserialize(ModelInstance *inst, const unsigned char *in, size_t size);
+void model_serialize(const ModelState *state, unsigned char *out);
+/* Checks the bytes are a state of this FMU (logged through inst if not), then fills *state. */
+int model_deserialize(ModelInstance *inst, const unsigned char *in, size_t size, ModelState *state);
 
 #endif

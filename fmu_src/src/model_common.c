@@ -29,11 +29,20 @@ static const char *mode_name(ModelMode mode) {
     }
 }
 
-void model_log(ModelInstance *inst, int status, int category, const char *fmt, ...) {
+static void emit(const FmuLogger *logger, const char *instance_name, int status, int category,
+                 const char *fmt, va_list args) {
     char message[512];
+    if (logger->sink == NULL || logger->callback == NULL) {
+        return;
+    }
+    vsnprintf(message, sizeof(message), fmt, args);
+    logger->sink(logger, instance_name, status, dobcbf_log_category_names[category], message);
+}
+
+void model_log(ModelInstance *inst, int status, int category, const char *fmt, ...) {
     va_list args;
     int enabled;
-    if (inst == NULL || inst->log_sink == NULL) {
+    if (inst == NULL) {
         return;
     }
     /* Errors always reach the importer; other categories only when enabled. */
@@ -43,9 +52,15 @@ void model_log(ModelInstance *inst, int status, int category, const char *fmt, .
         return;
     }
     va_start(args, fmt);
-    vsnprintf(message, sizeof(message), fmt, args);
+    emit(&inst->logger, inst->instance_name, status, category, fmt, args);
     va_end(args);
-    inst->log_sink(inst, status, dobcbf_log_category_names[category], message);
+}
+
+void logger_error(const FmuLogger *logger, const char *instance_name, const char *fmt, ...) {
+    va_list args;
+    va_start(args, fmt);
+    emit(logger, instance_name != NULL ? instance_name : "", STATUS_ERROR, LOG_ERROR, fmt, args);
+    va_end(args);
 }
 
 void model_reset(ModelInstance *inst) {
@@ -247,17 +262,18 @@ size_t model_serialized_size(void) {
     return sizeof(SerialHeader) + sizeof(ModelState);
 }
 
-void model_serialize(const ModelInstance *inst, unsigned char *out) {
+void model_serialize(const ModelState *state, unsigned char *out) {
     SerialHeader header;
     memset(&header, 0, sizeof(header));
     header.magic = SERIAL_MAGIC;
     header.size = (unsigned)model_serialized_size();
     strncpy(header.token, INSTANTIATION_TOKEN, sizeof(header.token) - 1);
     memcpy(out, &header, sizeof(header));
-    memcpy(out + sizeof(header), &inst->state, sizeof(ModelState));
+    memcpy(out + sizeof(header), state, sizeof(ModelState));
 }
 
-int model_deserialize(ModelInstance *inst, const unsigned char *in, size_t size) {
+int model_deserialize(ModelInstance *inst, const unsigned char *in, size_t size,
+                      ModelState *state) {
     SerialHeader header;
     if (in == NULL || size != model_serialized_size()) {
         model_log(inst, STATUS_ERROR, LOG_ERROR,
@@ -273,6 +289,6 @@ int model_deserialize(ModelInstance *inst, const unsigned char *in, size_t size)
                   "deserialize: the bytes are not a state of this FMU (%s)", MODEL_IDENTIFIER);
         return STATUS_ERROR;
     }
-    memcpy(&inst->state, in + sizeof(header), sizeof(ModelState));
+    memcpy(state, in + sizeof(header), sizeof(ModelState));
     return STATUS_OK;
 }
