@@ -23,6 +23,8 @@ log = logging.getLogger(__name__)
 
 RAW_COMMAND_MIN = -8192
 RAW_COMMAND_MAX = 8191
+RAW_COMMAND_DTID = 1030  # uavcan.equipment.esc.RawCommand's default data type id
+RAW_COMMAND_PRIORITY = 8
 
 # DroneCAN requires NodeStatus at least once a second: half that leaves room for a slow loop
 NODE_STATUS_PERIOD = 0.5
@@ -41,6 +43,20 @@ class CanCounters:
     rx_errors: int = 0
     reconnects: int = 0
     service_requests: int = 0  # GetNodeInfo / param.GetSet requests to this node, answered
+
+
+def raw_command_payload(cmd: list[int]) -> bytes:
+    """RawCommand's payload (``int14[<=20] cmd``, its last field: no length prefix), the bytes
+    dronecan's encoder gives, without its bit strings (about 1/40 of its cost, per command):
+    each value in 14-bit two's complement as DSDL orders it (low 8 bits, then the high 6),
+    all of them packed most significant bit first, zero-padded to whole bytes."""
+    acc, nbits = 0, 0
+    for c in cmd:
+        v = c & 0x3FFF
+        acc = (acc << 14) | ((v & 0xFF) << 6) | (v >> 8)
+        nbits += 14
+    pad = -nbits % 8
+    return (acc << pad).to_bytes((nbits + pad) // 8, "big")
 
 
 def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:
@@ -125,15 +141,18 @@ class DroneCanLink:
     def broadcast(self, payload, priority: int = 16) -> bool:
         """Send one DroneCAN message; False when the bus is down (nothing queued for later)."""
         dtid = dronecan.get_dronecan_data_type(payload).default_dtid
-        tid = self._transfer_ids.get(dtid, 0)
-        self._transfer_ids[dtid] = (tid + 1) & 0x1F
         transfer = Transfer(
-            transfer_id=tid,
+            transfer_id=self._next_transfer_id(dtid),
             source_node_id=self.node_id,
             payload=payload,
             transfer_priority=priority,
         )
         return self._send(transfer)
+
+    def _next_transfer_id(self, dtid: int) -> int:
+        tid = self._transfer_ids.get(dtid, 0)
+        self._transfer_ids[dtid] = (tid + 1) & 0x1F
+        return tid
 
     def respond(self, request: Transfer, response) -> bool:
         """Answer a service request: same transfer id and priority, back to its sender."""
@@ -149,13 +168,18 @@ class DroneCanLink:
         return self._send(transfer)
 
     def _send(self, transfer: Transfer) -> bool:
+        return self._send_frames(lambda: [(f.message_id, f.bytes) for f in transfer.to_frames()])
+
+    def _send_frames(self, frames: Callable[[], list[tuple[int, bytes]]]) -> bool:
+        """Write ``frames()`` (CAN id, data) to the bus; any failure drops the bus (reopened
+        later) and returns False."""
         if self._bus is None and not self.reopen():
             self.counters.tx_failed += 1
             return False
         try:
-            for f in transfer.to_frames():
+            for arbitration_id, data in frames():
                 self._bus.send(
-                    can.Message(arbitration_id=f.message_id, data=f.bytes, is_extended_id=True)
+                    can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=True)
                 )
                 self.counters.tx_frames += 1
         except Exception as exc:
@@ -203,7 +227,14 @@ class DroneCanLink:
         for c in cmd:
             if not RAW_COMMAND_MIN <= c <= RAW_COMMAND_MAX:
                 raise ValueError(f"RawCommand value {c} outside [-8192, 8191]")
-        return self.broadcast(dronecan.uavcan.equipment.esc.RawCommand(cmd=list(cmd)), priority=8)
+        if not 1 <= len(cmd) <= 4:  # more than 7 bytes: a multi-frame transfer, dronecan's job
+            payload = dronecan.uavcan.equipment.esc.RawCommand(cmd=list(cmd))
+            return self.broadcast(payload, priority=RAW_COMMAND_PRIORITY)
+        # one frame: payload + tail byte (start and end of transfer, toggle 0, transfer id)
+        tail = 0xC0 | self._next_transfer_id(RAW_COMMAND_DTID)
+        data = raw_command_payload(cmd) + bytes([tail])
+        can_id = (RAW_COMMAND_PRIORITY << 24) | (RAW_COMMAND_DTID << 8) | self.node_id
+        return self._send_frames(lambda: [(can_id, data)])
 
     def node_status_message(self, health: int = HEALTH_OK, mode: int = MODE_OPERATIONAL):
         return dronecan.uavcan.protocol.NodeStatus(

@@ -8,11 +8,15 @@ import sys
 import time
 from pathlib import Path
 
+import can
+import dronecan
 import numpy as np
 import pytest
+from dronecan.transport import Transfer
 
 from dobcbf.bridge import wire
 from dobcbf.bridge.config import load_config, parse_override, to_toml
+from dobcbf.bridge.dronecan_link import DroneCanLink, type_name
 from dobcbf.bridge.failsafe import SafeCommand
 from dobcbf.bridge.mavlink_link import Frame, mavlink2
 from dobcbf.bridge.routing import Router
@@ -202,6 +206,41 @@ def test_unicycle_wheels_are_differential_drive():
     assert left == -right and right > 0
     left, right = uni.input_to_raw([1.0, 0.0])  # straight: equal wheels
     assert left == right > 0
+
+
+def test_raw_command_frames_are_dronecans_own():
+    """The bridge encodes RawCommand itself: every frame (CAN id, payload, tail byte with the
+    transfer id wrapping at 32) equals what dronecan's encoder gives, for 1 to 6 channels (5 and
+    6 are multi-frame: dronecan's path), and decodes back to the values on a second node."""
+    channel = f"rawcmd-{os.getpid()}"
+    tx = DroneCanLink(lambda: can.Bus(interface="virtual", channel=channel), node_id=10)
+    rx = DroneCanLink(lambda: can.Bus(interface="virtual", channel=channel), node_id=20)
+    spy = can.Bus(interface="virtual", channel=channel)
+    rng = np.random.default_rng(3)
+    try:
+        for k in range(70):
+            n = 1 + k % 6
+            cmd = [int(c) for c in rng.integers(-8192, 8192, n)]
+            cmd[0] = (-8192, 8191, 0, -1)[k % 4] if k < 8 else cmd[0]  # the extremes and 0
+            assert tx.send_raw_command(cmd)
+            expected = Transfer(
+                transfer_id=k % 32,
+                source_node_id=10,
+                transfer_priority=8,
+                payload=dronecan.uavcan.equipment.esc.RawCommand(cmd=cmd),
+            ).to_frames()
+            for f in expected:
+                got = spy.recv(1.0)
+                assert (got.arbitration_id, bytes(got.data)) == (f.message_id, bytes(f.bytes))
+            (t,) = rx.receive()
+            assert type_name(t) == "uavcan.equipment.esc.RawCommand"
+            assert list(t.payload.cmd) == cmd
+        with pytest.raises(ValueError, match="RawCommand value 8192 outside"):
+            tx.send_raw_command([0, 8192])
+    finally:
+        for bus in (tx, rx):
+            bus.close()
+        spy.shutdown()
 
 
 def test_safe_command_modes():
