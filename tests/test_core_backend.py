@@ -367,7 +367,8 @@ def test_a_fresh_install_builds_and_finds_its_core(tmp_path):
     code = (
         "import numpy as np, dobcbf.core as c; from dobcbf.models import Quadrotor2D;"
         "f = c.make_core_filter(Quadrotor2D()); f.reset(np.zeros(6));"
-        "print(c.library_path()); print(f.step(np.zeros(6), np.full(2, 0.2))[1]['status'])"
+        "print(c.library_path()); print(f.step(np.zeros(6), np.full(2, 0.2))[1]['status']);"
+        "import dobcbf.parameters as p; print(p.default('DobCbfQuadrotor2D', 'robust.tilt_max'))"
     )
     env = {k: v for k, v in os.environ.items() if k != "DOBCBF_CORE_LIBRARY"}
     env["PYTHONPATH"] = str(site)
@@ -381,6 +382,7 @@ def test_a_fresh_install_builds_and_finds_its_core(tmp_path):
     ).stdout.split()
     assert Path(out[0]) == site / "dobcbf" / "libdobcbf_core.so"
     assert out[1] in ("unchanged", "solved")
+    assert float(out[2]) == 0.55  # the FMU variable table travels with the package
 
 
 def test_bad_input_is_refused_by_name():
