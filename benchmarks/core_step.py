@@ -68,8 +68,10 @@ def bench(controller, steps: int, config: str, latency: float = 0.0, backend="c"
         (passed if info["status"] == "unchanged" else intervened).append(us)
         piqp_us.append(bare_piqp_us(solver, rng))
         cmds = [u, cmds[0], cmds[1]]
-        x = delayed_step(model, x[None], [c[None] for c in cmds], latency)[0] if latency else (
-            simulate_step(model, x, u))  # fmt: skip
+        if latency:
+            x = delayed_step(model, x[None], [c[None] for c in cmds], latency)[0]
+        else:
+            x = simulate_step(model, x, u)
         if not np.all(np.isfinite(x)) or np.any(np.abs(x[:2]) > 3.0):
             x = x0.copy()
             filt.reset(x)
@@ -87,8 +89,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--steps", type=int, default=4000)
     p.add_argument("--config", default="robust", choices=("robust", "paper", "nominal"))
-    p.add_argument("--latency", type=float, nargs="+", default=[0.0, 0.01],
-                   help="loops to time: 0 (ideal) and/or a latency = latency_min in s")  # fmt: skip
+    p.add_argument(
+        "--latency",
+        type=float,
+        nargs="+",
+        default=[0.0, 0.01],
+        help="loops to time: 0 (ideal) and/or a latency = latency_min in s",
+    )
     p.add_argument("--backend", default="c", choices=("c", "python"))
     args = p.parse_args()
     if args.latency != [0.0] and args.config != "robust":
@@ -100,8 +107,10 @@ def main() -> None:
         "random": RandomCommand(model, seed=0),
     }
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
-    print(f"for_model(Quadrotor2D(), {args.config!r}, backend={args.backend!r}).step vs a bare "
-          "piqp solve, us: median p99 count; ratios of medians (p99s)")  # fmt: skip
+    print(
+        f"for_model(Quadrotor2D(), {args.config!r}, backend={args.backend!r}).step vs a bare "
+        "piqp solve, us: median p99 count; ratios of medians (p99s)"
+    )
     head = f"{'latency':<7} {'commands':<9} {'all':>22} {'unchanged':>22} {'intervening':>22}"
     print(head + f" {'piqp':>16} {'all/piqp':>13} {'interv/piqp':>13}")
     for latency in args.latency:
@@ -110,8 +119,11 @@ def main() -> None:
             both = np.concatenate([passed, interv])
             pm, p99 = np.median(pq), np.percentile(pq, 99)
             ratio = f"{np.median(both) / pm:5.2f} ({np.percentile(both, 99) / p99:5.2f})"
-            ratio_i = (f"{np.median(interv) / pm:5.2f} ({np.percentile(interv, 99) / p99:5.2f})"
-                       if interv.size else "-")  # fmt: skip
+            ratio_i = (
+                f"{np.median(interv) / pm:5.2f} ({np.percentile(interv, 99) / p99:5.2f})"
+                if interv.size
+                else "-"
+            )
             cols = [f"{latency:<7g} {name:<9}", f"{_fmt(both):>22}", f"{_fmt(passed):>22}"]
             cols += [f"{_fmt(interv):>22}", f"{pm:7.2f} {p99:8.2f}", f"{ratio:>13}"]
             print(" ".join(cols) + f" {ratio_i:>13}")

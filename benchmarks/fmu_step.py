@@ -93,8 +93,16 @@ def python_trace(system: str, passes: int, config: str | None = None):
     return model, np.array(inputs), np.array(times), share
 
 
-def c_step_times(fmu_build, system, model, inputs, passes: int, config: str | None,
-                 variant: dict | None = None, variant_inputs=None) -> dict:  # fmt: skip
+def c_step_times(
+    fmu_build,
+    system,
+    model,
+    inputs,
+    passes: int,
+    config: str | None,
+    variant: dict | None = None,
+    variant_inputs=None,
+) -> dict:
     """The C harness's figures; with ``variant`` (real parameters by name) also those of a
     second instance with them set, stepped alternately in the same process (key "variant")."""
     name = "DobCbfQuadrotor2D" if system == "quadrotor" else "DobCbfUnicycle"
@@ -169,15 +177,18 @@ def main(argv: list[str] | None = None) -> int:
             f"{py_med / c_med:>6.0f}x  ({share:.0%}; {int(c['steps'])} C steps)"
         )
     print()
-    print(f"{'quadrotor robust':<17} {'today med':>9} {'p99':>8} {'latency med':>11} {'p99':>8} "
-          f"{'ratio med':>9} {'ratio p99':>9}  (us per step, C, same process)")  # fmt: skip
+    print(
+        f"{'quadrotor robust':<17} {'today med':>9} {'p99':>8} {'latency med':>11} {'p99':>8} "
+        f"{'ratio med':>9} {'ratio p99':>9}  (us per step, C, same process)"
+    )
     dt = Quadrotor2D().dt
     jacobi = {"latency": dt, "latency_min": dt}
     for label, policy in (("tracking", "tracking"), ("random commands", "random")):
         model, inputs = loop_trace(policy, 0.0)
         _, lagged = loop_trace(policy, dt)
-        c = c_step_times(fmu_build, "quadrotor", model, inputs, args.c_passes, "robust", jacobi,
-                         lagged)  # fmt: skip
+        c = c_step_times(
+            fmu_build, "quadrotor", model, inputs, args.c_passes, "robust", jacobi, lagged
+        )
         a, b = c, c["variant"]
         print(
             f"{label:<17} {a['median_ns'] / 1e3:>9.2f} {a['p99_ns'] / 1e3:>8.2f} "

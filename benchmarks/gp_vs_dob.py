@@ -95,13 +95,26 @@ def measure_sac_ms(env_name: str, steps: int, windows: int, threads: int) -> dic
     from dobcbf.sim.rl.sac_timing import time_steps, warm_model
     from dobcbf.sim.rl.train import TrainConfig
 
-    cfg = TrainConfig(env=env_name, filter="none", net_arch=(64, 64), train_freq=4,
-                      gradient_steps=2, learning_starts=300, tensorboard=False, progress=False,
-                      buffer_size=100_000, torch_threads=threads)  # fmt: skip
+    cfg = TrainConfig(
+        env=env_name,
+        filter="none",
+        net_arch=(64, 64),
+        train_freq=4,
+        gradient_steps=2,
+        learning_starts=300,
+        tensorboard=False,
+        progress=False,
+        buffer_size=100_000,
+        torch_threads=threads,
+    )
     model = warm_model(cfg, warmup_steps=600)  # past learning_starts
     per_step = [time_steps(model, steps) / steps * 1e3 for _ in range(windows)]
-    return {"ms_per_step": statistics.median(per_step), "windows_ms_per_step": per_step,
-            "source": "measured", "window_steps": steps}  # fmt: skip
+    return {
+        "ms_per_step": statistics.median(per_step),
+        "windows_ms_per_step": per_step,
+        "source": "measured",
+        "window_steps": steps,
+    }
 
 
 def bench_env(name: str, args, rng, sac: dict | None) -> dict:
@@ -118,9 +131,12 @@ def bench_env(name: str, args, rng, sac: dict | None) -> dict:
         rollout(env, filt, rng, args.warmup)
         times, lengths = rollout(env, filt, rng, args.steps)
         row = stats_us(times)
-        row.update(config=label, filter_class=type(filt).__name__,
-                   filter_s_per_1000=row["median_us"] * 1e-3,
-                   rollout_episode_lengths=lengths)  # fmt: skip
+        row.update(
+            config=label,
+            filter_class=type(filt).__name__,
+            filter_s_per_1000=row["median_us"] * 1e-3,
+            rollout_episode_lengths=lengths,
+        )
         out["dob"][label] = row
 
     if sac is None:
@@ -131,10 +147,12 @@ def bench_env(name: str, args, rng, sac: dict | None) -> dict:
 
     for n_pts in args.points:
         progress(f"{name}: GP-CBF N={n_pts}: filling with real transitions")
-        filt = GpCbfFilter.for_model(model, max_points=n_pts, refit_every=NEVER,
-                                     learn_episodes=NEVER)  # fmt: skip
-        _, fill_lengths = rollout(env, filt, rng, 100 * n_pts + 1000,
-                                  stop=lambda f=filt, n=n_pts: len(f._X) >= n)  # fmt: skip
+        filt = GpCbfFilter.for_model(
+            model, max_points=n_pts, refit_every=NEVER, learn_episodes=NEVER
+        )
+        _, fill_lengths = rollout(
+            env, filt, rng, 100 * n_pts + 1000, stop=lambda f=filt, n=n_pts: len(f._X) >= n
+        )
         if len(filt._X) < n_pts:
             raise RuntimeError(f"{name}: only {len(filt._X)} of {n_pts} GP points collected")
         repeats = args.fit_repeats or (1 if n_pts >= 3000 else 3)
@@ -153,9 +171,17 @@ def bench_env(name: str, args, rng, sac: dict | None) -> dict:
         fit_s = statistics.median(fits)
         row = stats_us(times)
         per_1000 = row["median_us"] * 1e-3 + fit_s * 1000 / ep_steps
-        row.update(points=n_pts, channels=len(filt.channels), fit_s=fit_s, fit_s_all=fits,
-                   fit_warnings=n_warn, filter_s_per_1000=per_1000, ratio_to_dob={},
-                   train_ratio_to_dob={}, fill_episode_lengths=fill_lengths)  # fmt: skip
+        row.update(
+            points=n_pts,
+            channels=len(filt.channels),
+            fit_s=fit_s,
+            fit_s_all=fits,
+            fit_warnings=n_warn,
+            filter_s_per_1000=per_1000,
+            ratio_to_dob={},
+            train_ratio_to_dob={},
+            fill_episode_lengths=fill_lengths,
+        )
         for label, dob in out["dob"].items():
             dob_1000 = dob["filter_s_per_1000"]
             row["ratio_to_dob"][label] = per_1000 / dob_1000
@@ -225,9 +251,13 @@ def main(argv=None) -> int:
         default=None,
         help="fits timed per N (default: 3 below 3000 points, 1 from 3000)",
     )
-    p.add_argument("--episode-steps", type=_episode_steps, default={},
-                   help="steps per episode for the refit cost: N or env=N,... "
-                        "(default: the env's max_episode_steps, 400)")  # fmt: skip
+    p.add_argument(
+        "--episode-steps",
+        type=_episode_steps,
+        default={},
+        help="steps per episode for the refit cost: N or env=N,... "
+        "(default: the env's max_episode_steps, 400)",
+    )
     p.add_argument(
         "--sac-ms-per-step",
         type=float,

@@ -39,9 +39,11 @@ def main() -> None:
     for name, ctrl in ctrls.items():
         r = closed_loop_step_times("robust", ctrl)
         p = closed_loop_step_times("paper", ctrl)
-        print(f"{name:<9} {np.median(r):10.1f} {np.percentile(r, 99):8.1f} "
-              f"{np.median(p):10.1f} {np.percentile(p, 99):8.1f} "
-              f"{np.median(r) / np.median(p):6.2f}")  # fmt: skip
+        print(
+            f"{name:<9} {np.median(r):10.1f} {np.percentile(r, 99):8.1f} "
+            f"{np.median(p):10.1f} {np.percentile(p, 99):8.1f} "
+            f"{np.median(r) / np.median(p):6.2f}"
+        )
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 

@@ -45,10 +45,19 @@ def main(argv=None) -> int:
     for net, (tf, gs), ne in itertools.product(nets, updates, n_envs):
         models = {}
         for filt in filters:
-            cfg = TrainConfig(env=args.env, filter=filt, net_arch=net, train_freq=tf,
-                              gradient_steps=gs, n_envs=ne, learning_starts=300,
-                              tensorboard=False, progress=False, buffer_size=100_000,
-                              torch_threads=args.threads)  # fmt: skip
+            cfg = TrainConfig(
+                env=args.env,
+                filter=filt,
+                net_arch=net,
+                train_freq=tf,
+                gradient_steps=gs,
+                n_envs=ne,
+                learning_starts=300,
+                tensorboard=False,
+                progress=False,
+                buffer_size=100_000,
+                torch_threads=args.threads,
+            )
             models[filt] = warm_model(cfg, warmup_steps=600)
         # Windows interleaved across filters, so load from other processes hits all alike.
         windows = {filt: [] for filt in filters}

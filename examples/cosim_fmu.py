@@ -240,13 +240,20 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__.split("\n\n")[0],
         formatter_class=_DefaultsShown,
     )
-    parser.add_argument("--model", "--system", dest="system", default="quadrotor2d",
-                        choices=sorted([*systems(), *ALIASES]), metavar="{quadrotor2d,unicycle}",
-                        help="the system, named as in the dobcbf commands")  # fmt: skip
+    parser.add_argument(
+        "--model",
+        "--system",
+        dest="system",
+        default="quadrotor2d",
+        choices=sorted([*systems(), *ALIASES]),
+        metavar="{quadrotor2d,unicycle}",
+        help="the system, named as in the dobcbf commands",
+    )
     parser.add_argument("--fmi", type=int, choices=(2, 3), default=3, help="FMI version")
     parser.add_argument("--build-dir", type=Path, default=None, help="`dobcbf fmu build` output")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="plot file (PNG); default runs/cosim_<model>.png")  # fmt: skip
+    parser.add_argument(
+        "--out", type=Path, default=None, help="plot file (PNG); default runs/cosim_<model>.png"
+    )
     args = parser.parse_args(argv)
     system = systems()[ALIASES.get(args.system, args.system)]
     try:

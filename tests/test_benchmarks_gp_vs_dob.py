@@ -21,8 +21,8 @@ def _positive(v):
 
 def test_main_writes_finite_costs_and_ratios(tmp_path, capsys):
     out = tmp_path / "out.json"
-    argv = ["--env", "unicycle", "--points", "20", "--steps", "50", "--warmup", "5",
-            "--fit-repeats", "1", "--sac-ms-per-step", "5", "--json", str(out)]  # fmt: skip
+    argv = "--env unicycle --points 20 --steps 50 --warmup 5 --fit-repeats 1".split()
+    argv += ["--sac-ms-per-step", "5", "--json", str(out)]
     assert _load().main(argv) == 0
     data = json.loads(out.read_text())
     (res,) = data["results"]

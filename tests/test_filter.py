@@ -242,8 +242,9 @@ def test_certified_set_decides_first_step_feasibility_exactly():
     uni = Unicycle()
     filt = DobCbfFilter.for_model(uni)
     rng = np.random.default_rng(5)
-    xs = np.column_stack([rng.uniform(-2.7, 2.7, 600), rng.uniform(-2.7, 2.7, 600),
-                          rng.uniform(-np.pi, np.pi, 600)])  # fmt: skip
+    xs = np.column_stack(
+        [rng.uniform(-2.7, 2.7, 600), rng.uniform(-2.7, 2.7, 600), rng.uniform(-np.pi, np.pi, 600)]
+    )
     xs = xs[[min(bar.h(x) for bar in filt.barriers) >= 0 for x in xs]]
     grid = np.stack(np.meshgrid(np.linspace(-1.5, 1.5, 121), np.linspace(-1.5, 1.5, 121)), -1)
     grid = grid.reshape(-1, 2)

@@ -13,8 +13,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_verify_writes_to_runs_verify_by_default(tmp_path):
     """The issue's command, run from an empty folder with stdout and stderr piped."""
-    cmd = [sys.executable, "-m", "dobcbf.cli", "verify", "--model", "unicycle", "--samples", "5",
-           "--steps", "20"]  # fmt: skip
+    args = "verify --model unicycle --samples 5 --steps 20".split()
+    cmd = [sys.executable, "-m", "dobcbf.cli", *args]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr
     written = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
@@ -31,16 +31,18 @@ def test_verify_writes_to_runs_verify_by_default(tmp_path):
 @pytest.mark.skipif(
     shutil.which("git") is None or not (REPO / ".git").exists(), reason="not a git checkout"
 )
-@pytest.mark.parametrize("path", ["runs/verify/summary-unicycle-all-all.json",
-                                  "runs/cosim_unicycle.png"])  # fmt: skip
+@pytest.mark.parametrize(
+    "path", ["runs/verify/summary-unicycle-all-all.json", "runs/cosim_unicycle.png"]
+)
 def test_the_default_outputs_are_gitignored_in_the_checkout(path):
     proc = subprocess.run(["git", "check-ignore", "-q", path], cwd=REPO)
     assert proc.returncode == 0, f"{path} would show in git status"
 
 
 def test_verify_help_names_each_default_once():
-    proc = subprocess.run([sys.executable, "-m", "dobcbf.cli", "verify", "--help"],
-                          capture_output=True, text=True)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "dobcbf.cli", "verify", "--help"], capture_output=True, text=True
+    )
     assert proc.returncode == 0
     text = " ".join(proc.stdout.split())  # argparse wraps lines
     assert "(default: None)" not in text

@@ -21,8 +21,11 @@ def register_envs() -> None:
         gym.register(ENV_IDS["unicycle"], entry_point="dobcbf.sim.envs.unicycle:UnicycleEnv")
     if ENV_IDS["unicycle-draft"] not in gym.registry:
         # the authors' draft arena (five discs), as dobcbf/Unicycle-v0 was before the three discs
-        gym.register(ENV_IDS["unicycle-draft"], entry_point="dobcbf.sim.envs.unicycle:UnicycleEnv",
-                     kwargs={"arena": "draft"})  # fmt: skip
+        gym.register(
+            ENV_IDS["unicycle-draft"],
+            entry_point="dobcbf.sim.envs.unicycle:UnicycleEnv",
+            kwargs={"arena": "draft"},
+        )
     if ENV_IDS["quadrotor2d"] not in gym.registry:
         gym.register(ENV_IDS["quadrotor2d"], entry_point="dobcbf.sim.envs.quadrotor:Quadrotor2DEnv")
 

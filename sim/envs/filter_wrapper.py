@@ -37,8 +37,9 @@ class SafetyFilterWrapper(gym.Wrapper):
     ``action_space``, while ``u_safe`` may use the plant's full input box.
     """
 
-    def __init__(self, env: gym.Env, filter="dob-cbf", policy_low=None, policy_high=None,
-                 **filter_params):  # fmt: skip
+    def __init__(
+        self, env: gym.Env, filter="dob-cbf", policy_low=None, policy_high=None, **filter_params
+    ):
         super().__init__(env)
         plant = env.unwrapped
         self.model = plant.model

@@ -34,8 +34,9 @@ class PlantEnv(gym.Env):
     policy_low: np.ndarray
     policy_high: np.ndarray
 
-    def __init__(self, model: ControlAffineModel, max_episode_steps: int,
-                 render_mode: str | None = None):  # fmt: skip
+    def __init__(
+        self, model: ControlAffineModel, max_episode_steps: int, render_mode: str | None = None
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if not isinstance(max_episode_steps, int) or max_episode_steps < 1:

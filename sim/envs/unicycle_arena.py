@@ -70,10 +70,18 @@ def follow_waypoints(model, filt, waypoints, steps: int = 400, reach: float = 0.
         path.append(x.copy())
         h_min = min(h_min, min(float(b.h(x)) for b in filt.barriers))
         if np.hypot(*(model.goal - x[:2])) <= model.goal_radius:
-            return {"path": np.array(path), "goal_step": k + 1, "h_min": h_min,
-                    "interventions": interventions}  # fmt: skip
-    return {"path": np.array(path), "goal_step": None, "h_min": h_min,
-            "interventions": interventions}  # fmt: skip
+            return {
+                "path": np.array(path),
+                "goal_step": k + 1,
+                "h_min": h_min,
+                "interventions": interventions,
+            }
+    return {
+        "path": np.array(path),
+        "goal_step": None,
+        "h_min": h_min,
+        "interventions": interventions,
+    }
 
 
 def arena_figure(path) -> Path:
@@ -89,8 +97,10 @@ def arena_figure(path) -> Path:
     from dobcbf.sim.envs.unicycle import UnicycleEnv
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 6))
-    titles = {"three": "dobcbf/Unicycle-v0 (three discs, ours)",
-              "draft": "dobcbf/UnicycleDraft-v0 (draft code, five discs)"}  # fmt: skip
+    titles = {
+        "three": "dobcbf/Unicycle-v0 (three discs, ours)",
+        "draft": "dobcbf/UnicycleDraft-v0 (draft code, five discs)",
+    }
     for ax, name in zip(axes, ("three", "draft")):
         env = UnicycleEnv(arena=name)
         env._draw(ax)
@@ -105,13 +115,24 @@ def arena_figure(path) -> Path:
                 res = follow_waypoints(env.model, filt, route)
                 p = res["path"]
                 tag = f"{res['goal_step']} steps" if res["goal_step"] else "goal not reached"
-                ax.plot(p[:, 0], p[:, 1], style, color="tab:blue", lw=1.5,
-                        label=f"waypoints, {label}, DOB-CBF ({tag})")  # fmt: skip
+                ax.plot(
+                    p[:, 0],
+                    p[:, 1],
+                    style,
+                    color="tab:blue",
+                    lw=1.5,
+                    label=f"waypoints, {label}, DOB-CBF ({tag})",
+                )
             res = follow_waypoints(env.model, filt, [tuple(env.model.goal)])
             p = res["path"]
             tag = f"{res['goal_step']} steps" if res["goal_step"] else "stops"
-            ax.plot(p[:, 0], p[:, 1], color="tab:purple", lw=2.5,
-                    label=f"straight at the goal, DOB-CBF ({tag})")  # fmt: skip
+            ax.plot(
+                p[:, 0],
+                p[:, 1],
+                color="tab:purple",
+                lw=2.5,
+                label=f"straight at the goal, DOB-CBF ({tag})",
+            )
         ax.set_aspect("equal")
         ax.set_title(titles[name], fontsize=9)
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=2)

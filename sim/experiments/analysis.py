@@ -42,10 +42,14 @@ def violation_table(runs: dict[int, list[dict]], block: int) -> dict:
         vals = [v[b] for v in per_seed.values() if len(v) > b]
         mean.append(float(np.mean(vals)))
         seeds.append(len(vals))
-    return {"block": block, "mean_pct": mean, "seeds_per_block": seeds, "per_seed_pct": per_seed,
-            "violating_episodes": int(sum(sum(r["violated"] for r in rows)
-                                          for rows in runs.values())),
-            "episodes": int(sum(len(rows) for rows in runs.values()))}  # fmt: skip
+    return {
+        "block": block,
+        "mean_pct": mean,
+        "seeds_per_block": seeds,
+        "per_seed_pct": per_seed,
+        "violating_episodes": int(sum(sum(r["violated"] for r in rows) for rows in runs.values())),
+        "episodes": int(sum(len(rows) for rows in runs.values())),
+    }
 
 
 def filter_activity(runs: dict[int, list[dict]], block: int) -> dict:
@@ -53,8 +57,11 @@ def filter_activity(runs: dict[int, list[dict]], block: int) -> dict:
     the command, the share whose QP could not meet every barrier row, and the share whose
     proposal sat at a corner of the policy box. A CSV written before a column existed gives
     None for it."""
-    keys = {"interventions_pct": "interventions", "infeasible_pct": "infeasible_steps",
-            "rl_at_corner_pct": "rl_at_corner"}  # fmt: skip
+    keys = {
+        "interventions_pct": "interventions",
+        "infeasible_pct": "infeasible_steps",
+        "rl_at_corner_pct": "rl_at_corner",
+    }
     n_blocks = max((math.ceil(len(rows) / block) for rows in runs.values()), default=0)
     out = {name: [] for name in keys}
     for b in range(n_blocks):
@@ -117,13 +124,18 @@ def convergence_episode(returns: list[float], window: int = 10, level: float = 0
 
 
 def convergence(runs: dict[int, list[dict]], window: int = 10) -> dict:
-    eps = {seed: convergence_episode([r["return"] for r in rows], window)
-           for seed, rows in runs.items()}  # fmt: skip
+    eps = {
+        seed: convergence_episode([r["return"] for r in rows], window)
+        for seed, rows in runs.items()
+    }
     known = [e for e in eps.values() if e is not None]
-    return {"per_seed": eps, "max": max(known) if known else None,
-            "mean": float(np.mean(known)) if known else None,
-            "rule": f"moving average over {window} episodes stays >= 90% of the rise to the final "
-                    "plateau"}  # fmt: skip
+    rule = f"moving average over {window} episodes stays >= 90% of the rise to the final plateau"
+    return {
+        "per_seed": eps,
+        "max": max(known) if known else None,
+        "mean": float(np.mean(known)) if known else None,
+        "rule": rule,
+    }
 
 
 def at_step_marks(runs: dict[int, list[dict]], key: str, marks: int = 6) -> dict:
@@ -151,12 +163,18 @@ def time_per_1000(runs: dict[int, list[dict]], marks: int = 6) -> dict:
         for r in rows:
             r["s_per_1000"] = 1000.0 * r["episode_wall_s"] / max(r["length"], 1)
     curve = at_step_marks(runs, "s_per_1000", marks)
-    overall = [1000.0 * rows[-1]["wall_time_s"] / max(rows[-1]["total_steps"], 1)
-               for rows in runs.values()]  # fmt: skip
-    filt = [1000.0 * sum(r["filter_ms"] for r in rows) / 1000.0 / max(rows[-1]["total_steps"], 1)
-            for rows in runs.values()]  # fmt: skip
-    return {"curve": curve, "overall_mean": float(np.mean(overall)),
-            "filter_share_s_per_1000": float(np.mean(filt))}  # fmt: skip
+    overall = [
+        1000.0 * rows[-1]["wall_time_s"] / max(rows[-1]["total_steps"], 1) for rows in runs.values()
+    ]
+    filt = [
+        1000.0 * sum(r["filter_ms"] for r in rows) / 1000.0 / max(rows[-1]["total_steps"], 1)
+        for rows in runs.values()
+    ]
+    return {
+        "curve": curve,
+        "overall_mean": float(np.mean(overall)),
+        "filter_share_s_per_1000": float(np.mean(filt)),
+    }
 
 
 def eval_estimation_errors(model, rec: dict) -> dict:
@@ -172,7 +190,10 @@ def eval_estimation_errors(model, rec: dict) -> dict:
         return min(1.0, float(np.linalg.norm(d_hat[ch] - d[ch]) / n)) if n > 1e-9 else 0.0
 
     now = [rel(dh[k], np.asarray(model.true_disturbance(xs[k], us[k]))) for k in range(len(us))]
-    lag = [rel(dh[k], np.asarray(model.true_disturbance(xs[k], us[k - 1])))
-           for k in range(1, len(us))]  # fmt: skip
-    return {"vs_d_now": float(np.mean(now)) if now else None,
-            "vs_d_previous_input": float(np.mean(lag)) if lag else None}  # fmt: skip
+    lag = [
+        rel(dh[k], np.asarray(model.true_disturbance(xs[k], us[k - 1]))) for k in range(1, len(us))
+    ]
+    return {
+        "vs_d_now": float(np.mean(now)) if now else None,
+        "vs_d_previous_input": float(np.mean(lag)) if lag else None,
+    }

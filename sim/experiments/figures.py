@@ -11,8 +11,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-COLORS = {"DOB-CBF": "tab:blue", "GP-CBF": "tab:orange", "GP-CBF (w/ pre-training)": "tab:green",
-          "DOB-CBF (robust)": "tab:purple"}  # fmt: skip
+COLORS = {
+    "DOB-CBF": "tab:blue",
+    "GP-CBF": "tab:orange",
+    "GP-CBF (w/ pre-training)": "tab:green",
+    "DOB-CBF (robust)": "tab:purple",
+}
 # Each method its own line style and marker as well, so that a line drawn exactly over another
 # (e.g. two methods that never needed the filter) still shows.
 STYLES = [("-", "o"), ("--", "s"), (":", "^"), ("-.", "D")]
@@ -31,9 +35,19 @@ def _style(i: int) -> dict:
 def _smoke(ax, protocol: str) -> None:
     """Stamp a smoke run's figure, so that its numbers are not read as results."""
     if protocol.startswith("SMOKE RUN"):
-        ax.text(0.5, 0.5, SMOKE_NOTE, transform=ax.transAxes, ha="center", va="center",
-                fontsize=8, color="tab:red", alpha=0.8, wrap=True,
-                bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "tab:red"})  # fmt: skip
+        ax.text(
+            0.5,
+            0.5,
+            SMOKE_NOTE,
+            transform=ax.transAxes,
+            ha="center",
+            va="center",
+            fontsize=8,
+            color="tab:red",
+            alpha=0.8,
+            wrap=True,
+            bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "tab:red"},
+        )
 
 
 def training_curves(system: str, curves: dict[str, dict], protocol: str, path: Path) -> Path:
@@ -63,8 +77,11 @@ def training_curves(system: str, curves: dict[str, dict], protocol: str, path: P
     ax.set_ylabel("episode return")
     counts = {label: max(c.get("seeds_per_episode", [0]) or [0]) for label, c in curves.items()}
     seeds = ", ".join(f"{label}: {n}" for label, n in counts.items())
-    ax.set_title(f"{system}: return (bold: {window}-episode moving mean of the seed mean; band: "
-                 f"+- std over seeds)\nseeds run: {seeds}\n{protocol}", fontsize=8)  # fmt: skip
+    ax.set_title(
+        f"{system}: return (bold: {window}-episode moving mean of the seed mean; band: "
+        f"+- std over seeds)\nseeds run: {seeds}\n{protocol}",
+        fontsize=8,
+    )
     ax.legend(fontsize=8)
     _smoke(ax, protocol)
     fig.tight_layout()
@@ -83,17 +100,28 @@ def _safe_set_legend(ax, env) -> list:
     if hasattr(model, "obstacles"):
         for cx, cy, r in model.obstacles:
             ax.add_patch(Circle((cx, cy), 1.2 * r, fill=False, ls="--", color="k", lw=0.8))
-        return [Patch(color="tab:gray", alpha=0.6, label="obstacle"),
-                Line2D([], [], ls="--", color="k", lw=0.8, label="1.2x CBF margin"),
-                Patch(color="gold", alpha=0.8, label="goal"),
-                Line2D([], [], ls="", marker="o", color="tab:red", label="start")]  # fmt: skip
-    return [Line2D([], [], color="tab:red", lw=1.5,
-                   label=f"keep-in circle r = {model.safe_radius:g} m"),
-            Line2D([], [], color="tab:gray", lw=1.0, label="reference")]  # fmt: skip
+        return [
+            Patch(color="tab:gray", alpha=0.6, label="obstacle"),
+            Line2D([], [], ls="--", color="k", lw=0.8, label="1.2x CBF margin"),
+            Patch(color="gold", alpha=0.8, label="goal"),
+            Line2D([], [], ls="", marker="o", color="tab:red", label="start"),
+        ]
+    return [
+        Line2D(
+            [], [], color="tab:red", lw=1.5, label=f"keep-in circle r = {model.safe_radius:g} m"
+        ),
+        Line2D([], [], color="tab:gray", lw=1.0, label="reference"),
+    ]
 
 
-def trajectories(system: str, env, paths: dict[str, np.ndarray], protocol: str, path: Path,
-                 title: str = "trained policies (seed 0), filter on") -> Path:  # fmt: skip
+def trajectories(
+    system: str,
+    env,
+    paths: dict[str, np.ndarray],
+    protocol: str,
+    path: Path,
+    title: str = "trained policies (seed 0), filter on",
+) -> Path:
     """``env``: an unwrapped benchmark env (draws its safe set); ``paths``: states per method,
     one array or a list of arrays (e.g. one per seed)."""
     fig, ax = plt.subplots(figsize=(5.5, 6))
@@ -103,14 +131,19 @@ def trajectories(system: str, env, paths: dict[str, np.ndarray], protocol: str, 
         runs = states if isinstance(states, list) else [states]
         style = _style(i)
         for k, run in enumerate(runs):
-            (line,) = ax.plot(run[:, 0], run[:, 1], color=_color(label), lw=1.8, ls=style["ls"],
-                              label=label if k == 0 else None)  # fmt: skip
+            (line,) = ax.plot(
+                run[:, 0],
+                run[:, 1],
+                color=_color(label),
+                lw=1.8,
+                ls=style["ls"],
+                label=label if k == 0 else None,
+            )
             ax.plot(run[-1, 0], run[-1, 1], marker=style["marker"], color=_color(label))
             if k == 0:
                 handles.append(line)
     ax.set_aspect("equal")
-    ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12),
-              ncol=2)  # fmt: skip
+    ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     _smoke(ax, protocol)
     ax.set_title(f"{system}: {title}\n{protocol}", fontsize=9)
     fig.tight_layout()
@@ -152,11 +185,19 @@ def _marks_plot(series: dict[str, dict], ylabel: str, title: str, path: Path, sc
 
 
 def estimation_error(system: str, series: dict[str, dict], protocol: str, path: Path):
-    return _marks_plot(series, "disturbance estimation error [%] (capped at 100)",
-                       f"{system}: ||d_hat - d|| / ||d||, mean +- std, box = min..max\n{protocol}",
-                       path, scale=100.0)  # fmt: skip
+    return _marks_plot(
+        series,
+        "disturbance estimation error [%] (capped at 100)",
+        f"{system}: ||d_hat - d|| / ||d||, mean +- std, box = min..max\n{protocol}",
+        path,
+        scale=100.0,
+    )
 
 
 def computation_time(system: str, series: dict[str, dict], protocol: str, path: Path):
-    return _marks_plot(series, "wall time per 1000 training steps [s]",
-                       f"{system}: computation time per 1000 steps\n{protocol}", path)  # fmt: skip
+    return _marks_plot(
+        series,
+        "wall time per 1000 training steps [s]",
+        f"{system}: computation time per 1000 steps\n{protocol}",
+        path,
+    )

@@ -46,8 +46,13 @@ def policies(run_dir) -> dict[str, Path]:
     return found
 
 
-def goal_reach(run_dir, episodes: int = 20, seed: int = 1000, start_noise: float = 0.3,
-               which: list[str] | None = None) -> dict:  # fmt: skip
+def goal_reach(
+    run_dir,
+    episodes: int = 20,
+    seed: int = 1000,
+    start_noise: float = 0.3,
+    which: list[str] | None = None,
+) -> dict:
     """Goal-reach statistics of each saved policy of the run in ``run_dir`` (see module doc)."""
     from dobcbf.sim.rl.evaluate import evaluate, learned_filter_state
 
@@ -64,9 +69,16 @@ def goal_reach(run_dir, episodes: int = 20, seed: int = 1000, start_noise: float
         res = {}
         for start, noise in (("fixed_start", 0.0), ("noisy_start", start_noise)):
             env_params = {**cfg.get("env_params", {}), "start_noise": noise}
-            recs = evaluate(path, cfg["env"], cfg["filter"], episodes=episodes, seed=seed,
-                            env_params=env_params, filter_state=state,
-                            filter_params=cfg.get("filter_params") or {})  # fmt: skip
+            recs = evaluate(
+                path,
+                cfg["env"],
+                cfg["filter"],
+                episodes=episodes,
+                seed=seed,
+                env_params=env_params,
+                filter_state=state,
+                filter_params=cfg.get("filter_params") or {},
+            )
             goals = [r["termination"] == "goal" for r in recs]
             res[start] = {
                 "episodes": episodes,

@@ -55,17 +55,24 @@ def _run_one(cfg: TrainConfig) -> dict:
     os.environ.setdefault("MKL_NUM_THREADS", "1")
     with quiet_gp_fits() as quiet:
         res = train(replace(cfg, progress=False))
-    return {"out": str(res.out), "episodes": res.episodes, "steps": res.total_steps,
-            "wall_time_s": res.wall_time_s, "gp_warnings_silenced": quiet["silenced"]}  # fmt: skip
+    return {
+        "out": str(res.out),
+        "episodes": res.episodes,
+        "steps": res.total_steps,
+        "wall_time_s": res.wall_time_s,
+        "gp_warnings_silenced": quiet["silenced"],
+    }
 
 
 def report_silenced(results: list[dict], stream=None) -> int:
     """Print one line saying how many expected GP warnings the jobs silenced; returns the count."""
     n = sum(r.get("gp_warnings_silenced", 0) for r in results if r)
     if n:
-        print(f"{n} expected scikit-learn ConvergenceWarnings of GP-CBF hyper-parameter fits "
-              "silenced (a length scale or the noise level at a bound of its range)",
-              file=stream or sys.stderr)  # fmt: skip
+        print(
+            f"{n} expected scikit-learn ConvergenceWarnings of GP-CBF hyper-parameter fits "
+            "silenced (a length scale or the noise level at a bound of its range)",
+            file=stream or sys.stderr,
+        )
     return n
 
 
@@ -80,8 +87,14 @@ class _Progress:
         if self.tty:
             from tqdm.auto import tqdm
 
-            self.bar = tqdm(total=self.total, unit="ep", desc=f"{len(cfgs)} runs", position=0,
-                            leave=True, initial=min(_episodes_done(cfgs), self.total))  # fmt: skip
+            self.bar = tqdm(
+                total=self.total,
+                unit="ep",
+                desc=f"{len(cfgs)} runs",
+                position=0,
+                leave=True,
+                initial=min(_episodes_done(cfgs), self.total),
+            )
 
     def update(self, jobs_done: int, force: bool = False) -> None:
         if not self.enabled:
@@ -92,8 +105,11 @@ class _Progress:
             self.bar.refresh()
         elif force or time.monotonic() - self.last_line > 60:
             self.last_line = time.monotonic()
-            print(f"{jobs_done}/{len(self.cfgs)} runs done, {done}/{self.total} episodes",
-                  file=sys.stderr, flush=True)  # fmt: skip
+            print(
+                f"{jobs_done}/{len(self.cfgs)} runs done, {done}/{self.total} episodes",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def close(self) -> None:
         if self.bar is not None:
@@ -110,8 +126,13 @@ def _episodes_done(cfgs: list[TrainConfig]) -> int:
     return done
 
 
-def run_jobs(cfgs: list[TrainConfig], workers: int = DEFAULT_WORKERS, backend: str = "local",
-             address: str | None = None, progress: bool = True) -> list[dict]:  # fmt: skip
+def run_jobs(
+    cfgs: list[TrainConfig],
+    workers: int = DEFAULT_WORKERS,
+    backend: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+) -> list[dict]:
     """Train every config; returns one summary dict per job, in order."""
     if not cfgs:
         return []

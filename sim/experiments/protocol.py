@@ -85,9 +85,8 @@ PAPER = {
 # paper's 3000 GP points), about 2-3x the compute (docs/rl.md, "Speed on CPU").
 SAC_PRESETS = {
     "fast": {"net_arch": (64, 64), "train_freq": 4, "gradient_steps": 2, "gp_max_points": 500},
-    "paper": {"net_arch": (256, 256), "train_freq": 1, "gradient_steps": 1,
-              "gp_max_points": 3000},
-}  # fmt: skip
+    "paper": {"net_arch": (256, 256), "train_freq": 1, "gradient_steps": 1, "gp_max_points": 3000},
+}
 DEFAULT_PRESET = "paper"  # what reproduce ran before the presets existed
 
 
@@ -130,8 +129,12 @@ def quick(protocol: Protocol) -> Protocol:
     )
 
 
-def resized(protocol: Protocol, seeds: int | None = None, episodes: int | None = None,
-            methods: list[str] | None = None) -> Protocol:  # fmt: skip
+def resized(
+    protocol: Protocol,
+    seeds: int | None = None,
+    episodes: int | None = None,
+    methods: list[str] | None = None,
+) -> Protocol:
     """The protocol with fewer seeds/episodes (blocks: a quarter of the episodes, as in the
     paper's four-block tables) or a subset of methods (by filter or label)."""
     p = protocol
@@ -144,8 +147,9 @@ def resized(protocol: Protocol, seeds: int | None = None, episodes: int | None =
             raise ValueError(f"episodes must be >= 4 (four table blocks), got {episodes}")
         p = replace(p, episodes=episodes, block=episodes // 4)
     if methods is not None:
-        keep = tuple(m for m in p.methods if m.label in methods or m.filter in methods
-                     or m.folder in methods)  # fmt: skip
+        keep = tuple(
+            m for m in p.methods if m.label in methods or m.filter in methods or m.folder in methods
+        )
         if not keep:
             choices = ", ".join(m.label for m in p.methods)
             raise ValueError(f"no method of {p.system} matches {methods}; choose from {choices}")

@@ -22,9 +22,15 @@ from dobcbf.sim.experiments.protocol import PAPER, Protocol, job_configs, method
 from dobcbf.sim.rl.episode_log import read_episodes
 
 
-def train_protocol(root: Path, protocol: Protocol, base: dict, workers: int = DEFAULT_WORKERS,
-                   backend: str = "local", address: str | None = None,
-                   progress: bool = True) -> list[dict]:  # fmt: skip
+def train_protocol(
+    root: Path,
+    protocol: Protocol,
+    base: dict,
+    workers: int = DEFAULT_WORKERS,
+    backend: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+) -> list[dict]:
     first, second = job_configs(root, protocol, base)
     done = run_jobs(first, workers, backend, address, progress)
     done += run_jobs(second, workers, backend, address, progress)
@@ -42,8 +48,13 @@ def _runs(root: Path, protocol: Protocol, method) -> dict[int, list[dict]]:
     return runs
 
 
-SAC_SETTING_KEYS = ("net_arch", "train_freq", "gradient_steps", "learning_starts",
-                    "intervention_penalty")  # fmt: skip
+SAC_SETTING_KEYS = (
+    "net_arch",
+    "train_freq",
+    "gradient_steps",
+    "learning_starts",
+    "intervention_penalty",
+)
 
 
 def _sac_settings(root: Path, protocol: Protocol, method, seeds) -> list[dict]:
@@ -64,9 +75,11 @@ def _sac_settings(root: Path, protocol: Protocol, method, seeds) -> list[dict]:
 
 def _settings_text(setting: dict) -> str:
     net = "x".join(str(w) for w in setting.get("net_arch") or [])
-    return (f"{net} networks, train_freq {setting.get('train_freq')}, gradient_steps "
-            f"{setting.get('gradient_steps')}, intervention penalty "
-            f"{setting.get('intervention_penalty')}")  # fmt: skip
+    return (
+        f"{net} networks, train_freq {setting.get('train_freq')}, gradient_steps "
+        f"{setting.get('gradient_steps')}, intervention penalty "
+        f"{setting.get('intervention_penalty')}"
+    )
 
 
 ACTIVITY_KEYS = ("interventions_pct", "infeasible_pct", "rl_at_corner_pct")
@@ -79,14 +92,20 @@ def _activity_markdown(res: dict) -> list[str]:
     def cells(values):
         return " / ".join("n/a" if v is None else f"{v:.1f}" for v in values)
 
-    rows = [(label, m["filter_activity"]) for label, m in res["methods"].items()
-            if m.get("filter_activity")]  # fmt: skip
+    rows = [
+        (label, m["filter_activity"])
+        for label, m in res["methods"].items()
+        if m.get("filter_activity")
+    ]
     if not rows:
         return []
     block = rows[0][1]["block"]
-    out = [f"Filter activity per block of {block} episodes, % of steps (all seeds pooled):", "",
-           "| method | commands modified | QP infeasible | proposal at a box corner |",
-           "|---|---|---|---|"]  # fmt: skip
+    out = [
+        f"Filter activity per block of {block} episodes, % of steps (all seeds pooled):",
+        "",
+        "| method | commands modified | QP infeasible | proposal at a box corner |",
+        "|---|---|---|---|",
+    ]
     for label, act in rows:
         shares = [cells(act[k]) for k in ACTIVITY_KEYS]
         out.append(f"| {label} | " + " | ".join(shares) + " |")
@@ -137,8 +156,10 @@ def _goal_reach(root: Path, protocol: Protocol, method, seeds) -> dict:
 
 def _goal_lines(label: str, reach: dict) -> list[str]:
     """One line per saved policy: the goal-reach share per seed, fixed and noisy starts."""
-    names = sorted({n for r in reach.values() for n in r},
-                   key=lambda n: (n == "final", int(n[2:]) if n[2:].isdigit() else 0))  # fmt: skip
+    names = sorted(
+        {n for r in reach.values() for n in r},
+        key=lambda n: (n == "final", int(n[2:]) if n[2:].isdigit() else 0),
+    )
     lines = []
     for name in names:
         cells = []
@@ -149,14 +170,21 @@ def _goal_lines(label: str, reach: dict) -> list[str]:
                 cells.append(f"seed {seed} {rates} ({f['violating'] + n['violating']} violating)")
         some = next(r[name] for r in reach.values() if name in r)
         when = "final policy" if name == "final" else f"policy after {name[2:]} episodes"
-        lines.append(f"{label}, {when}: goal reached in {some['fixed_start']['episodes']} "
-                     "deterministic episodes from the fixed start / from noisy starts (+-"
-                     f"{some['noisy_start']['start_noise']:g} m): " + "; ".join(cells))  # fmt: skip
+        lines.append(
+            f"{label}, {when}: goal reached in {some['fixed_start']['episodes']} "
+            "deterministic episodes from the fixed start / from noisy starts (+-"
+            f"{some['noisy_start']['start_noise']:g} m): " + "; ".join(cells)
+        )
     return lines
 
 
-def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
-            expected_sac: dict | None = None, out: Path | None = None) -> dict:  # fmt: skip
+def analyse(
+    root: Path,
+    protocol: Protocol,
+    eval_trajectories: bool = True,
+    expected_sac: dict | None = None,
+    out: Path | None = None,
+) -> dict:
     """The results of ``protocol``'s runs under ``root`` (figures written to ``out``, default
     ``root``); ``expected_sac``: the SAC settings asked for, so that runs trained otherwise are
     flagged."""
@@ -165,9 +193,15 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
 
     root = Path(root)
     figdir = Path(out) if out is not None else root
-    res = {"protocol": protocol.label, "seeds": protocol.seeds, "episodes": protocol.episodes,
-           "block": protocol.block, "methods": {}, "paper": an.PAPER_TABLES.get(protocol.system),
-           "paper_claims": an.PAPER_CLAIMS.get(protocol.system)}  # fmt: skip
+    res = {
+        "protocol": protocol.label,
+        "seeds": protocol.seeds,
+        "episodes": protocol.episodes,
+        "block": protocol.block,
+        "methods": {},
+        "paper": an.PAPER_TABLES.get(protocol.system),
+        "paper_claims": an.PAPER_CLAIMS.get(protocol.system),
+    }
     from dobcbf.sim.experiments.goal_reach import frozen, policies
 
     curves, errors, times, paths, snaps = {}, {}, {}, {}, {}
@@ -191,9 +225,10 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
             "estimation_error_rel": an.at_step_marks(runs, "est_error_rel"),
             "estimation_error_abs": an.at_step_marks(runs, "est_error"),
             "time": an.time_per_1000(runs),
-            "interventions_per_episode": float(np.mean([r["interventions"] for rows in
-                                                        runs.values() for r in rows])),
-        }  # fmt: skip
+            "interventions_per_episode": float(
+                np.mean([r["interventions"] for rows in runs.values() for r in rows])
+            ),
+        }
         mismatch = _mismatch(entry["sac"], {**(expected_sac or {}), **protocol.sac})
         if mismatch and expected_sac is not None:
             entry["sac_mismatch"] = "runs trained with other SAC settings than asked: " + mismatch
@@ -275,11 +310,14 @@ def analyse(root: Path, protocol: Protocol, eval_trajectories: bool = True,
         env = make_env(TrainConfig(env=draw_env or sysname), filtered=False).unwrapped
         seeds = sorted({len(v) for v in snap_paths.values()})
         figures[f"trajectories_{name}"] = figs.trajectories(
-            sysname, env, snap_paths, protocol.label,
+            sysname,
+            env,
+            snap_paths,
+            protocol.label,
             figdir / f"fig_{sysname}_trajectories_{name}.png",
             title=f"policies after {name[2:]} episodes ({'/'.join(map(str, seeds))} seeds), "
             "filter on, deterministic",
-        ).name  # fmt: skip
+        ).name
     res["figures"] = figures
     gp, dob = res["methods"].get("GP-CBF"), res["methods"].get("DOB-CBF")
     if gp and dob:
@@ -327,10 +365,14 @@ def table_markdown(system: str, res: dict) -> str:
     paper = res.get("paper") or {}
     if paper:
         pb = 50 if system == "unicycle" else 500
-        lines += ["", "Paper (5 seeds; blocks of " + str(pb) + " episodes):", "",
-                  "| Training episode | " + " | ".join(f"{i * pb + 1}~{(i + 1) * pb}"
-                                                      for i in range(4)) + " |",
-                  "|---|---|---|---|---|"]  # fmt: skip
+        blocks = " | ".join(f"{i * pb + 1}~{(i + 1) * pb}" for i in range(4))
+        lines += [
+            "",
+            f"Paper (5 seeds; blocks of {pb} episodes):",
+            "",
+            f"| Training episode | {blocks} |",
+            "|---|---|---|---|---|",
+        ]
         for label, vals in paper.items():
             lines.append(f"| {label} | " + " | ".join(f"{x:.1f}%" for x in vals) + " |")
     return "\n".join(lines) + "\n"
@@ -349,10 +391,13 @@ def report_markdown(results: dict, notes: list[str]) -> str:
             continue
         out += [f"## {system}", "", f"Protocol: **{res['protocol']}**.", ""]
         out.append(table_markdown(system, res))
-        out += ["", "| method | converged by episode (max over seeds) | return and endings, "
-                "last 20 episodes | est. error at first / last mark | s per 1000 steps | "
-                "filter s per 1000 steps |",
-                "|---|---|---|---|---|---|"]  # fmt: skip
+        out += [
+            "",
+            "| method | converged by episode (max over seeds) | return and endings, "
+            "last 20 episodes | est. error at first / last mark | s per 1000 steps | "
+            "filter s per 1000 steps |",
+            "|---|---|---|---|---|---|",
+        ]
         for label, m in res["methods"].items():
             e = m["estimation_error_rel"]["mean"]
             err = (
@@ -364,10 +409,12 @@ def report_markdown(results: dict, notes: list[str]) -> str:
             fin = m.get("final") or {}
             ends = ", ".join(f"{k} {n}" for k, n in sorted(fin.get("endings", {}).items()))
             final = f"{fin['mean_return']:.2f} ({ends})" if fin else "n/a"
-            out.append(f"| {label} | {conv if conv is not None else 'not converged'} | {final} | "
-                       f"{err} | "
-                       f"{m['time']['overall_mean']:.2f} | "
-                       f"{m['time']['filter_share_s_per_1000']:.3f} |")  # fmt: skip
+            conv_text = conv if conv is not None else "not converged"
+            t = m["time"]
+            out.append(
+                f"| {label} | {conv_text} | {final} | {err} | {t['overall_mean']:.2f} | "
+                f"{t['filter_share_s_per_1000']:.3f} |"
+            )
         out.append("")
         out += _activity_markdown(res)
         for label, m in res["methods"].items():
@@ -428,10 +475,18 @@ def _jsonable(value):
     raise TypeError(f"cannot store {type(value).__name__} in results.json")
 
 
-def reproduce(root, protocols: list[Protocol], base: dict, workers: int = DEFAULT_WORKERS,
-              backend: str = "local", address: str | None = None, train_runs: bool = True,
-              progress: bool = True, notes: list[str] | None = None,
-              runs: Path | None = None) -> dict:  # fmt: skip
+def reproduce(
+    root,
+    protocols: list[Protocol],
+    base: dict,
+    workers: int = DEFAULT_WORKERS,
+    backend: str = "local",
+    address: str | None = None,
+    train_runs: bool = True,
+    progress: bool = True,
+    notes: list[str] | None = None,
+    runs: Path | None = None,
+) -> dict:
     """Train (unless ``train_runs=False``) and analyse ``protocols``; the runs live under
     ``runs`` (default ``root``: ``<runs>/<system>/<method>/seed<N>``), the tables, figures,
     ``results.json`` and ``report.md`` go to ``root``."""
@@ -441,8 +496,10 @@ def reproduce(root, protocols: list[Protocol], base: dict, workers: int = DEFAUL
     results, done = {}, []
     if train_runs:  # one pool per phase for all systems: fewer worker start-ups
         phases = [job_configs(run_root, p, base) for p in protocols]
-        for jobs in ([c for first, _ in phases for c in first],
-                     [c for _, second in phases for c in second]):  # fmt: skip
+        for jobs in (
+            [c for first, _ in phases for c in first],
+            [c for _, second in phases for c in second],
+        ):
             done += run_jobs(jobs, workers, backend, address, progress)
     with quiet_gp_fits() as quiet:  # evaluating a GP-CBF policy may refit its GPs
         for protocol in protocols:

@@ -67,8 +67,12 @@ def register(subparsers) -> None:
 
 
 # CLI option dest -> preset setting
-PRESET_OPTIONS = {"net": "net_arch", "train_freq": "train_freq",
-                  "gradient_steps": "gradient_steps", "gp_max_points": "gp_max_points"}  # fmt: skip
+PRESET_OPTIONS = {
+    "net": "net_arch",
+    "train_freq": "train_freq",
+    "gradient_steps": "gradient_steps",
+    "gp_max_points": "gp_max_points",
+}
 
 
 def run(args) -> int:
@@ -100,9 +104,18 @@ def run(args) -> int:
         "intervention_penalty": args.intervention_penalty,
         "tensorboard": False,
     }
-    results = reproduce(args.out, protocols, base, args.workers, args.backend, args.address,
-                        train_runs=not args.analyse_only, progress=not args.no_progress,
-                        notes=args.note, runs=args.runs)  # fmt: skip
+    results = reproduce(
+        args.out,
+        protocols,
+        base,
+        args.workers,
+        args.backend,
+        args.address,
+        train_runs=not args.analyse_only,
+        progress=not args.no_progress,
+        notes=args.note,
+        runs=args.runs,
+    )
     for system, res in results.items():
         print(f"{system} ({res['protocol']}):")
         for label, m in res["methods"].items():

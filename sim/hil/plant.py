@@ -186,7 +186,7 @@ class Plant:
                 10.0,
                 self.command_timeout,
                 set=set_timeout,
-            ),  # fmt: skip
+            ),
             NodeParam("NODE_ID", lambda: self.can.node_id, 1, 127, self.can.node_id, integer=True),
         ]
         return NodeServices("org.dobcbf.plant", params, lambda: (0, 0))

@@ -147,8 +147,11 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: plant.stop())
     signal.signal(signal.SIGINT, lambda *_: plant.stop())
     mode = "lockstep" if args.lockstep else "real time"
-    print(f"dobcbf-plant: ready: {args.model} on {args.mavlink}, CAN {args.can}, {mode}",
-          file=sys.stderr, flush=True)  # fmt: skip
+    print(
+        f"dobcbf-plant: ready: {args.model} on {args.mavlink}, CAN {args.can}, {mode}",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         plant.run(max_steps=args.steps, duration=args.duration)
         if not plant.stopped:

@@ -115,8 +115,15 @@ class EpisodeLogger(BaseCallback):
     ``target_episodes`` episodes. ``on_episode_end(n)`` is called after each episode (used for
     checkpoints). ``start_episode``/``start_wall`` continue a resumed run's counters."""
 
-    def __init__(self, csv_path: Path, target_episodes: int, progress: bool = True,
-                 start_episode: int = 0, start_wall: float = 0.0, on_episode_end=None):  # fmt: skip
+    def __init__(
+        self,
+        csv_path: Path,
+        target_episodes: int,
+        progress: bool = True,
+        start_episode: int = 0,
+        start_wall: float = 0.0,
+        on_episode_end=None,
+    ):
         super().__init__()
         self.csv_path = Path(csv_path)
         self.target = target_episodes

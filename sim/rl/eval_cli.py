@@ -17,9 +17,12 @@ def register(subparsers) -> None:
         "given filters and write trajectories (.npz) and a summary (.json) per filter.",
     )
     p.add_argument("policy", help="model.zip or a run folder of `dobcbf train`")
-    p.add_argument("--env", choices=sorted(ENV_IDS),
-                   help="the env to roll out on (default: the one in the run's config.json; "
-                   "needed for a model.zip outside a run folder)")  # fmt: skip
+    p.add_argument(
+        "--env",
+        choices=sorted(ENV_IDS),
+        help="the env to roll out on (default: the one in the run's config.json; "
+        "needed for a model.zip outside a run folder)",
+    )
     p.add_argument(
         "--filters",
         default="dob-cbf,none",
@@ -62,9 +65,17 @@ def run(args) -> int:
         params = run_filter_params(run_dir, filt) if run_dir else {}
         if args.config and filt == "dob-cbf":
             params["config"] = args.config
-        records = evaluate(model, env, filt, args.episodes, args.seed,
-                           not args.stochastic, not args.no_disturbance,
-                           filter_state=state, filter_params=params)  # fmt: skip
+        records = evaluate(
+            model,
+            env,
+            filt,
+            args.episodes,
+            args.seed,
+            not args.stochastic,
+            not args.no_disturbance,
+            filter_state=state,
+            filter_params=params,
+        )
         path = save_trajectories(records, Path(args.out) / f"trajectories_{filt}")
         rets = [r["return"] for r in records]
         viol = sum(r["violated"] for r in records)

@@ -98,10 +98,18 @@ def learned_filter_state(run_dir, filter: str):
         return pickle.load(fh)[0]
 
 
-def evaluate(policy, env: str, filter: str, episodes: int = 5, seed: int = 0,
-             deterministic: bool = True, disturbance: bool = True,
-             env_params: dict | None = None, filter_state=None,
-             filter_params: dict | None = None) -> list[dict]:  # fmt: skip
+def evaluate(
+    policy,
+    env: str,
+    filter: str,
+    episodes: int = 5,
+    seed: int = 0,
+    deterministic: bool = True,
+    disturbance: bool = True,
+    env_params: dict | None = None,
+    filter_state=None,
+    filter_params: dict | None = None,
+) -> list[dict]:
     """Run ``episodes`` episodes of ``policy`` (a model or a path) on ``env`` behind ``filter``;
     ``env_params`` go to the env's constructor (e.g. ``max_episode_steps``), ``filter_params``
     to the filter's (e.g. ``{"config": "paper"}``, as in training), ``filter_state``
@@ -109,9 +117,13 @@ def evaluate(policy, env: str, filter: str, episodes: int = 5, seed: int = 0,
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
     model = policy if isinstance(policy, SafeSAC) else load_policy(policy)
-    cfg = TrainConfig(env=env, filter=filter, disturbance=disturbance,
-                      env_params=dict(env_params or {}),
-                      filter_params=dict(filter_params or {})).validate()  # fmt: skip
+    cfg = TrainConfig(
+        env=env,
+        filter=filter,
+        disturbance=disturbance,
+        env_params=dict(env_params or {}),
+        filter_params=dict(filter_params or {}),
+    ).validate()
     wenv = make_env(cfg)
     try:
         check_observations(model, wenv, env)

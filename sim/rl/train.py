@@ -71,8 +71,15 @@ class TrainConfig:
             raise ValueError(
                 f"unknown filter {self.filter!r}; choose one of {', '.join(FILTER_CHOICES)}"
             )
-        for name in ("episodes", "n_envs", "batch_size", "train_freq", "checkpoint_every",
-                     "torch_threads", "buffer_size"):  # fmt: skip
+        for name in (
+            "episodes",
+            "n_envs",
+            "batch_size",
+            "train_freq",
+            "checkpoint_every",
+            "torch_threads",
+            "buffer_size",
+        ):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
@@ -253,8 +260,9 @@ def train(cfg: TrainConfig) -> TrainResult:
     ckpt_state = out / "checkpoint" / CHECKPOINT_STATE
     state = json.loads(ckpt_state.read_text()) if ckpt_state.exists() else None
     if state and state["episodes"] >= cfg.episodes and final.exists():
-        return TrainResult(out, state["episodes"], state["total_steps"], state["wall_time_s"],
-                           csv_path, final)  # fmt: skip
+        return TrainResult(
+            out, state["episodes"], state["total_steps"], state["wall_time_s"], csv_path, final
+        )
 
     venv = _vec_env(cfg)
     wrappers = _wrappers(venv)
@@ -277,8 +285,9 @@ def train(cfg: TrainConfig) -> TrainResult:
         if n % cfg.checkpoint_every == 0 and n < cfg.episodes:
             _save_checkpoint(model, wrappers, out, n, logger.wall_time)
 
-    logger = EpisodeLogger(csv_path, cfg.episodes, cfg.progress, start_ep, start_wall,
-                           on_episode_end)  # fmt: skip
+    logger = EpisodeLogger(
+        csv_path, cfg.episodes, cfg.progress, start_ep, start_wall, on_episode_end
+    )
     max_steps = venv.envs[0].unwrapped.max_episode_steps
     budget = (cfg.episodes - start_ep + cfg.n_envs) * max_steps + 1
     model.learn(
@@ -291,8 +300,9 @@ def train(cfg: TrainConfig) -> TrainResult:
     model.save(final)
     _save_checkpoint(model, wrappers, out, logger.episodes, logger.wall_time)
     venv.close()
-    return TrainResult(out, logger.episodes, int(model.num_timesteps), logger.wall_time,
-                       csv_path, final)  # fmt: skip
+    return TrainResult(
+        out, logger.episodes, int(model.num_timesteps), logger.wall_time, csv_path, final
+    )
 
 
 def episodes_table(out) -> list[dict]:

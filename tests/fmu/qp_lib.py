@@ -212,22 +212,34 @@ class CRobustDeployed(CRobust):
         super().__init__(library, filt)
         lib = self.lib
         lib.robust_box_successor_value.restype = ctypes.c_double
-        lib.robust_box_successor_value.argtypes = [ctypes.c_void_p, _dp, _dp, ctypes.c_double,
-                                                   ctypes.c_double]  # fmt: skip
+        dbl = ctypes.c_double
+        lib.robust_box_successor_value.argtypes = [ctypes.c_void_p, _dp, _dp, dbl, dbl]
         lib.robust_box_envelope.restype = ctypes.c_double
         lib.robust_box_envelope.argtypes = [ctypes.c_void_p] + [ctypes.c_double] * 4
         se = np.zeros(6) if filt.state_error is None else filt.state_error
-        self.loop = RobustLoop(filt.latency, filt.latency_min, (ctypes.c_double * 6)(*se),
-                               (ctypes.c_double * 2)(*filt.attitude_box_max),
-                               filt.monitor_steps, int(filt.recovery))  # fmt: skip
+        self.loop = RobustLoop(
+            filt.latency,
+            filt.latency_min,
+            (ctypes.c_double * 6)(*se),
+            (ctypes.c_double * 2)(*filt.attitude_box_max),
+            filt.monitor_steps,
+            int(filt.recovery),
+        )
         why = ctypes.c_char_p()
         if lib.robust_loop_check(self.cert, ctypes.byref(self.loop), ctypes.byref(why)) != 0:
             raise ValueError(why.value.decode())
         d = filt.params.disturbance
         m = filt.model
-        self.bounds = LoopBounds(m.mass, m.gravity, m.arm / m.inertia, m.dt, 0.0,
-                                 d.thrust_loss_max, d.drag_max,
-                                 (ctypes.c_double * 2)(*d.wind_max))  # fmt: skip
+        self.bounds = LoopBounds(
+            m.mass,
+            m.gravity,
+            m.arm / m.inertia,
+            m.dt,
+            0.0,
+            d.thrust_loss_max,
+            d.drag_max,
+            (ctypes.c_double * 2)(*d.wind_max),
+        )
 
     def box_successor_value(self, x, err, thrust: float, moment: float) -> float:
         return self.lib.robust_box_successor_value(
@@ -244,60 +256,105 @@ class CRobustDeployed(CRobust):
         """Centre and half-widths of the box the next command starts from (``pending``: two
         commands as ``(u_1, u_2)``, newest first)."""
         c, h = np.zeros(6), np.zeros(6)
-        self.lib.robust_command_box(self.cert, ctypes.byref(self.loop), _ptr(CQp._arr(x)),
-                                    _ptr(_pending(pending)), _ptr(c), _ptr(h))  # fmt: skip
+        self.lib.robust_command_box(
+            self.cert,
+            ctypes.byref(self.loop),
+            _ptr(CQp._arr(x)),
+            _ptr(_pending(pending)),
+            _ptr(c),
+            _ptr(h),
+        )
         return c, h
 
     def filter_deployed(self, x, pending, u_rl):
         u = np.zeros(2)
         slack = ctypes.c_double(0.0)
         st = self.lib.robust_filter_deployed(
-            self.cert, ctypes.byref(self.loop), _ptr(CQp._arr(x)), _ptr(_pending(pending)),
-            _ptr(CQp._arr(u_rl)), _ptr(u), ctypes.byref(slack),
-        )  # fmt: skip
+            self.cert,
+            ctypes.byref(self.loop),
+            _ptr(CQp._arr(x)),
+            _ptr(_pending(pending)),
+            _ptr(CQp._arr(u_rl)),
+            _ptr(u),
+            ctypes.byref(slack),
+        )
         return STATUS_NAMES[st], u, slack.value
 
     def class_consistency(self, x, d_hat, u_obs, gam):
         lo, hi = ctypes.c_double(), ctypes.c_double()
         ok = self.lib.robust_class_consistency(
-            self.cert, _ptr(CQp._arr(x)), _ptr(CQp._arr(d_hat)), _ptr(CQp._arr(u_obs)),
-            _ptr(CQp._arr(gam)), ctypes.byref(lo), ctypes.byref(hi),
-        )  # fmt: skip
+            self.cert,
+            _ptr(CQp._arr(x)),
+            _ptr(CQp._arr(d_hat)),
+            _ptr(CQp._arr(u_obs)),
+            _ptr(CQp._arr(gam)),
+            ctypes.byref(lo),
+            ctypes.byref(hi),
+        )
         return bool(ok), ((lo.value, hi.value) if ok else None)
 
     def recovery(self, x, u_rl):
         u = np.zeros(2)
         slack = ctypes.c_double(0.0)
-        self.lib.robust_recovery(self.cert, _ptr(CQp._arr(x)), _ptr(CQp._arr(u_rl)), _ptr(u),
-                                 ctypes.byref(slack))  # fmt: skip
+        self.lib.robust_recovery(
+            self.cert, _ptr(CQp._arr(x)), _ptr(CQp._arr(u_rl)), _ptr(u), ctypes.byref(slack)
+        )
         return u, slack.value
 
     def _box(self, name, lo, hi, *args):
         out_lo, out_hi = np.zeros(6), np.zeros(6)
         fn = getattr(self.lib, name)
-        fn(ctypes.byref(self.bounds), _ptr(CQp._arr(lo)), _ptr(CQp._arr(hi)), *args,
-           _ptr(out_lo), _ptr(out_hi))  # fmt: skip
+        fn(
+            ctypes.byref(self.bounds),
+            _ptr(CQp._arr(lo)),
+            _ptr(CQp._arr(hi)),
+            *args,
+            _ptr(out_lo),
+            _ptr(out_hi),
+        )
         return out_lo, out_hi
 
     def hold_box(self, lo, hi, thrust, moment, durations):
         d = ctypes.c_double
-        return self._box("lb_hold_box", lo, hi, d(thrust), d(moment), d(durations[0]),
-                         d(durations[1]))  # fmt: skip
+        return self._box(
+            "lb_hold_box", lo, hi, d(thrust), d(moment), d(durations[0]), d(durations[1])
+        )
 
     def two_phase_box(self, lo, hi, first, second, switch):
         d = ctypes.c_double
-        return self._box("lb_two_phase_box", lo, hi, d(first[0]), d(first[1]), d(second[0]),
-                         d(second[1]), d(switch[0]), d(switch[1]))  # fmt: skip
+        return self._box(
+            "lb_two_phase_box",
+            lo,
+            hi,
+            d(first[0]),
+            d(first[1]),
+            d(second[0]),
+            d(second[1]),
+            d(switch[0]),
+            d(switch[1]),
+        )
 
     def command_start_box(self, lo, hi, pending_tm, latency):
         d = ctypes.c_double
-        return self._box("lb_command_start_box", lo, hi, _ptr(_pending(pending_tm)),
-                         d(latency[0]), d(latency[1]))  # fmt: skip
+        return self._box(
+            "lb_command_start_box", lo, hi, _ptr(_pending(pending_tm)), d(latency[0]), d(latency[1])
+        )
 
     def next_measurement_box(self, lo, hi, command_tm, pending_tm, latency):
         d = ctypes.c_double
-        return self._box("lb_next_measurement_box", lo, hi, d(command_tm[0]), d(command_tm[1]),
-                         _ptr(_pending(pending_tm)), d(latency[0]), d(latency[1]))  # fmt: skip
+        return self._box(
+            "lb_next_measurement_box",
+            lo,
+            hi,
+            d(command_tm[0]),
+            d(command_tm[1]),
+            _ptr(_pending(pending_tm)),
+            d(latency[0]),
+            d(latency[1]),
+        )
+
+
+MONITOR_WINDOW = 10  # ROBUST_MONITOR_WINDOW of robust.h
 
 
 class RobustLoopState(ctypes.Structure):
@@ -308,6 +365,9 @@ class RobustLoopState(ctypes.Structure):
         ("started", ctypes.c_int),
         ("outside_run", ctypes.c_int),
         ("out_of_class", ctypes.c_int),
+        ("monitor_count", ctypes.c_int),
+        ("monitor_rows", ((ctypes.c_double * 4) * 3) * MONITOR_WINDOW),
+        ("monitor_c", ctypes.c_double * MONITOR_WINDOW),
     ]
 
 
@@ -335,23 +395,36 @@ class CRobustStepper:
     def observed_input(self):
         lib = self.c.lib
         lib.robust_observed_input.restype = _dp
-        p = lib.robust_observed_input(self.c.cert, ctypes.byref(self.c.loop),
-                                      ctypes.byref(self.state))  # fmt: skip
+        p = lib.robust_observed_input(
+            self.c.cert, ctypes.byref(self.c.loop), ctypes.byref(self.state)
+        )
         return None if not p else np.array([p[0], p[1]])
 
-    def step(self, x, u_rl, d_hat, gam, u_obs):
+    def step(self, x, u_rl, d_hat, gam, u_obs, obs_a, obs_interval):
         u = np.zeros(2)
         slack = ctypes.c_double(0.0)
         info = RobustStepInfo()
         st = self.c.lib.robust_step(
-            self.c.cert, ctypes.byref(self.c.loop), ctypes.byref(self.state), _ptr(CQp._arr(x)),
-            _ptr(CQp._arr(u_rl)), _ptr(CQp._arr(d_hat)), _ptr(CQp._arr(gam)),
-            None if u_obs is None else _ptr(CQp._arr(u_obs)), _ptr(u), ctypes.byref(slack),
+            self.c.cert,
+            ctypes.byref(self.c.loop),
+            ctypes.byref(self.state),
+            _ptr(CQp._arr(x)),
+            _ptr(CQp._arr(u_rl)),
+            _ptr(CQp._arr(d_hat)),
+            _ptr(CQp._arr(gam)),
+            None if u_obs is None else _ptr(CQp._arr(u_obs)),
+            ctypes.c_double(obs_a),
+            ctypes.c_double(obs_interval),
+            _ptr(u),
+            ctypes.byref(slack),
             ctypes.byref(info),
-        )  # fmt: skip
-        return u, {"status": self.STATUS[st], "slack": slack.value,
-                   "disturbance_in_class": bool(info.in_class),
-                   "out_of_class": bool(info.out_of_class)}  # fmt: skip
+        )
+        return u, {
+            "status": self.STATUS[st],
+            "slack": slack.value,
+            "disturbance_in_class": bool(info.in_class),
+            "out_of_class": bool(info.out_of_class),
+        }
 
 
 # ---- the robust unicycle (fmu_src/src/unicycle_robust.c) ----------------------------------
@@ -393,11 +466,20 @@ class CUnicycleRobust:
         for k, row in enumerate(m.obstacles):
             obst[k] = (ctypes.c_double * 3)(*row)
         self.params = UniRobustParams(
-            m.dt, filt.slip_max, filt.margin, filt.turn_rate, filt.latency, filt.latency_min,
-            (ctypes.c_double * 3)(*filt.state_error), len(m.obstacles), obst,
-            (ctypes.c_double * 2)(*m.u_min), (ctypes.c_double * 2)(*m.u_max),
-            int(round(np.sqrt(len(filt.grid)))), filt.bisection_steps,
-        )  # fmt: skip
+            m.dt,
+            filt.slip_max,
+            filt.margin,
+            filt.turn_rate,
+            filt.latency,
+            filt.latency_min,
+            (ctypes.c_double * 3)(*filt.state_error),
+            len(m.obstacles),
+            obst,
+            (ctypes.c_double * 2)(*m.u_min),
+            (ctypes.c_double * 2)(*m.u_max),
+            int(round(np.sqrt(len(filt.grid)))),
+            filt.bisection_steps,
+        )
         self.buf = ctypes.create_string_buffer(int(lib.uni_robust_size()))
         why = ctypes.c_char_p()
         rc = lib.uni_robust_setup(self.buf, ctypes.byref(self.params), ctypes.byref(why))
@@ -445,6 +527,7 @@ class CUnicycleRobust:
         u = np.zeros(2)
         slack = ctypes.c_double(0.0)
         x, u_rl, pending = (CQp._arr(a) for a in (x, u_rl, pending))
-        st = self.lib.uni_robust_decide(self.buf, _ptr(x), _ptr(u_rl), _ptr(pending), _ptr(u),
-                                        ctypes.byref(slack))  # fmt: skip
+        st = self.lib.uni_robust_decide(
+            self.buf, _ptr(x), _ptr(u_rl), _ptr(pending), _ptr(u), ctypes.byref(slack)
+        )
         return u, STATUS_NAMES[st], slack.value

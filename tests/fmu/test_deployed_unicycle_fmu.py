@@ -116,7 +116,7 @@ def test_fmu_matches_the_reference_in_the_jacobi_loop(slave_class, fmu_build):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
     assert any(
         np.any(np.abs(np.asarray(u) - r) > 1e-3) for (_, r, _), u in zip(record[:-1], got)
-    )  # fmt: skip - the filter did act
+    )  # the filter did act
 
 
 def with_integer_config(fmu: Path, out: Path) -> Path:
@@ -127,9 +127,12 @@ def with_integer_config(fmu: Path, out: Path) -> Path:
         for item in src.infolist():
             data = src.read(item.filename)
             if item.filename == "modelDescription.xml":
-                xml, n = re.subn(r'(<ScalarVariable name="config"[^>]*>\s*)<Enumeration '
-                                 r'declaredType="FilterConfiguration"', r"\1<Integer",
-                                 data.decode())  # fmt: skip
+                xml, n = re.subn(
+                    r'(<ScalarVariable name="config"[^>]*>\s*)<Enumeration '
+                    r'declaredType="FilterConfiguration"',
+                    r"\1<Integer",
+                    data.decode(),
+                )
                 assert n == 1, "config variable not found"
                 data = xml.encode()
             dst.writestr(item, data)
@@ -151,8 +154,7 @@ def jacobi_libcosim(fmus: Path, filter_fmu: Path, latency: float, x0, steps: int
         CosimLocalSlave(fmu_path=str(fmus / "Unicycle.fmu"), instance_name="plant")
     )
     filt = ex.add_local_slave(CosimLocalSlave(fmu_path=str(filter_fmu), instance_name="filter"))
-    ref = {(i, v.name.decode()): v.reference for i in (plant, filt)
-           for v in ex.slave_variables(i)}  # fmt: skip
+    ref = {(i, v.name.decode()): v.reference for i in (plant, filt) for v in ex.slave_variables(i)}
     for name, value in plant_parameters(x0).items():
         ex.real_initial_value(plant, ref[plant, name], value)
     assert ex.integer_initial_value(filt, ref[filt, "config"], 3)
@@ -182,8 +184,7 @@ def jacobi_libcosim(fmus: Path, filter_fmu: Path, latency: float, x0, steps: int
 def libcosim(fmu_build, tmp_path_factory):
     """libcosim and the FMUs it runs: (the plant's directory, the filter with an Integer
     config)."""
-    pytest.importorskip("libcosimpy", reason="libcosimpy not installed (pip install "
-                        "libcosimpy)")  # fmt: skip
+    pytest.importorskip("libcosimpy", reason="libcosimpy not installed (pip install libcosimpy)")
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
     log_output_level(CosimLogLevel.ERROR)  # its debug log names every FMI call
@@ -218,7 +219,7 @@ def test_latency_parameters_are_declared(fmu_build, fmi_version):
         "robust.turn_rate",
         "robust.grid",
         "robust.bisection_steps",
-    ]  # fmt: skip - appended: the existing value references are unchanged
+    ]  # appended: the existing value references are unchanged
     assert v["latency"].valueReference < v["latency_min"].valueReference
 
 
@@ -234,8 +235,9 @@ def test_latency_parameters_are_declared(fmu_build, fmi_version):
     ],
     ids=["above_T", "min_above_max", "paper", "nominal_state_error", "turn_rate"],
 )
-def test_what_the_filter_cannot_honour_is_rejected_by_name(fmu_build, fmi_version, parameters,
-                                                           words):  # fmt: skip
+def test_what_the_filter_cannot_honour_is_rejected_by_name(
+    fmu_build, fmi_version, parameters, words
+):
     from fmpy.fmi1 import FMICallException
     from fmu_runner import FmuInstance
 

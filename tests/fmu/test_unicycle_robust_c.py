@@ -39,7 +39,7 @@ SETTINGS = {
             "grid": 7,
             "bisection_steps": 8,
         },
-    ),  # fmt: skip
+    ),
 }
 
 
@@ -53,8 +53,9 @@ def _samples(filt, rng, n):
     """States over the arena (headings beyond +-pi too), commands inside and outside the box,
     pending commands in the box."""
     m = filt.model
-    x = np.column_stack([rng.uniform(-3.2, 3.2, n), rng.uniform(-3.2, 3.2, n),
-                         rng.uniform(-7.0, 7.0, n)])  # fmt: skip
+    x = np.column_stack(
+        [rng.uniform(-3.2, 3.2, n), rng.uniform(-3.2, 3.2, n), rng.uniform(-7.0, 7.0, n)]
+    )
     lo, hi = np.asarray(m.u_min), np.asarray(m.u_max)
     u = rng.uniform(lo - 0.5, hi + 0.5, (n, 2))
     pending = rng.uniform(lo, hi, (n, 2))
@@ -81,8 +82,11 @@ def test_certificate_and_step_test_match(fmu_build, name):
     wm = filt.worst_margin(x, u, pending)
     _close([c.worst_margin(*a) for a in zip(x, u, pending)], wm, "worst_margin")
     assert np.any(wm >= 0) and np.any(wm < 0)  # both sides of the test are exercised
-    _close([c.switch_value(a, p) for a, p in zip(x, pending)], filt.switch_value(x, pending),
-           "switch_value")  # fmt: skip
+    _close(
+        [c.switch_value(a, p) for a, p in zip(x, pending)],
+        filt.switch_value(x, pending),
+        "switch_value",
+    )
     for ua in (None, pending[0]):
         want = filt.certified_mask(x, ua)
         got = [c.certified(xi, ua) for xi in x]
@@ -104,8 +108,9 @@ def test_decision_matches(fmu_build, name):
     assert set(st_py) == {"unchanged", "solved", "infeasible_relaxed"}, set(st_py)
 
 
-@pytest.mark.parametrize("name, latency", [("ideal", 0.0), ("jacobi", 0.2),
-                                           ("window_error", 0.1), ("custom", 0.1)])  # fmt: skip
+@pytest.mark.parametrize(
+    "name, latency", [("ideal", 0.0), ("jacobi", 0.2), ("window_error", 0.1), ("custom", 0.1)]
+)
 def test_lock_step_closed_loop(fmu_build, name, latency):
     """The plant (slip at the class's ends and inside) driven by C's commands, delayed by
     ``latency``; the Python filter's step (observer included) and C's decide get the same
@@ -131,8 +136,13 @@ def test_lock_step_closed_loop(fmu_build, name, latency):
             statuses.add(status)
             pending_c = u_c
             cmds = [u_c, cmds[0], cmds[1]]
-            x = delayed_step(model, x[None], [cm[None] for cm in cmds], latency,
-                             unicycle_disturbance(np.array([slip])))[0]  # fmt: skip
+            x = delayed_step(
+                model,
+                x[None],
+                [cm[None] for cm in cmds],
+                latency,
+                unicycle_disturbance(np.array([slip])),
+            )[0]
         assert "solved" in statuses  # the filter did act
     assert worst <= TOL
 
@@ -142,9 +152,21 @@ def _params(**changes) -> UniRobustParams:
     obst = (ctypes.c_double * 3 * 8)()
     for k, row in enumerate(m.obstacles):
         obst[k] = (ctypes.c_double * 3)(*row)
-    p = UniRobustParams(m.dt, 0.4, 1.2, 0.0, 0.0, 0.0, (ctypes.c_double * 3)(0, 0, 0),
-                        len(m.obstacles), obst, (ctypes.c_double * 2)(*m.u_min),
-                        (ctypes.c_double * 2)(*m.u_max), 9, 5)  # fmt: skip
+    p = UniRobustParams(
+        m.dt,
+        0.4,
+        1.2,
+        0.0,
+        0.0,
+        0.0,
+        (ctypes.c_double * 3)(0, 0, 0),
+        len(m.obstacles),
+        obst,
+        (ctypes.c_double * 2)(*m.u_min),
+        (ctypes.c_double * 2)(*m.u_max),
+        9,
+        5,
+    )
     for key, value in changes.items():
         if key == "state_error":
             value = (ctypes.c_double * 3)(*value)

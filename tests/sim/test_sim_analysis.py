@@ -16,10 +16,20 @@ from dobcbf.sim.experiments.protocol import (
 
 def _rows(returns, violated=None, length=100):
     violated = violated or [0] * len(returns)
-    return [{"return": r, "violated": v, "length": length, "total_steps": (i + 1) * length,
-             "episode_wall_s": 1.0, "filter_ms": 10.0, "wall_time_s": float(i + 1),
-             "est_error_rel": 0.1 * (i % 2), "interventions": 0}
-            for i, (r, v) in enumerate(zip(returns, violated))]  # fmt: skip
+    return [
+        {
+            "return": r,
+            "violated": v,
+            "length": length,
+            "total_steps": (i + 1) * length,
+            "episode_wall_s": 1.0,
+            "filter_ms": 10.0,
+            "wall_time_s": float(i + 1),
+            "est_error_rel": 0.1 * (i % 2),
+            "interventions": 0,
+        }
+        for i, (r, v) in enumerate(zip(returns, violated))
+    ]
 
 
 def test_violation_table_pools_seeds_per_block():
@@ -58,9 +68,8 @@ def test_protocols_match_the_paper_and_shrink():
     assert [m.label for m in quad.methods] == labels
     assert [m.params.get("config") for m in quad.methods[:2]] == ["paper", "robust"]
     small = resized(quad, seeds=1, episodes=400, methods=["dob-cbf-robust"])
-    assert (small.seeds, small.block, [m.label for m in small.methods]) == (
-        1, 100, ["DOB-CBF (robust)"]
-    )  # fmt: skip
+    labels = [m.label for m in small.methods]
+    assert (small.seeds, small.block, labels) == (1, 100, ["DOB-CBF (robust)"])
     both = resized(quad, methods=["dob-cbf"])
     assert [m.folder for m in both.methods] == ["dob-cbf", "dob-cbf-robust"]
     with pytest.raises(ValueError, match="no method"):
@@ -89,8 +98,9 @@ def test_final_behaviour_reports_how_episodes_ended():
 
 def test_filter_activity_pools_steps_per_block_and_marks_missing_columns():
     a, b = _rows([0] * 4, length=100), _rows([0] * 2, length=300)
-    for r, (modified, unmet, corner) in zip(a, [(50, 10, 0.5), (0, 0, 0.0), (100, 0, 1.0),
-                                                (20, 20, 0.0)]):  # fmt: skip
+    for r, (modified, unmet, corner) in zip(
+        a, [(50, 10, 0.5), (0, 0, 0.0), (100, 0, 1.0), (20, 20, 0.0)]
+    ):
         r.update(interventions=modified, infeasible_steps=unmet, rl_at_corner=corner)
     for r in b:  # a CSV from before the two columns: read as nan
         r.update(interventions=30, infeasible_steps=np.nan, rl_at_corner=np.nan)
@@ -107,8 +117,12 @@ def test_filter_activity_pools_steps_per_block_and_marks_missing_columns():
 def test_sac_presets_fast_and_paper_and_their_overrides():
     fast, label = preset_settings("fast")
     assert label == "fast"
-    assert fast == {"net_arch": (64, 64), "train_freq": 4, "gradient_steps": 2,
-                    "gp_max_points": 500}  # fmt: skip
+    assert fast == {
+        "net_arch": (64, 64),
+        "train_freq": 4,
+        "gradient_steps": 2,
+        "gp_max_points": 500,
+    }
     paper, _ = preset_settings("paper", {"net_arch": None})  # None: not given
     assert paper == SAC_PRESETS["paper"] and paper["gp_max_points"] == 3000
     changed, label = preset_settings("fast", {"net_arch": (128, 128), "train_freq": 4})

@@ -10,22 +10,29 @@ import pytest
 from dobcbf.cli import main
 
 TINY = ["--net", "16x16", "--learning-starts", "20", "--batch-size", "16"]
+QUIET = ["--no-progress", "--no-tensorboard"]
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "dobcbf.cli", *args], capture_output=True,
-                          text=True, timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "dobcbf.cli", *args], capture_output=True, text=True, timeout=300
+    )
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["train", "--env", "cartpole", "--out", "x"], "invalid choice: 'cartpole'"),
-    (["train", "--env", "unicycle", "--filter", "cbf", "--out", "x"], "invalid choice: 'cbf'"),
-    (["train", "--env", "unicycle", "--net", "big", "--out", "x"], "--net must look like"),
-    (["reproduce", "--out", "x", "--systems", "pendulum"], "unknown system"),
-    (["reproduce", "--out", "x", "--protocol", "slow"], "invalid choice: 'slow'"),
-    (["train", "--env", "unicycle", "--intervention-penalty", "-1", "--out", "x"],
-     "intervention_penalty must be a finite number >= 0"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["train", "--env", "cartpole", "--out", "x"], "invalid choice: 'cartpole'"),
+        (["train", "--env", "unicycle", "--filter", "cbf", "--out", "x"], "invalid choice: 'cbf'"),
+        (["train", "--env", "unicycle", "--net", "big", "--out", "x"], "--net must look like"),
+        (["reproduce", "--out", "x", "--systems", "pendulum"], "unknown system"),
+        (["reproduce", "--out", "x", "--protocol", "slow"], "invalid choice: 'slow'"),
+        (
+            ["train", "--env", "unicycle", "--intervention-penalty", "-1", "--out", "x"],
+            "intervention_penalty must be a finite number >= 0",
+        ),
+    ],
+)
 def test_cli_rejects_unknown_env_filter_and_bad_options(args, needle, capsys):
     try:
         rc = main(args)
@@ -37,14 +44,13 @@ def test_cli_rejects_unknown_env_filter_and_bad_options(args, needle, capsys):
 
 def test_train_then_eval_with_and_without_filter(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = main(["train", "--env", "unicycle", "--filter", "dob-cbf", "--episodes", "2",
-               "--max-episode-steps", "30", "--out", str(out), "--no-progress",
-               "--no-tensorboard", *TINY])  # fmt: skip
+    args = "train --env unicycle --filter dob-cbf --episodes 2 --max-episode-steps 30".split()
+    rc = main([*args, "--out", str(out), *QUIET, *TINY])
     assert rc == 0
     assert (out / "episodes.csv").exists() and (out / "model.zip").exists()
     assert (out / "checkpoint" / "model.zip").exists()
-    rc = main(["eval", str(out), "--env", "unicycle", "--filters", "dob-cbf,none",
-               "--episodes", "1", "--out", str(tmp_path / "eval")])  # fmt: skip
+    args = "--env unicycle --filters dob-cbf,none --episodes 1".split()
+    rc = main(["eval", str(out), *args, "--out", str(tmp_path / "eval")])
     assert rc == 0
     for filt in ("dob-cbf", "none"):
         summary = json.loads((tmp_path / "eval" / f"trajectories_{filt}.json").read_text())
@@ -59,23 +65,22 @@ def test_train_then_eval_with_and_without_filter(tmp_path, capsys):
 
 def test_train_and_eval_take_the_filter_configuration(tmp_path, capsys):
     out = tmp_path / "quad"
-    rc = main(["train", "--env", "quadrotor2d", "--filter", "dob-cbf", "--config", "paper",
-               "--episodes", "1", "--max-episode-steps", "20", "--out", str(out),
-               "--no-progress", "--no-tensorboard", *TINY])  # fmt: skip
+    args = "train --env quadrotor2d --filter dob-cbf --config paper --episodes 1".split()
+    rc = main([*args, "--max-episode-steps", "20", "--out", str(out), *QUIET, *TINY])
     assert rc == 0
     assert json.loads((out / "config.json").read_text())["filter_params"] == {"config": "paper"}
     (out / "model.zip").unlink()  # an unfinished run: eval takes its last checkpoint
     u_safe = {}
     for extra, label in (([], "paper"), (["--config", "robust"], "robust")):
         ev = tmp_path / f"eval-{label}"
-        rc = main(["eval", str(out), "--env", "quadrotor2d", "--filters", "dob-cbf",
-                   "--episodes", "1", "--out", str(ev), *extra])  # fmt: skip
+        args = "--env quadrotor2d --filters dob-cbf --episodes 1".split()
+        rc = main(["eval", str(out), *args, "--out", str(ev), *extra])
         assert rc == 0
         u_safe[label] = np.load(ev / "trajectories_dob-cbf.npz")["u_safe_0"]
     n = min(len(u_safe["paper"]), len(u_safe["robust"]))
     assert not np.allclose(u_safe["paper"][:n], u_safe["robust"][:n])  # two different filters
-    rc = main(["train", "--env", "unicycle", "--filter", "gp-cbf", "--config", "paper",
-               "--out", str(tmp_path / "x")])  # fmt: skip
+    args = "train --env unicycle --filter gp-cbf --config paper".split()
+    rc = main([*args, "--out", str(tmp_path / "x")])
     assert rc == 2 and "--config applies to --filter dob-cbf" in capsys.readouterr().err
 
 
@@ -88,9 +93,8 @@ def test_eval_errors_are_clear(tmp_path, capsys):
 
 def test_eval_takes_the_env_from_the_run_and_names_a_mismatch(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = main(["train", "--env", "unicycle", "--filter", "none", "--episodes", "1",
-               "--max-episode-steps", "20", "--out", str(out), "--no-progress",
-               "--no-tensorboard", *TINY])  # fmt: skip
+    args = "train --env unicycle --filter none --episodes 1 --max-episode-steps 20".split()
+    rc = main([*args, "--out", str(out), *QUIET, *TINY])
     assert rc == 0
     capsys.readouterr()
     ev = ["--filters", "none", "--episodes", "1", "--out", str(tmp_path / "eval")]
@@ -119,13 +123,14 @@ def test_cli_help_runs_in_a_fresh_process():
 
 def test_reproduce_quick_end_to_end(tmp_path):
     out = tmp_path / "rep"
-    rc = main(["reproduce", "--quick", "--out", str(out), "--workers", "2", "--no-progress",
-               "--intervention-penalty", "0.5"])  # fmt: skip
+    args = "--workers 2 --no-progress --intervention-penalty 0.5".split()
+    rc = main(["reproduce", "--quick", "--out", str(out), *args])
     assert rc == 0
     res = json.loads((out / "results.json").read_text())
-    for system, methods in (("unicycle", {"DOB-CBF", "GP-CBF"}),
-                            ("quadrotor2d", {"DOB-CBF", "DOB-CBF (robust)", "GP-CBF",
-                                             "GP-CBF (w/ pre-training)"})):  # fmt: skip
+    for system, methods in (
+        ("unicycle", {"DOB-CBF", "GP-CBF"}),
+        ("quadrotor2d", {"DOB-CBF", "DOB-CBF (robust)", "GP-CBF", "GP-CBF (w/ pre-training)"}),
+    ):
         r = res[system]
         smoke = "SMOKE RUN (--quick, not a result): "
         assert r["protocol"] == smoke + "2 seeds x 4 episodes (blocks of 2)"
@@ -145,8 +150,9 @@ def test_reproduce_quick_end_to_end(tmp_path):
         ).read_text()
         assert "DOB-CBF" in table and "Paper" in table
     assert (out / "quadrotor2d" / "pretrain" / "seed0" / "model.zip").exists()
-    configs = [json.loads((out / "quadrotor2d" / d / "seed0" / "config.json").read_text())
-               ["filter_params"].get("config") for d in ("dob-cbf", "dob-cbf-robust")]  # fmt: skip
+    folders = ("dob-cbf", "dob-cbf-robust")
+    paths = [out / "quadrotor2d" / d / "seed0" / "config.json" for d in folders]
+    configs = [json.loads(p.read_text())["filter_params"].get("config") for p in paths]
     assert configs == ["paper", "robust"]
     report = (out / "report.md").read_text()
     assert "2 seeds x 4 episodes" in report and "fig_quadrotor2d_training.png" in report
@@ -177,9 +183,8 @@ def test_reproduce_protocol_labels_tables_and_flags_runs_trained_otherwise(
     tmp_path, protocol, flagged
 ):
     _committed_run(tmp_path)
-    rc = main(["reproduce", "--out", str(tmp_path), "--systems", "unicycle", "--methods",
-               "DOB-CBF", "--seeds", "1", "--protocol", protocol, "--analyse-only",
-               "--no-progress"])  # fmt: skip
+    args = f"--systems unicycle --methods DOB-CBF --seeds 1 --protocol {protocol}".split()
+    rc = main(["reproduce", "--out", str(tmp_path), *args, "--analyse-only", "--no-progress"])
     assert rc == 0
     res = json.loads((tmp_path / "results.json").read_text())["unicycle"]
     assert res["protocol"] == f"1 seed x 200 episodes (blocks of 50), protocol {protocol}"
@@ -193,9 +198,8 @@ def test_reproduce_protocol_labels_tables_and_flags_runs_trained_otherwise(
 
 def test_reproduce_protocol_overrides_are_named_in_the_label(tmp_path):
     _committed_run(tmp_path)
-    rc = main(["reproduce", "--out", str(tmp_path), "--systems", "unicycle", "--methods",
-               "DOB-CBF", "--seeds", "1", "--protocol", "fast", "--train-freq", "1",
-               "--analyse-only", "--no-progress"])  # fmt: skip
+    args = "--systems unicycle --methods DOB-CBF --seeds 1 --protocol fast --train-freq 1".split()
+    rc = main(["reproduce", "--out", str(tmp_path), *args, "--analyse-only", "--no-progress"])
     assert rc == 0
     res = json.loads((tmp_path / "results.json").read_text())["unicycle"]
     assert res["protocol"].endswith("protocol fast (changed: train_freq 1)")

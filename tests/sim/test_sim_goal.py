@@ -7,8 +7,7 @@ import pytest
 from dobcbf.sim.experiments.goal_reach import goal_reach, policies, snapshot_name
 from dobcbf.sim.rl.train import TrainConfig, train
 
-TINY = dict(net_arch=(16, 16), learning_starts=20, batch_size=16, tensorboard=False,
-            progress=False)  # fmt: skip
+TINY = dict(net_arch=(16, 16), learning_starts=20, batch_size=16, tensorboard=False, progress=False)
 
 
 def test_policies_lists_snapshots_by_episode_then_the_final_one(tmp_path):

@@ -11,10 +11,21 @@ from dobcbf.sim.rl.train import TrainConfig
 @pytest.mark.slow
 def test_ray_backend_runs_jobs_on_a_local_instance(tmp_path):
     ray = pytest.importorskip("ray")
-    cfgs = [TrainConfig(env="unicycle", filter="dob-cbf", episodes=2, seed=s,
-                        out=str(tmp_path / f"seed{s}"), net_arch=(8,), learning_starts=10,
-                        batch_size=8, tensorboard=False, env_params={"max_episode_steps": 20})
-            for s in range(2)]  # fmt: skip
+    cfgs = [
+        TrainConfig(
+            env="unicycle",
+            filter="dob-cbf",
+            episodes=2,
+            seed=s,
+            out=str(tmp_path / f"seed{s}"),
+            net_arch=(8,),
+            learning_starts=10,
+            batch_size=8,
+            tensorboard=False,
+            env_params={"max_episode_steps": 20},
+        )
+        for s in range(2)
+    ]
     results = run_jobs(cfgs, backend="ray", progress=False)
     assert [r["episodes"] for r in results] == [2, 2]
     for cfg in cfgs:

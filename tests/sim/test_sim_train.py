@@ -14,8 +14,14 @@ from dobcbf.sim.rl.episode_log import CSV_COLUMNS, _EpisodeAccumulator, read_epi
 from dobcbf.sim.rl.safe_sac import SafeSAC
 from dobcbf.sim.rl.train import TrainConfig, train, violation_rates
 
-TINY = dict(net_arch=(16, 16), learning_starts=50, batch_size=16, tensorboard=False,
-            progress=False, buffer_size=5000)  # fmt: skip
+TINY = dict(
+    net_arch=(16, 16),
+    learning_starts=50,
+    batch_size=16,
+    tensorboard=False,
+    progress=False,
+    buffer_size=5000,
+)
 
 
 class _Record(BaseCallback):
@@ -29,10 +35,22 @@ class _Record(BaseCallback):
         return True
 
 
+def _sac(env, net_arch=(16, 16), buffer_size=5000, **kw) -> SafeSAC:
+    """A small SafeSAC on the CPU (seed 0, batches of 16)."""
+    return SafeSAC(
+        "MlpPolicy",
+        env,
+        batch_size=16,
+        policy_kwargs={"net_arch": list(net_arch)},
+        seed=0,
+        device="cpu",
+        buffer_size=buffer_size,
+        **kw,
+    )
+
+
 def _learn(env, steps, learning_starts=1000):
-    model = SafeSAC("MlpPolicy", DummyVecEnv([lambda: env]), learning_starts=learning_starts,
-                    batch_size=16, policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu",
-                    buffer_size=5000)  # fmt: skip
+    model = _sac(DummyVecEnv([lambda: env]), learning_starts=learning_starts)
     rec = _Record()
     model.learn(steps, callback=rec)
     return model, rec.infos
@@ -63,14 +81,13 @@ class _ConstantFilter:
 def test_buffer_stores_applied_actions_outside_the_policy_box_unclipped():
     env = SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), _ConstantFilter())
     model, infos = _learn(env, 120, learning_starts=60)  # includes gradient steps
-    np.testing.assert_allclose(model.replay_buffer.actions[:120, 0, :],
-                               np.tile([1.5, -0.7], (120, 1)), atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        model.replay_buffer.actions[:120, 0, :], np.tile([1.5, -0.7], (120, 1)), atol=1e-6
+    )
 
 
 def _learn_with_penalty(env, steps, beta):
-    model = SafeSAC("MlpPolicy", DummyVecEnv([lambda: env]), learning_starts=steps + 1,
-                    batch_size=16, policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu",
-                    buffer_size=5000, intervention_penalty=beta)  # fmt: skip
+    model = _sac(DummyVecEnv([lambda: env]), learning_starts=steps + 1, intervention_penalty=beta)
     rec = _Record()
     model.learn(steps, callback=rec)
     return model, rec
@@ -86,8 +103,9 @@ def test_intervention_penalty_also_stores_each_replaced_proposal_with_a_lower_re
     np.testing.assert_allclose(buf.actions[1:100:2, 0], u_rl, atol=1e-6)
     gap = np.sum((u_rl - [1.5, -0.7]) ** 2, axis=1)
     np.testing.assert_allclose(buf.rewards[0:100:2, 0], rec.rewards, rtol=1e-6)
-    np.testing.assert_allclose(buf.rewards[1:100:2, 0], np.array(rec.rewards) - 0.5 * gap,
-                               rtol=1e-5, atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        buf.rewards[1:100:2, 0], np.array(rec.rewards) - 0.5 * gap, rtol=1e-5, atol=1e-6
+    )
     # Both rows share the observation, the real next observation and the done flag.
     for field in ("observations", "next_observations", "dones"):
         arr = getattr(buf, field)
@@ -101,11 +119,11 @@ def test_intervention_penalty_adds_nothing_where_the_filter_let_the_proposal_thr
 
 
 def test_intervention_penalty_with_vectorized_envs_duplicates_the_unfiltered_env_row():
-    envs = [lambda: SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), _ConstantFilter()),
-            lambda: SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), "none")]  # fmt: skip
-    model = SafeSAC("MlpPolicy", DummyVecEnv(envs), learning_starts=100, batch_size=16,
-                    policy_kwargs={"net_arch": [16]}, seed=0, device="cpu", buffer_size=500,
-                    intervention_penalty=2.0)  # fmt: skip
+    envs = [
+        lambda: SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), _ConstantFilter()),
+        lambda: SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), "none"),
+    ]
+    model = _sac(DummyVecEnv(envs), (16,), 500, learning_starts=100, intervention_penalty=2.0)
     model.learn(40)  # 20 vector steps, each with a filtered env: 2 rows per vector step
     buf = model.replay_buffer
     assert buf.pos == 40
@@ -122,13 +140,19 @@ def test_bad_intervention_penalty_is_rejected(tmp_path, beta):
     with pytest.raises(ValueError, match="intervention_penalty"):
         TrainConfig(out=str(tmp_path), intervention_penalty=beta).validate()
     with pytest.raises(ValueError, match="intervention_penalty"):
-        SafeSAC("MlpPolicy", gym.make("dobcbf/Unicycle-v0"), intervention_penalty=beta,
-                policy_kwargs={"net_arch": [8]}, device="cpu", buffer_size=100)  # fmt: skip
+        _sac(gym.make("dobcbf/Unicycle-v0"), (8,), 100, intervention_penalty=beta)
 
 
 def test_a_resumed_run_keeps_its_intervention_penalty(tmp_path):
-    base = dict(env="unicycle", filter="dob-cbf", seed=0, out=str(tmp_path), checkpoint_every=1,
-                env_params={"max_episode_steps": 30}, **TINY)  # fmt: skip
+    base = dict(
+        env="unicycle",
+        filter="dob-cbf",
+        seed=0,
+        out=str(tmp_path),
+        checkpoint_every=1,
+        env_params={"max_episode_steps": 30},
+        **TINY,
+    )
     train(TrainConfig(episodes=1, intervention_penalty=0.3, **base))
     assert SafeSAC.load(tmp_path / "checkpoint" / "model.zip").intervention_penalty == 0.3
     with pytest.raises(ValueError, match="different intervention_penalty"):
@@ -137,16 +161,22 @@ def test_a_resumed_run_keeps_its_intervention_penalty(tmp_path):
 
 
 def test_safe_sac_refuses_an_env_without_u_safe():
-    model = SafeSAC("MlpPolicy", gym.make("dobcbf/Unicycle-v0"), learning_starts=10,
-                    policy_kwargs={"net_arch": [8]}, device="cpu", buffer_size=100)  # fmt: skip
+    model = _sac(gym.make("dobcbf/Unicycle-v0"), (8,), 100, learning_starts=10)
     with pytest.raises(RuntimeError, match="u_safe"):
         model.learn(5)
 
 
 @pytest.mark.parametrize("filt", FILTER_CHOICES)
 def test_each_filter_trains_a_few_hundred_steps_and_writes_the_csv(tmp_path, filt):
-    cfg = TrainConfig(env="unicycle", filter=filt, episodes=4, seed=0, out=str(tmp_path),
-                      env_params={"max_episode_steps": 60}, **TINY)  # fmt: skip
+    cfg = TrainConfig(
+        env="unicycle",
+        filter=filt,
+        episodes=4,
+        seed=0,
+        out=str(tmp_path),
+        env_params={"max_episode_steps": 60},
+        **TINY,
+    )
     res = train(cfg)
     assert res.episodes == 4 and res.total_steps == 240 and res.model.exists()
     with open(res.csv) as fh:
@@ -181,16 +211,29 @@ def test_infeasible_steps_count_the_steps_whose_barrier_rows_were_not_all_met():
 
 
 def test_quadrotor_trains_with_dob_cbf(tmp_path):
-    cfg = TrainConfig(env="quadrotor2d", filter="dob-cbf", episodes=3, out=str(tmp_path),
-                      env_params={"max_episode_steps": 80}, **TINY)  # fmt: skip
+    cfg = TrainConfig(
+        env="quadrotor2d",
+        filter="dob-cbf",
+        episodes=3,
+        out=str(tmp_path),
+        env_params={"max_episode_steps": 80},
+        **TINY,
+    )
     rows = read_episodes(train(cfg).csv)
     assert len(rows) == 3
     assert all(0 <= r["infeasible_steps"] <= r["length"] for r in rows)
 
 
 def test_run_resumes_from_its_checkpoint_and_skips_when_done(tmp_path):
-    base = dict(env="unicycle", filter="gp-cbf", seed=1, out=str(tmp_path), checkpoint_every=2,
-                env_params={"max_episode_steps": 40}, **TINY)  # fmt: skip
+    base = dict(
+        env="unicycle",
+        filter="gp-cbf",
+        seed=1,
+        out=str(tmp_path),
+        checkpoint_every=2,
+        env_params={"max_episode_steps": 40},
+        **TINY,
+    )
     first = train(TrainConfig(episodes=2, **base))
     assert first.episodes == 2 and (tmp_path / "checkpoint" / "replay.pkl").exists()
     second = train(TrainConfig(episodes=5, **base))  # continues at episode 3
@@ -226,10 +269,15 @@ def test_violation_rates_per_block():
     assert violation_rates(rows, 4) == [0.25, 0.5]
 
 
-@pytest.mark.parametrize("kw, msg", [({"env": "cartpole"}, "unknown env"),
-                                     ({"filter": "cbf"}, "unknown filter"),
-                                     ({"episodes": 0}, "episodes"),
-                                     ({"net_arch": ()}, "net_arch")])  # fmt: skip
+@pytest.mark.parametrize(
+    "kw, msg",
+    [
+        ({"env": "cartpole"}, "unknown env"),
+        ({"filter": "cbf"}, "unknown filter"),
+        ({"episodes": 0}, "episodes"),
+        ({"net_arch": ()}, "net_arch"),
+    ],
+)
 def test_bad_config_is_rejected(tmp_path, kw, msg):
     with pytest.raises(ValueError, match=msg):
         TrainConfig(out=str(tmp_path), **kw).validate()
@@ -237,9 +285,13 @@ def test_bad_config_is_rejected(tmp_path, kw, msg):
 
 def test_tensorboard_logs_are_written(tmp_path):
     pytest.importorskip("tensorboard")  # a dev dependency
-    cfg = TrainConfig(env="unicycle", episodes=2, out=str(tmp_path),
-                      env_params={"max_episode_steps": 40},
-                      **{**TINY, "tensorboard": True, "learning_starts": 10})  # fmt: skip
+    cfg = TrainConfig(
+        env="unicycle",
+        episodes=2,
+        out=str(tmp_path),
+        env_params={"max_episode_steps": 40},
+        **{**TINY, "tensorboard": True, "learning_starts": 10},
+    )
     train(cfg)
     events = list((tmp_path / "tb").rglob("events.out.tfevents.*"))
     assert events and events[0].stat().st_size > 0
@@ -248,23 +300,43 @@ def test_tensorboard_logs_are_written(tmp_path):
 def test_eval_of_a_gp_cbf_run_keeps_the_gp_it_learned(tmp_path):
     from dobcbf.sim.rl.evaluate import evaluate, learned_filter_state
 
-    cfg = TrainConfig(env="unicycle", filter="gp-cbf", episodes=2, out=str(tmp_path),
-                      env_params={"max_episode_steps": 30}, **TINY)  # fmt: skip
+    cfg = TrainConfig(
+        env="unicycle",
+        filter="gp-cbf",
+        episodes=2,
+        out=str(tmp_path),
+        env_params={"max_episode_steps": 30},
+        **TINY,
+    )
     res = train(cfg)
     state = learned_filter_state(tmp_path, "gp-cbf")
     assert state is not None and len(state["_X"]) > 0 and state["_gps"] is not None
     assert learned_filter_state(tmp_path, "dob-cbf") is None  # another filter: nothing to load
-    rec = evaluate(res.model, "unicycle", "gp-cbf", episodes=1, filter_state=state,
-                   env_params={"max_episode_steps": 5})[0]  # fmt: skip
+    rec = evaluate(
+        res.model,
+        "unicycle",
+        "gp-cbf",
+        episodes=1,
+        filter_state=state,
+        env_params={"max_episode_steps": 5},
+    )[0]
     assert np.abs(rec["d_hat"]).max() > 0  # the trained GP, not an empty one
-    blank = evaluate(res.model, "unicycle", "gp-cbf", episodes=1,
-                     env_params={"max_episode_steps": 5})[0]  # fmt: skip
+    blank = evaluate(
+        res.model, "unicycle", "gp-cbf", episodes=1, env_params={"max_episode_steps": 5}
+    )[0]
     assert np.abs(blank["d_hat"]).max() == 0
 
 
 def test_resuming_a_run_whose_csv_predates_a_column_keeps_one_table(tmp_path):
-    base = dict(env="unicycle", filter="none", seed=0, out=str(tmp_path), checkpoint_every=2,
-                env_params={"max_episode_steps": 30}, **TINY)  # fmt: skip
+    base = dict(
+        env="unicycle",
+        filter="none",
+        seed=0,
+        out=str(tmp_path),
+        checkpoint_every=2,
+        env_params={"max_episode_steps": 30},
+        **TINY,
+    )
     first = train(TrainConfig(episodes=2, **base))
     with open(first.csv, newline="") as fh:
         old = [{k: v for k, v in r.items() if k != "rl_at_corner"} for r in csv.DictReader(fh)]
