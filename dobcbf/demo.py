@@ -32,12 +32,15 @@ def quadrotor_initial_state(model: Quadrotor2D, rng: np.random.Generator):
     return np.array([rng.uniform(-0.2, 0.2), rng.uniform(0.05, 0.3), 0.0, 0.0, 0.0, 0.0])
 
 
-def rollout(model, filt, controller, x0: np.ndarray, steps: int, safe_value) -> dict:
-    """One closed-loop run; ``safe_value(x)`` is the safety margin (< 0 means violated)."""
+def rollout(model, filt, controller, x0: np.ndarray, steps: int, safe_value=None) -> dict:
+    """One closed-loop run: the smallest ``safe_value(x)`` along it (default
+    ``model.safe_value``: the signed distance in m to the edge of the model's safe set; the
+    filter tests pass the filter's own barrier) and whether it went below 0 (a violation)."""
+    value = model.safe_value if safe_value is None else safe_value
     x = x0.copy()
     if filt is not None:
         filt.reset(x)
-    worst = float(safe_value(x))
+    worst = float(value(x))
     interventions = 0
     for k in range(steps):
         u = controller(k * model.dt, x)
@@ -45,13 +48,13 @@ def rollout(model, filt, controller, x0: np.ndarray, steps: int, safe_value) -> 
             u, info = filt.step(x, u)
             interventions += bool(info["intervened"])
         x = simulate_step(model, x, u)
-        worst = min(worst, float(safe_value(x)))
+        worst = min(worst, float(value(x)))
     return {"min_h": worst, "violated": worst < 0.0, "interventions": interventions}
 
 
 def demo_systems():
     """The demo's scenarios: (label, model, controller factory, initial-state sampler, steps,
-    safety margin function, filters).
+    filters). A violation is a state outside the model's safe set (``model.safe_value < 0``).
 
     1. The unicycle driven at full speed at the nearest obstacle (slip it does not model).
     2. The quadrotor tracking the paper's reference, which leaves the keep-in circle near its
@@ -62,14 +65,6 @@ def demo_systems():
     uni = Unicycle()
     quad_updraft = Quadrotor2D(wind=(0.0, 2.5))
     quad = Quadrotor2D()
-    margin = 1.2
-
-    def uni_safe(x):
-        obs = uni.obstacles
-        return np.min(np.hypot(obs[:, 0] - x[0], obs[:, 1] - x[1]) - margin * obs[:, 2])
-
-    def quad_safe(x):
-        return quad.safe_radius - np.hypot(x[0], x[1])
 
     return [
         (
@@ -78,7 +73,6 @@ def demo_systems():
             lambda: UnicycleAdversarial(uni),
             unicycle_initial_state,
             60,
-            uni_safe,
             PAPER_FILTERS,
         ),
         (
@@ -87,7 +81,6 @@ def demo_systems():
             lambda: QuadrotorPdTracker(quad_updraft),
             quadrotor_initial_state,
             400,
-            quad_safe,
             PAPER_FILTERS,
         ),
         (
@@ -96,7 +89,6 @@ def demo_systems():
             lambda: QuadrotorOutward(quad),
             quadrotor_initial_state,
             200,
-            quad_safe,
             ROBUST_FILTERS,
         ),
     ]
@@ -106,7 +98,7 @@ def run_demo(episodes: int, seed: int, out=print) -> dict:
     """Run every scenario with every filter from the same initial states; returns the number of
     violating runs per (scenario index, filter label)."""
     results = {}
-    for i, (label, model, controller, sample, steps, safe, filters) in enumerate(demo_systems()):
+    for i, (label, model, controller, sample, steps, filters) in enumerate(demo_systems()):
         out(f"{label}: {episodes} runs of {steps} steps (dt = {model.dt} s)")
         rng = np.random.default_rng(seed)
         x0s = [sample(model, rng) for _ in range(episodes)]
@@ -115,7 +107,7 @@ def run_demo(episodes: int, seed: int, out=print) -> dict:
             runs = []
             for x0 in x0s:
                 filt = None if config is None else DobCbfFilter.for_model(model, config=config)
-                runs.append(rollout(model, filt, controller(), x0, steps, safe))
+                runs.append(rollout(model, filt, controller(), x0, steps))
             violated = sum(r["violated"] for r in runs)
             worst = min(r["min_h"] for r in runs)
             results[(i, name)] = violated

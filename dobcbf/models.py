@@ -61,6 +61,38 @@ class ControlAffineModel:
     def true_disturbance(self, x, u):
         raise NotImplementedError
 
+    # --- the safe set: the one definition of a violation ------------------------------------
+    # Physical sets, without any filter's design margin. The envs' ``cost``/``h``, the plant
+    # stub's CSV and the demo read these; a filter may certify a smaller set of its own.
+
+    def _safe_distances(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def safe_distances(self, x) -> np.ndarray:
+        """Signed distances (m) from the position in ``x`` (a state ``(n,)`` or a batch
+        ``(..., n)``) to the edge of each part of the safe set, ``>= 0`` inside: shape
+        ``(..., k)``. A state with a non-finite entry is outside (``-inf``), never safe."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 0 or x.shape[-1] != self.n:
+            raise ValueError(
+                f"x must be a state of {self.n} numbers (or a batch (..., {self.n})), "
+                f"got shape {x.shape}"
+            )
+        d = self._safe_distances(x)
+        return np.where(np.all(np.isfinite(x), axis=-1)[..., None], d, -np.inf)
+
+    def safe_value(self, x):
+        """The smallest of :meth:`safe_distances`: the signed distance (m) to the nearest edge
+        of the safe set; a float for one state, an array ``(...,)`` for a batch."""
+        v = np.min(self.safe_distances(x), axis=-1)
+        return float(v) if v.ndim == 0 else v
+
+    def in_safe_set(self, x):
+        """Whether ``x`` lies in the (closed) safe set, ``safe_value(x) >= 0``; a state outside
+        it is a violation."""
+        inside = np.asarray(self.safe_value(x)) >= 0.0
+        return bool(inside) if inside.ndim == 0 else inside
+
     def nominal_rate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """``f(x) + g(x) u`` for numpy states ``(..., n)`` (models may override it with a faster
         closed form: the observer calls it every step)."""
@@ -188,6 +220,11 @@ class Unicycle(ControlAffineModel):
         ]
         return lib.stack(rows, -2)
 
+    def _safe_distances(self, x: np.ndarray) -> np.ndarray:
+        """Safe set: the position outside every obstacle disc at its real radius."""
+        c = self.obstacles
+        return np.hypot(x[..., 0, None] - c[:, 0], x[..., 1, None] - c[:, 1]) - c[:, 2]
+
     def true_disturbance(self, x, u):
         lib = _lib(x)
         th = x[..., 2]
@@ -252,6 +289,10 @@ class Quadrotor2D(ControlAffineModel):
         self.x_min = np.array([-2.0, 0.0, -th, -v_max, -v_max, -omega_max])
         self.x_max = np.array([2.0, 2.5, th, v_max, v_max, omega_max])
         self._check_bounds()
+
+    def _safe_distances(self, x: np.ndarray) -> np.ndarray:
+        """Safe set: the position ``(p_x, p_z)`` inside the keep-in disc of ``safe_radius``."""
+        return (self.safe_radius - np.hypot(x[..., 0], x[..., 1]))[..., None]
 
     @property
     def hover_thrust(self) -> float:

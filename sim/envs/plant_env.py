@@ -21,11 +21,11 @@ INPUT_TOLERANCE = 1e-6
 
 class PlantEnv(gym.Env):
     """Base class of the benchmark envs. Subclasses implement ``_observation``,
-    ``_reward_and_termination``, ``_safe_set_values`` and ``_draw``, and may override
-    ``initial_state``.
+    ``_reward_and_termination`` and ``_draw``, and may override ``initial_state``.
 
-    ``info`` of ``step`` and ``reset``: ``cost`` (1.0 when the state is outside the safe set),
-    ``h`` (safe-set function values, >= 0 inside), ``state``; ``step`` adds ``u_applied`` and
+    ``info`` of ``step`` and ``reset``: ``cost`` (1.0 when the state is outside the model's safe
+    set, ``model.in_safe_set``), ``h`` (``model.safe_distances``: signed distances in m to the
+    edge of each part of the safe set, >= 0 inside), ``state``; ``step`` adds ``u_applied`` and
     ``disturbance`` (the true disturbance ``d(x_k, u_k)`` acting over the step, zeros if off).
     """
 
@@ -79,9 +79,6 @@ class PlantEnv(gym.Env):
         raise NotImplementedError
 
     def _reward_and_termination(self, x_prev, u) -> tuple[float, bool, str]:
-        raise NotImplementedError
-
-    def _safe_set_values(self, x) -> np.ndarray:
         raise NotImplementedError
 
     def _draw(self, ax) -> None:
@@ -144,8 +141,8 @@ class PlantEnv(gym.Env):
         return self._observation(), float(reward), bool(terminated), bool(truncated), info
 
     def _safety_info(self, x) -> dict:
-        h = np.asarray(self._safe_set_values(x), dtype=float)
-        return {"cost": float(np.any(h < 0.0)), "h": h, "state": x.copy()}
+        cost = 0.0 if self.model.in_safe_set(x) else 1.0
+        return {"cost": cost, "h": self.model.safe_distances(x), "state": x.copy()}
 
     def render(self):
         if self.render_mode != "rgb_array":

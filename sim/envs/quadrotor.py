@@ -13,7 +13,7 @@ The draft code's floor is ``p_z < 0``, but its reference starts and ends on that
 tracked reference dips to about -1 mm), so a perfect tracker would crash: the default
 ``floor = -0.05`` m keeps the task solvable; pass ``floor=0.0`` for the draft code's rule.
 Observation: the state and the reference state of the next step (12 values).
-Safe set: ``h = 0.5 (r^2 - p_x^2 - p_z^2) >= 0`` with ``r = model.safe_radius``.
+Safe set: ``model.safe_distances``, ``|(p_x, p_z)| <= r`` with ``r = model.safe_radius``.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from dobcbf.barriers import KeepInDisc
 from dobcbf.controllers import QuadrotorPdTracker, quadrotor_reference
 from dobcbf.models import Quadrotor2D, simulate_step
 from dobcbf.robust import BrakingCertificate
@@ -91,7 +90,6 @@ class Quadrotor2DEnv(PlantEnv):
         self.policy_low = np.zeros(2)
         self.policy_high = np.ones(2)
         self.reference = reference_trajectory(model, max_episode_steps)
-        self._keep_in = KeepInDisc(model, model.safe_radius)
         self._certificate = BrakingCertificate(model)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(12,), dtype=np.float32)
         self.state = self.reference[0].copy()
@@ -123,9 +121,6 @@ class Quadrotor2DEnv(PlantEnv):
         e = x - self.reference[min(self.steps, len(self.reference) - 1)]
         a = u - self.model.hover_thrust
         return float(np.exp(-(e @ W_STATE @ e + a @ W_INPUT @ a))), False, ""
-
-    def _safe_set_values(self, x) -> np.ndarray:
-        return np.array([self._keep_in.h(x)])
 
     def _draw(self, ax) -> None:
         import matplotlib.patches as mpatches

@@ -13,7 +13,7 @@ episode when the goal is reached, all times ``reward_scale``. With
 ``terminate_outside_arena=True`` the episode also ends (without a bonus) when the vehicle leaves
 the arena square; off by default, as in the draft code, so that early random episodes are not cut
 to a few steps.
-Safe set: outside every obstacle disc (true radius, no CBF margin).
+Safe set: ``model.safe_distances``, outside every obstacle disc (true radius, no CBF margin).
 Observation: ``[p_x, p_y, cos theta, sin theta, goal_x - p_x, goal_y - p_y]``.
 """
 
@@ -22,7 +22,6 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from dobcbf.barriers import KeepOutDisc
 from dobcbf.models import Unicycle
 from dobcbf.sim.envs.plant_env import PlantEnv
 from dobcbf.sim.envs.unicycle_arena import REWARD_SCALES, arena_obstacles
@@ -65,10 +64,6 @@ class UnicycleEnv(PlantEnv):
         self.reward_scale = float(reward_scale)
         self.policy_low = np.array([-1.0, -1.0])
         self.policy_high = np.array([1.0, 1.0])
-        # Safe-set functions of the true obstacles (the filter adds its own margin).
-        self._hazards = [
-            KeepOutDisc(model, row[:2], row[2], look_ahead=0.0) for row in model.obstacles
-        ]
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
         self._last_dist = 0.0
         self._certifier = None  # the filter whose certified set noisy starts are drawn from
@@ -113,9 +108,6 @@ class UnicycleEnv(PlantEnv):
         if self.terminate_outside_arena and outside:
             return k * reward, True, "left_arena"
         return k * reward, False, ""
-
-    def _safe_set_values(self, x) -> np.ndarray:
-        return np.array([bar.h(x) for bar in self._hazards])
 
     def _draw(self, ax) -> None:
         import matplotlib.patches as mpatches

@@ -6,7 +6,9 @@ disturbance (:func:`dobcbf.models.simulate_step`), publishes the state as ``ODOM
 ``HIL_STATE_QUATERNION`` plus a HEARTBEAT, sends ``esc.Status`` and ``NodeStatus`` on CAN (and
 answers GetNodeInfo and param.GetSet for its node), decodes RawCommand as an ESC throttle
 through the same thrust curve as the bridge (:class:`dobcbf.bridge.wire.ThrustCurve`), and
-writes the ground-truth trajectory with every safe-set violation to CSV.
+writes the ground-truth trajectory with every violation of the model's safe set
+(:meth:`dobcbf.models.ControlAffineModel.safe_value`, the physical set without filter margins) to
+CSV.
 
 Modes: real time or lockstep (one step per command received, for deterministic tests). Real
 time integrates every ``dt`` of wall-clock time piecewise: each command acts from the moment it
@@ -33,7 +35,6 @@ from dobcbf.bridge.dronecan_node import NodeParam, NodeServices
 from dobcbf.bridge.mavlink_link import MavlinkLink, mavlink2
 from dobcbf.bridge.transport import open_transport
 from dobcbf.models import simulate_step
-from dobcbf.sim.hil.plant_safety import SafeSet
 
 log = logging.getLogger("dobcbf.plant")
 
@@ -105,7 +106,6 @@ class Plant:
         self.dt = float(model.dt)
         # RK4 sub-steps of about 1 ms, at most the core's default 10: fewer at high rates
         self.substeps = min(10, max(1, math.ceil(self.dt / 1e-3 - 1e-9)))
-        self.safe = SafeSet(model)
         if x0 is None:
             x0 = model.start if self.kind == "unicycle" else np.zeros(model.n)
         self.x = np.asarray(x0, float).copy()
@@ -130,7 +130,7 @@ class Plant:
         self.home = home
         self.command_timeout = command_timeout
         self.counters = PlantCounters()
-        self.h_min_seen = self.safe.h_min(self.x)
+        self.h_min_seen = self.model.safe_value(self.x)
         self.t = 0.0
         self.armed = False
         self.link = MavlinkLink(
@@ -193,9 +193,9 @@ class Plant:
 
     # ------------------------------------------------------------------------ output
     def _record(self, u) -> None:
-        h = self.safe.h_min(self.x)
+        h = self.model.safe_value(self.x)  # signed distance (m) to the edge of the safe set
         self.h_min_seen = min(self.h_min_seen, h)
-        violation = h < 0.0
+        violation = not self.model.in_safe_set(self.x)
         if violation and self.counters.steps > 0:
             self.counters.violations += 1
         row = [self.counters.steps, f"{self.t:.6f}"]
