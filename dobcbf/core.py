@@ -41,8 +41,14 @@ PAPER_KEYS = frozenset(
     + ["margin", "look_ahead", "gamma", "power"]  # barriers
 )
 # The robust quadrotor's loop (RobustQuadrotorFilter keywords, DobcbfCoreLoop fields).
-LOOP_KEYS = ("latency", "latency_min", "state_error", "attitude_box_max", "monitor_steps",
-             "recovery")  # fmt: skip
+LOOP_KEYS = (
+    "latency",
+    "latency_min",
+    "state_error",
+    "attitude_box_max",
+    "monitor_steps",
+    "recovery",
+)
 ROBUST_EXTRA_KEYS = frozenset(("P", "observer", *LOOP_KEYS))
 
 _dbl = ctypes.c_double
@@ -312,8 +318,19 @@ def _uni_params(filt, p: CoreParams) -> None:
 
 
 # The robust unicycle's attributes a CoreFilter copies from its reference.
-UNI_KEYS = ("slip_max", "margin", "turn_rate", "kappa", "latency", "latency_min", "state_error",
-            "grid", "bisection_steps", "centres", "radii")  # fmt: skip
+UNI_KEYS = (
+    "slip_max",
+    "margin",
+    "turn_rate",
+    "kappa",
+    "latency",
+    "latency_min",
+    "state_error",
+    "grid",
+    "bisection_steps",
+    "centres",
+    "radii",
+)
 
 
 class CoreFilter:
@@ -385,8 +402,20 @@ class CoreFilter:
         self._robust = self._kind == "quad"  # the quadrotor's certificate and class monitor
         self._is_reset = False
 
-    _STATIC = ("model", "P", "config", "_kind", "cert", "params", "barriers", "candidates",
-               "hover", "deployed", *LOOP_KEYS, *UNI_KEYS)  # fmt: skip
+    _STATIC = (
+        "model",
+        "P",
+        "config",
+        "_kind",
+        "cert",
+        "params",
+        "barriers",
+        "candidates",
+        "hover",
+        "deployed",
+        *LOOP_KEYS,
+        *UNI_KEYS,
+    )
 
     def __getstate__(self):
         # The reference holds piqp solvers (not picklable): a copy keeps the parameters only.
@@ -499,9 +528,13 @@ class CoreFilter:
             m, out = self.model, np.empty((0, 3))
             for _ in range(200):
                 n = 4 * (size - len(out)) + 16
-                xs = np.column_stack([rng.uniform(m.x_min[0], m.x_max[0], n) * 0.9,
-                                      rng.uniform(m.x_min[1], m.x_max[1], n) * 0.9,
-                                      rng.uniform(-math.pi, math.pi, n)])  # fmt: skip
+                xs = np.column_stack(
+                    [
+                        rng.uniform(m.x_min[0], m.x_max[0], n) * 0.9,
+                        rng.uniform(m.x_min[1], m.x_max[1], n) * 0.9,
+                        rng.uniform(-math.pi, math.pi, n),
+                    ]
+                )
                 out = np.vstack([out, xs[self.certified_mask(xs)]])
                 if len(out) >= size:
                     return out[:size]
@@ -666,8 +699,15 @@ def make_core_filter(model, config: str | None = None, **params) -> CoreFilter:
     ):
         known = ROBUST_EXTRA_KEYS | set(RobustParams.__dataclass_fields__)
     elif config == "robust" and isinstance(model, Unicycle):  # RobustUnicycleFilter's keywords
-        known = {"slip_max", "margin", "turn_rate", "latency_min", "grid", "bisection_steps",
-                 "observer"}  # fmt: skip
+        known = {
+            "slip_max",
+            "margin",
+            "turn_rate",
+            "latency_min",
+            "grid",
+            "bisection_steps",
+            "observer",
+        }
     else:
         known = PAPER_KEYS
     unknown = set(params) - known - {"latency", "state_error", "backend"}

@@ -410,8 +410,14 @@ class PassThrough:
 
     def step(self, x, u_rl):
         u = np.array(u_rl, dtype=float)
-        info = {"d_hat": np.zeros(self.model.n), "bound": 0.0, "intervened": False,
-                "slack": 0.0, "status": "none", "solve_us": 0.0}  # fmt: skip
+        info = {
+            "d_hat": np.zeros(self.model.n),
+            "bound": 0.0,
+            "intervened": False,
+            "slack": 0.0,
+            "status": "none",
+            "solve_us": 0.0,
+        }
         return u, info
 
 
