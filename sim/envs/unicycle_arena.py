@@ -19,7 +19,7 @@ the paper's reward unscaled, as before.
 
 from __future__ import annotations
 
-import sys
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -145,4 +145,6 @@ def arena_figure(path) -> Path:
 
 
 if __name__ == "__main__":
-    print(arena_figure(sys.argv[1] if len(sys.argv) > 1 else "docs/fig_unicycle_arenas.png"))
+    parser = argparse.ArgumentParser(description="Draw the unicycle arenas' figure (PNG).")
+    parser.add_argument("path", nargs="?", default="docs/fig_unicycle_arenas.png")
+    print(arena_figure(parser.parse_args().path))
