@@ -137,6 +137,9 @@ RATE_BAND_FACTOR = 1.5
 ENVELOPE_MOMENT_FACTOR = 1.02
 # What an input whose next box fails the look-ahead counts as above rho (it is not certified).
 LOOKAHEAD_FAIL = 1e-6
+# Estimates the class monitor tests together when the measurements are off (state_error): the
+# measurement's share of the estimate telescopes over consecutive steps (see _monitor_row).
+MONITOR_WINDOW = 10
 # A certified successor keeps the attitude envelope by this much (rad): the plant's own rounding
 # must not carry a successor planned exactly onto the envelope's edge (E = 0) just outside it.
 ENVELOPE_MARGIN = 1e-9
@@ -511,6 +514,13 @@ class BrakingCertificate:
         """Whether the whole box ``x +- err`` lies in ``S`` (``W`` is non-decreasing in the
         ingredients :meth:`_facets` bounds; the rotation time at the worst attitude corner)."""
         x, err = np.asarray(x, float), np.asarray(err, float)
+        w = self.box_value(x, err)
+        e = self.box_envelope(x[..., 2], x[..., 5], err[..., 2], err[..., 5])
+        return (w <= self.rho) & (e <= 0)
+
+    def box_value(self, x, err):
+        """An upper bound of ``W`` over the box ``x +- err`` (see :meth:`box_contains`)."""
+        x, err = np.asarray(x, float), np.asarray(err, float)
         ex, ez, eth = err[..., 0, None], err[..., 1, None], err[..., 2]
         evx, evz, eom = err[..., 3, None], err[..., 4, None], err[..., 5]
         y = x[..., 0, None] * self.nx + x[..., 1, None] * self.nz + self.ax * ex + self.az * ez
@@ -518,9 +528,7 @@ class BrakingCertificate:
         ix = np.maximum(0.0, -self.sx * x[..., 3, None] + evx)
         iz = np.maximum(0.0, -self.sz * x[..., 4, None] + evz)
         t = self.rotation_time(x[..., 2], x[..., 5], eth, eom)
-        w = np.max(self._facet_bound(y, vn, t, ix, iz), -1)
-        e = self.box_envelope(x[..., 2], x[..., 5], eth, eom)
-        return (w <= self.rho) & (e <= 0)
+        return np.max(self._facet_bound(y, vn, t, ix, iz), -1)
 
     def _chord_gaps(self, thrust, km):
         """How far the successor's offset (``dp``) and velocity (``dv``) along any unit
@@ -805,6 +813,8 @@ class RobustQuadrotorFilter:
     bound the next step's disturbance, so the certificate uses the class bounds directly.
     """
 
+    backend = "python"  # the numpy reference (dobcbf.core.CoreFilter: "c")
+
     config = "robust"
 
     def __init__(self, model: Quadrotor2D, params: RobustParams | None = None, observer=None,
@@ -843,6 +853,7 @@ class RobustQuadrotorFilter:
             raise ValueError(f"monitor_steps must be an integer >= 1, got {monitor_steps!r}")
         self.monitor_steps, self.recovery = monitor_steps, bool(recovery)
         self._outside_run, self._out_of_class = 0, False
+        self._monitor_rows = []
         P = np.eye(model.m) if P is None else check_finite_array("P", P, (model.m, model.m))
         if not np.allclose(P, P.T) or np.min(np.linalg.eigvalsh(P)) <= 0:
             raise ValueError(f"P must be symmetric positive definite, got {P.tolist()}")
@@ -966,6 +977,7 @@ class RobustQuadrotorFilter:
         self._pending = [u0, u0]
         self._applied = [u0, u0, u0]  # returned commands, newest first, for the observer
         self._outside_run, self._out_of_class = 0, False
+        self._monitor_rows = []  # the class monitor's per-step rows, newest first
 
     def step(self, x, u_rl):
         if self._x0 is None:
@@ -983,7 +995,12 @@ class RobustQuadrotorFilter:
                 gam = (np.zeros(self.model.n) if gam is None else gam) + self._mix_tolerance(
                     x, u_obs
                 )
-                in_class, loss = self.class_consistency(x, d_hat, u_obs, gam)
+                if self.state_error is None:
+                    in_class, loss = self.class_consistency(x, d_hat, u_obs, gam)
+                else:  # measurement error: the test over the last MONITOR_WINDOW estimates
+                    row = self._monitor_row(x, d_hat, u_obs, gam)
+                    self._monitor_rows = [row, *self._monitor_rows[: MONITOR_WINDOW - 1]]
+                    in_class, loss = self.window_consistency(self._monitor_rows)
             self._outside_run = 0 if in_class else self._outside_run + 1
             if self._outside_run >= self.monitor_steps:
                 self._out_of_class = True  # latched until reset: an operator's decision
@@ -1077,6 +1094,74 @@ class RobustQuadrotorFilter:
         best = int(np.argmin(w))
         return cands[best].copy(), float(w[best] - self.cert.rho)
 
+    def _monitor_row(self, x, d_hat, u_obs, gam):
+        """One step's contribution to :meth:`window_consistency` with measurement error ``e``
+        (``state_error``): per disturbed channel ``(a, d, g, s)`` (the loss coefficient ``a``,
+        the estimate ``d``, a tolerance ``g``, ``s = v |v|`` for the drag), and ``c``, the
+        weight of the measurement in the estimate.
+
+        The observer's update, written out (``observer.py``: the reset ``d_hat = -gain (xhat -
+        x)`` cancels the predictor's carried error), depends on the last two measurements only:
+        ``d_hat_k = c (y_k - y_{k-1}) - gain sum_i w_i F(ys_i, u)`` on the disturbed channels,
+        ``c = exp(-aT) / T``, ``ys_i`` interpolating the two, ``w_i > 0``, ``gain sum_i w_i =
+        exp(-aT)``. Measurements ``y = x + eps``, ``|eps| <= e``, move it by
+        ``c (eps_k - eps_{k-1})`` (at most ``2 c e_j``: the window's tolerance, which telescopes
+        over consecutive steps) plus at most ``exp(-aT) max |F_j(ys + eps) - F_j(ys)|``:
+        ``F_vx = -T_u sin(theta) / m``, ``F_vz = T_u cos(theta) / m - g`` move by at most
+        ``lift = |T_u| / m min(e_theta, 2)``, ``F_omega`` not at all. The class is tested at
+        the measured state: its thrust term ``lambda T_u sin(theta) / m`` (cos) moves by at most
+        ``lambda_max lift``, its drag ``c_d v |v|`` by at most ``c_max (2 |v| + e_v) e_v``. ``g``
+        is ``gam`` (the observer's bound and the latency window's) plus these per-step terms."""
+        e, obs, m = self.state_error, self.observer, self.model
+        decay = math.exp(-obs.a * obs.T)
+        th, t_u, m_u = float(x[2]), float(u_obs[0] + u_obs[1]), float(u_obs[1] - u_obs[0])
+        lift = abs(t_u) / m.mass * min(float(e[2]), 2.0)
+        cd = self.params.disturbance.drag_max
+        rows = []
+        for j, a in ((3, t_u * math.sin(th) / m.mass), (4, -t_u * math.cos(th) / m.mass)):
+            v, ev = float(x[j]), float(e[j])
+            g = float(gam[j]) + (decay + self.cert.lam_max) * lift + cd * (2 * abs(v) + ev) * ev
+            rows.append((a, float(d_hat[j]), g, v * abs(v)))
+        rows.append((-self.cert.k_rot * m_u, float(d_hat[5]), float(gam[5]), 0.0))
+        return tuple(rows), decay / obs.T
+
+    def window_consistency(self, rows):
+        """:meth:`class_consistency` over consecutive estimates (``rows``, newest first, from
+        :meth:`_monitor_row`): the loss ``lambda``, the drag coefficient and the wind are
+        constants of the class member, so summed over the last ``n`` steps each channel reads
+        ``sum d_k = lambda sum a_k + n w - c_d sum s_k + r`` with ``|r| <= sum g_k`` plus the
+        measurement's part ``sum c_k (eps_k - eps_{k-1})``, which telescopes: at most
+        ``e_j (c_newest + c_oldest + sum |c_k - c_{k+1}|)`` (``2 c e_j`` at a fixed period),
+        where one step alone allows ``2 c e_j``. Every ``n`` up to ``len(rows)`` gives an
+        interval of ``lambda``; the estimates are in the class iff all of them and
+        ``[0, lambda_max]`` intersect (``n = 1`` alone: :meth:`class_consistency` with the
+        per-step tolerance)."""
+        dc, e = self.params.disturbance, self.state_error
+        wind = (float(dc.wind_max[0]), float(dc.wind_max[1]), 0.0)
+        cd = dc.drag_max
+        lo, hi = 0.0, self.cert.lam_max
+        for ch in range(3):
+            a_sum = d_sum = g_sum = s_sum = var = 0.0
+            e_j = float(e[3 + ch])
+            c_new = rows[0][1]
+            for n, (chans, c) in enumerate(rows, start=1):
+                a, d, g, sv = chans[ch]
+                a_sum, d_sum, g_sum, s_sum = a_sum + a, d_sum + d, g_sum + g, s_sum + sv
+                if n > 1:
+                    var += abs(rows[n - 2][1] - c)
+                tol = g_sum + e_j * (c_new + c + var)
+                drag = -cd * s_sum
+                b_lo = -n * wind[ch] + min(0.0, drag)
+                b_hi = n * wind[ch] + max(0.0, drag)
+                r_lo, r_hi = d_sum - b_hi - tol, d_sum - b_lo + tol
+                if abs(a_sum) < 1e-12:
+                    if not r_lo <= 0.0 <= r_hi:
+                        return False, None
+                    continue
+                l1, l2 = sorted((r_lo / a_sum, r_hi / a_sum))
+                lo, hi = max(lo, l1), min(hi, l2)
+        return (lo <= hi), ((lo, hi) if lo <= hi else None)
+
     def _mix_tolerance(self, x, u_obs):
         """What the estimate may be off by because the input that acted over the last period is
         not known exactly: with a latency window the switch between two returned commands falls
@@ -1091,12 +1176,16 @@ class RobustQuadrotorFilter:
         j_lo = int(math.floor(self.latency_min / dt + 1e-9))
         j_hi = min(int(math.ceil(self.latency / dt - 1e-9)), 2)
         th = float(x[2])
+        # The attitude is measured: |sin| and |cos| over theta +- e_theta (1-Lipschitz).
+        e_th = 0.0 if self.state_error is None else float(self.state_error[2])
+        s_th = min(abs(math.sin(th)) + e_th, 1.0)
+        c_th = min(abs(math.cos(th)) + e_th, 1.0)
         t_obs, m_obs = float(u_obs[0] + u_obs[1]), float(u_obs[1] - u_obs[0])
         for j in range(j_lo, j_hi + 1):
             u = self._applied[j]
             d_t, d_m = abs(float(u[0] + u[1]) - t_obs), abs(float(u[1] - u[0]) - m_obs)
-            tol[3] = max(tol[3], abs(math.sin(th)) * d_t / self.model.mass)
-            tol[4] = max(tol[4], abs(math.cos(th)) * d_t / self.model.mass)
+            tol[3] = max(tol[3], s_th * d_t / self.model.mass)
+            tol[4] = max(tol[4], c_th * d_t / self.model.mass)
             tol[5] = max(tol[5], self.cert.k_rot * d_m)
         return tol
 

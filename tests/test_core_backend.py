@@ -167,6 +167,7 @@ DEPLOYED = {
     "both": ({"latency": DT, "state_error": SE}, (0.0, 0.25), 200),
     "out-of-class": ({}, (0.45, 0.45), 60),
     "out-of-class-latency": ({"latency": DT}, (0.45, 0.45), 60),
+    "out-of-class-state-error": ({"state_error": SE}, (0.45, 0.45), 60),
 }
 
 
@@ -176,8 +177,8 @@ def test_robust_core_equals_reference_in_the_loop_as_deployed(name):
     """10,000 random closed-loop steps of the plant with the latency drawn in the filter's
     window and measurements within state_error (``dobcbf.deployed``), each run with its own
     member of the class (out of class: 45 % thrust loss); both filters see the same
-    measurement. Every output agrees to 1e-9; out of class the monitor latches (and stays
-    latched until reset) and the recovery mode takes over, in both."""
+    measurement. Every output agrees to 1e-9; in class the monitor never latches, out of class
+    it latches (and stays latched until reset) and the recovery mode takes over, in both."""
     loop, loss_range, run_steps = DEPLOYED[name]
     ref = robust_filter(Quadrotor2D(), **loop)
     core = make_core_filter(Quadrotor2D(), "robust", **loop)
@@ -234,8 +235,8 @@ def test_robust_core_equals_reference_in_the_loop_as_deployed(name):
         assert latched_runs >= 20, latched_runs
     else:
         assert min(statuses.get(s, 0) for s in ("unchanged", "solved")) >= 20, statuses
-        if se is None:  # in class, exact measurements: the monitor stays quiet
-            assert statuses.get("out_of_class", 0) == 0, statuses
+        # in class the monitor stays quiet, with measurement error too (its tolerance)
+        assert statuses.get("out_of_class", 0) == 0, statuses
 
 
 @pytest.mark.slow

@@ -351,3 +351,87 @@ def test_adversarial_search_runs_against_the_deployed_filter():
     )
     assert res["sequences"] == 24 and res["violations"] == 0
     assert res["worst_h"] >= 0.0 and len(res["worst"]["commands"]) == 8
+
+
+# ---- the class monitor with measurement error (state_error) --------------------------------
+
+SENSOR = np.array([1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-2])  # the issue's sensor
+
+
+def _noisy_flight(plant, steps, rng, filt, latency=0.0):
+    """One flight of ``filt`` (its ``reset`` included) from a certified start: random commands,
+    the plant's commands acting ``latency`` after their measurement, every measurement off by
+    up to ``SENSOR`` (at the bound's edges half the time). Returns the per-step flags (estimate
+    not explained by the class) and statuses."""
+    x = filt.sample_certified(rng, 1, speed=0.5, tilt=0.2, rate=1.0)[0]
+    filt.reset(x)
+    u0 = np.full(2, plant.hover_thrust)
+    cmds = [u0, u0, u0]
+    flags, statuses = [], []
+    for _ in range(steps):
+        u, info = filt.step(measure(x, SENSOR, rng), rng.uniform(0.0, 2.0, 2))
+        flags.append(not info["disturbance_in_class"])
+        statuses.append(info["status"])
+        cmds = [u, cmds[0], cmds[1]]
+        x = delayed_step(plant, x[None], [c[None] for c in cmds], latency)[0]
+    return np.array(flags), statuses
+
+
+def _in_class_plant(rng):
+    return Quadrotor2D(
+        thrust_loss=rng.uniform(0, 0.25),
+        drag=rng.uniform(0, 0.3),
+        wind=tuple(rng.uniform(-1, 1, 2)),
+    )
+
+
+def _false_alarms(filt, rng, flights, steps, latency=0.0):
+    flagged = total = latched = 0
+    for _ in range(flights):
+        flags, statuses = _noisy_flight(_in_class_plant(rng), steps, rng, filt, latency)
+        flagged, total = flagged + flags.sum(), total + flags.size
+        latched += "out_of_class" in statuses
+    return flagged / total, latched
+
+
+def test_monitor_is_quiet_inside_the_class_with_measurement_error():
+    """Members of the class, random commands, the issue's sensor error: with the measurement
+    error's tolerance under 1 % of steps are flagged and no flight enters recovery."""
+    rng = np.random.default_rng(31)
+    rate, latched = _false_alarms(robust_filter(Quadrotor2D(), state_error=SENSOR), rng, 6, 150)
+    assert rate < 0.01 and latched == 0
+
+
+def test_monitor_without_the_measurement_tolerance_raises_false_alarms():
+    """The same flights with a filter that is not told the error bound (its monitor takes the
+    noisy estimate at face value): many in-class steps flagged, recovery taking over. This is
+    the test that shows the tolerance is needed."""
+    rng = np.random.default_rng(31)
+    rate, latched = _false_alarms(robust_filter(Quadrotor2D()), rng, 6, 150)
+    assert rate > 0.1 and latched >= 3
+
+
+@pytest.mark.slow
+def test_monitor_is_quiet_with_a_latency_window_and_measurement_error():
+    """The loop that raised 35 % false alarms: the switch anywhere in ``[0, dt]`` (each flight
+    its own latency, both ends included) and the issue's sensor error."""
+    rng = np.random.default_rng(32)
+    filt = robust_filter(Quadrotor2D(), latency=DT, state_error=SENSOR)
+    flagged = total = 0
+    for latency in (0.0, 0.5 * DT, DT, 0.0, DT):
+        rate, latched = _false_alarms(filt, rng, 1, 120, latency)
+        flagged, total = flagged + rate * 120, total + 120
+        assert latched == 0
+    assert flagged < 0.01 * total
+
+
+def test_monitor_flags_a_large_thrust_loss_with_measurement_error_within_0_3_s():
+    """45 % thrust loss with the issue's sensor error: the widened test still flags it, and
+    the filter is in recovery within 0.3 s."""
+    rng = np.random.default_rng(33)
+    filt = robust_filter(Quadrotor2D(), state_error=SENSOR)
+    for _ in range(4):
+        plant = Quadrotor2D(thrust_loss=0.45, drag=rng.uniform(0, 0.3))
+        flags, statuses = _noisy_flight(plant, 40, rng, filt)
+        assert flags[:30].any()
+        assert "out_of_class" in statuses[:30]

@@ -493,7 +493,7 @@ static int robust_core_step(const DobcbfCore *core, ObsState *obs, RobustLoopSta
     h0 = barrier_h(&cfg->barriers[0], x);
     h1 = cert->rho - robust_value(cert, x);
     status = robust_step(cert, &core->loop, st, x, u_rl, cfg->use_observer ? d_hat : NULL, delta,
-                         u_obs, u, &slack, info);
+                         u_obs, cfg->obs.a, core->obs_T, u, &slack, info);
     if (slack == HUGE_VAL) {
         slack = DOBCBF_SLACK_OUTSIDE_ENVELOPE; /* as filter_step: a finite sentinel */
     }

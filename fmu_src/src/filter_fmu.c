@@ -252,7 +252,8 @@ static int robust_fmu_step(ModelInstance *inst, const FilterConfig *cfg, const D
     h0 = barrier_h(&cfg->barriers[0], x);
     h1 = cert->rho - robust_value(cert, x);
     status = robust_step(cert, &data->loop, &data->loop_pending, x, u_rl,
-                         cfg->use_observer ? d_hat : NULL, delta, u_obs, u, &slack, info);
+                         cfg->use_observer ? d_hat : NULL, delta, u_obs, cfg->obs.a,
+                         data->interval, u, &slack, info);
     if (slack == HUGE_VAL) {
         slack = DOBCBF_SLACK_OUTSIDE_ENVELOPE; /* as filter_step: a finite sentinel */
     }

@@ -975,11 +975,15 @@ static void mix_tolerance(const RobustCertificate *cert, const RobustLoop *loop,
                           const RobustLoopState *st, const double *x, const double *u_obs,
                           double *tol) {
     const double dt = cert->p.dt;
+    double s_th, c_th;
     int j, j_lo, j_hi;
     tol[0] = tol[1] = tol[2] = 0.0;
     if (!robust_loop_deployed(loop) || loop->latency == 0.0) {
         return;
     }
+    /* the attitude is measured: |sin| and |cos| over theta +- e_theta (1-Lipschitz) */
+    s_th = min2(fabs(sin(x[2])) + loop->state_error[2], 1.0);
+    c_th = min2(fabs(cos(x[2])) + loop->state_error[2], 1.0);
     j_lo = (int)floor(loop->latency_min / dt + 1e-9);
     j_hi = (int)ceil(loop->latency / dt - 1e-9);
     j_hi = j_hi > 2 ? 2 : j_hi;
@@ -987,10 +991,102 @@ static void mix_tolerance(const RobustCertificate *cert, const RobustLoop *loop,
         const double *u = st->applied[j];
         const double d_t = fabs((u[0] + u[1]) - (u_obs[0] + u_obs[1]));
         const double d_m = fabs((u[1] - u[0]) - (u_obs[1] - u_obs[0]));
-        tol[0] = max2(tol[0], fabs(sin(x[2])) * d_t / cert->p.mass);
-        tol[1] = max2(tol[1], fabs(cos(x[2])) * d_t / cert->p.mass);
+        tol[0] = max2(tol[0], s_th * d_t / cert->p.mass);
+        tol[1] = max2(tol[1], c_th * d_t / cert->p.mass);
         tol[2] = max2(tol[2], cert->p.k_rot * d_m);
     }
+}
+
+/* _monitor_row of robust.py: with measurement error, this step's row of the class monitor
+ * (per disturbed channel: loss coefficient a, estimate d, tolerance g, s = v |v|; and c, the
+ * measurement's weight exp(-a T) / T in the estimate), stored newest first. */
+static void monitor_push(const RobustCertificate *cert, const RobustLoop *loop,
+                         RobustLoopState *st, const double *x, const double *d_hat,
+                         const double *u_obs, const double *gam, double obs_a, double obs_T) {
+    const RobustParams *p = &cert->p;
+    const double *e = loop->state_error;
+    const double decay = exp(-obs_a * obs_T);
+    const double th = x[2], t_u = u_obs[0] + u_obs[1], m_u = u_obs[1] - u_obs[0];
+    const double lift = fabs(t_u) / p->mass * min2(e[2], 2.0);
+    const double a[2] = {t_u * sin(th) / p->mass, -t_u * cos(th) / p->mass};
+    int k, ch;
+    for (k = ROBUST_MONITOR_WINDOW - 1; k > 0; k--) {
+        memcpy(st->monitor_rows[k], st->monitor_rows[k - 1], sizeof(st->monitor_rows[k]));
+        st->monitor_c[k] = st->monitor_c[k - 1];
+    }
+    for (ch = 0; ch < 2; ch++) {
+        const double v = x[3 + ch], ev = e[3 + ch];
+        double *row = st->monitor_rows[0][ch];
+        row[0] = a[ch];
+        row[1] = d_hat[3 + ch];
+        row[2] = gam[3 + ch] + (decay + p->thrust_loss_max) * lift +
+                 p->drag_max * (2 * fabs(v) + ev) * ev;
+        row[3] = v * fabs(v);
+    }
+    st->monitor_rows[0][2][0] = -p->k_rot * m_u;
+    st->monitor_rows[0][2][1] = d_hat[5];
+    st->monitor_rows[0][2][2] = gam[5];
+    st->monitor_rows[0][2][3] = 0.0;
+    st->monitor_c[0] = decay / obs_T;
+    if (st->monitor_count < ROBUST_MONITOR_WINDOW) {
+        st->monitor_count++;
+    }
+}
+
+/* window_consistency of robust.py: the class test over the last 1 .. monitor_count rows (the
+ * class member's constants summed, the measurement's part telescoping). */
+static int window_consistency(const RobustCertificate *cert, const RobustLoop *loop,
+                              const RobustLoopState *st, double *loss_lo, double *loss_hi) {
+    const RobustParams *p = &cert->p;
+    const double wind[3] = {p->wind_max[0], p->wind_max[1], 0.0};
+    double lo = 0.0, hi = p->thrust_loss_max;
+    int ch, n;
+    for (ch = 0; ch < 3; ch++) {
+        const double e_j = loop->state_error[3 + ch], c_new = st->monitor_c[0];
+        double a_sum = 0.0, d_sum = 0.0, g_sum = 0.0, s_sum = 0.0, var = 0.0;
+        for (n = 1; n <= st->monitor_count; n++) {
+            const double *row = st->monitor_rows[n - 1][ch], c = st->monitor_c[n - 1];
+            double tol, drag, b_lo, b_hi, r_lo, r_hi, l1, l2;
+            a_sum += row[0];
+            d_sum += row[1];
+            g_sum += row[2];
+            s_sum += row[3];
+            if (n > 1) {
+                var += fabs(st->monitor_c[n - 2] - c);
+            }
+            tol = g_sum + e_j * (c_new + c + var);
+            drag = -p->drag_max * s_sum;
+            b_lo = -n * wind[ch] + min2(0.0, drag);
+            b_hi = n * wind[ch] + max2(0.0, drag);
+            r_lo = d_sum - b_hi - tol;
+            r_hi = d_sum - b_lo + tol;
+            if (fabs(a_sum) < 1e-12) {
+                if (!(r_lo <= 0.0 && 0.0 <= r_hi)) {
+                    *loss_lo = *loss_hi = NAN;
+                    return 0;
+                }
+                continue;
+            }
+            sort2(r_lo / a_sum, r_hi / a_sum, &l1, &l2);
+            lo = lo >= l1 ? lo : l1;
+            hi = hi <= l2 ? hi : l2;
+        }
+    }
+    if (lo <= hi) {
+        *loss_lo = lo;
+        *loss_hi = hi;
+        return 1;
+    }
+    *loss_lo = *loss_hi = NAN;
+    return 0;
+}
+
+static int has_state_error(const RobustLoop *loop) {
+    int j, any = 0;
+    for (j = 0; j < 6; j++) {
+        any |= loop->state_error[j] > 0.0;
+    }
+    return any;
 }
 
 /* robust_recovery from the box the command starts from (the deployed loop). */
@@ -1020,7 +1116,8 @@ static void recovery_box(const RobustCertificate *cert, const RobustLoop *loop,
 
 int robust_step(const RobustCertificate *cert, const RobustLoop *loop, RobustLoopState *st,
                 const double *x, const double *u_rl, const double *d_hat, const double *gam,
-                const double *u_obs, double *u_safe, double *slack, RobustStepInfo *info) {
+                const double *u_obs, double obs_a, double obs_interval, double *u_safe,
+                double *slack, RobustStepInfo *info) {
     int status, k;
     info->in_class = 1;
     info->loss_lo = 0.0;
@@ -1033,8 +1130,14 @@ int robust_step(const RobustCertificate *cert, const RobustLoop *loop, RobustLoo
             for (j = 0; j < 6; j++) {
                 gam_mix[j] = (gam != NULL ? gam[j] : 0.0) + (j >= 3 ? tol[j - 3] : 0.0);
             }
-            info->in_class = robust_class_consistency(cert, x, d_hat, u_obs, gam_mix,
-                                                      &info->loss_lo, &info->loss_hi);
+            if (!has_state_error(loop)) {
+                info->in_class = robust_class_consistency(cert, x, d_hat, u_obs, gam_mix,
+                                                          &info->loss_lo, &info->loss_hi);
+            } else { /* measurement error: the test over the last ROBUST_MONITOR_WINDOW */
+                monitor_push(cert, loop, st, x, d_hat, u_obs, gam_mix, obs_a, obs_interval);
+                info->in_class = window_consistency(cert, loop, st, &info->loss_lo,
+                                                    &info->loss_hi);
+            }
         }
         st->outside_run = info->in_class ? 0 : st->outside_run + 1;
         if (st->outside_run >= loop->monitor_steps) {

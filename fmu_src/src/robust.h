@@ -82,13 +82,22 @@ typedef struct {
     int recovery;
 } RobustLoop;
 
+/* Estimates the class monitor tests together when the measurements are off (MONITOR_WINDOW of
+ * robust.py): the measurement's share of the estimate telescopes over consecutive steps. */
+#define ROBUST_MONITOR_WINDOW 10
+
 /* What the filter remembers between steps: the returned commands, newest first (the two
- * pending in the actuators and the one before, for the observer's input lag), the monitor. */
+ * pending in the actuators and the one before, for the observer's input lag), the monitor
+ * (with state_error: its last rows, newest first, as _monitor_row: per disturbed channel
+ * a, d, g, s, and the measurement's weight c). */
 typedef struct {
     double applied[3][2];
     int started; /* a command has been returned since the reset */
     int outside_run;
     int out_of_class;
+    int monitor_count;
+    double monitor_rows[ROBUST_MONITOR_WINDOW][3][4];
+    double monitor_c[ROBUST_MONITOR_WINDOW];
 } RobustLoopState;
 
 typedef struct {
@@ -143,11 +152,14 @@ DOBCBF_QP_API int robust_class_consistency(const RobustCertificate *cert, const 
 DOBCBF_QP_API void robust_recovery(const RobustCertificate *cert, const double *x,
                                    const double *u_rl, double *u_safe, double *slack);
 /* One step of RobustQuadrotorFilter.step after the observer's update: the class monitor (d_hat
- * NULL: no observer; u_obs NULL: the first measurement), the decision (ideal or deployed),
- * recovery; updates st. Returns DOBCBF_STATUS_* or ROBUST_STATUS_OUT_OF_CLASS. */
+ * NULL: no observer; u_obs NULL: the first measurement; obs_a, obs_interval: the observer's
+ * gain and the period its update spanned, which set how measurement error moves d_hat), the
+ * decision (ideal or deployed), recovery; updates st. Returns DOBCBF_STATUS_* or
+ * ROBUST_STATUS_OUT_OF_CLASS. */
 DOBCBF_QP_API int robust_step(const RobustCertificate *cert, const RobustLoop *loop,
                               RobustLoopState *st, const double *x, const double *u_rl,
                               const double *d_hat, const double *gam, const double *u_obs,
-                              double *u_safe, double *slack, RobustStepInfo *info);
+                              double obs_a, double obs_interval, double *u_safe, double *slack,
+                              RobustStepInfo *info);
 
 #endif

@@ -142,17 +142,21 @@ def test_class_monitor_and_recovery_agree(pair):
     assert 200 < sum(flags) < 1800
 
 
+@pytest.mark.parametrize("loop", ["jacobi", "state_error", "both"])
 @pytest.mark.parametrize("loss", [0.1, 0.6], ids=["in_class", "out_of_class"])
-def test_step_state_machine_agrees_in_closed_loop(fmu_build, loss):
+def test_step_state_machine_agrees_in_closed_loop(fmu_build, loss, loop):
     """RobustQuadrotorFilter.step against robust_step, lock-step over a closed loop with one
-    step of latency (the estimate and its bound handed to C): pipeline, observer input lag,
-    monitor, latch and recovery."""
-    from dobcbf.deployed import delayed_step
+    step of latency and/or measurements within state_error (the estimate and its bound handed
+    to C): pipeline, observer input lag, monitor (with state_error its window over the last
+    steps), latch and recovery. In class the monitor stays quiet, out of class it latches."""
+    from dobcbf.deployed import delayed_step, measure
 
-    filt = robust_filter(Quadrotor2D(), latency=DT, latency_min=DT)
+    filt = robust_filter(Quadrotor2D(), **LOOPS[loop])
     c = CRobustStepper(CRobustDeployed(fmu_build.qp_library, filt), [filt.model.hover_thrust] * 2)
+    obs = filt.observer
     model = Quadrotor2D(thrust_loss=loss)
     rng = np.random.default_rng(15)
+    lat = filt.latency
     x = filt.sample_certified(rng, 1, speed=0.5, tilt=0.2, rate=1.0)[0]
     filt.reset(x)
     cmds = [np.full(2, model.hover_thrust)] * 3
@@ -166,13 +170,14 @@ def test_step_state_machine_agrees_in_closed_loop(fmu_build, loss):
         assert (u_obs is None) == (want_obs is None)
         if u_obs is not None:
             np.testing.assert_array_equal(u_obs, want_obs)
-        u, info = filt.step(x, u_rl)
-        gam = filt.observer.bound_vector(filt.observer.t)
-        got, cinfo = c.step(x, u_rl, info["d_hat"], gam, u_obs)
+        y = measure(x, filt.state_error, rng)
+        u, info = filt.step(y, u_rl)
+        gam = obs.bound_vector(obs.t)
+        got, cinfo = c.step(y, u_rl, info["d_hat"], gam, u_obs, obs.a, obs.T)
         np.testing.assert_allclose(got, u, **TOL)
         for key in ("status", "disturbance_in_class", "out_of_class"):
             assert cinfo[key] == info[key], (k, key)
         seen.add(info["status"])
         cmds = [u, cmds[0], cmds[1]]
-        x = delayed_step(model, x[None], [v[None] for v in cmds], DT, dist)[0]
+        x = delayed_step(model, x[None], [v[None] for v in cmds], lat, dist)[0]
     assert ("out_of_class" in seen) == (loss > 0.25), seen
