@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import socket
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -81,13 +82,21 @@ def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:
 
 
 class DroneCanLink:
-    """Send and receive DroneCAN broadcasts as one node, reopening the bus after failures."""
+    """Send and receive DroneCAN broadcasts as one node, reopening the bus after failures.
+
+    ``open_wait`` None: the bus is opened in the caller, blocking as long as the factory does.
+    A number: it is opened beside the caller's loop, in a thread, and the constructor waits at
+    most that long for the first open. A real-time loop needs that: python-can-remote connects
+    without a timeout, so a server that accepts the connection and never answers (hung, or
+    dying) held the bridge's loop, failsafes and exit on a signal for as long as it stayed so.
+    """
 
     def __init__(
         self,
         bus_factory: Callable[[], can.BusABC],
         node_id: int,
         retry_period: float = 0.5,
+        open_wait: float | None = None,
     ):
         if not 1 <= node_id <= 127:
             raise ValueError(f"DroneCAN node id {node_id} is outside 1..127")
@@ -97,6 +106,11 @@ class DroneCanLink:
         self._factory = bus_factory
         self._bus: can.BusABC | None = None
         self._next_try = 0.0
+        self._background = open_wait is not None
+        self._opener: threading.Thread | None = None  # an open under way beside the loop
+        self._opened: tuple | None = None  # its outcome: (bus, None) or (None, exception)
+        self._lock = threading.Lock()  # hands the opened bus over; close() vs a late open
+        self._closed = False
         self._transfer_ids: dict[int, int] = {}
         self._manager = TransferManager()
         self._start = time.monotonic()
@@ -104,6 +118,9 @@ class DroneCanLink:
         # .dronecan_node.NodeServices, or None (requests are then returned like messages)
         self.services = None
         self.reopen()
+        if self._opener is not None:
+            self._opener.join(open_wait)
+            self.reopen()
 
     @property
     def connected(self) -> bool:
@@ -119,16 +136,49 @@ class DroneCanLink:
             return -1
 
     def reopen(self) -> bool:
+        """True when the bus is open; otherwise try again (at most every ``retry_period``)."""
         if self._bus is not None:
             return True
+        if self._closed:
+            return False
+        if self._opener is not None:
+            if self._opener.is_alive():
+                return False
+            self._opener = None
+            with self._lock:
+                bus, exc = self._opened
+                self._opened = None
+            return self._opened_bus(bus, exc)
         if time.monotonic() < self._next_try:
             return False
+        if self._background:
+            self._opener = threading.Thread(target=self._open, daemon=True, name="can-open")
+            self._opener.start()
+            return False
         try:
-            self._bus = self._factory()
-        except Exception as exc:
+            bus, exc = self._factory(), None
+        except Exception as e:
+            bus, exc = None, e
+        return self._opened_bus(bus, exc)
+
+    def _open(self) -> None:
+        """The opener thread: its outcome for the loop, or the bus closed if close() came first."""
+        try:
+            bus, exc = self._factory(), None
+        except Exception as e:
+            bus, exc = None, e
+        with self._lock:
+            if self._closed:
+                _shutdown_quietly(bus)
+            else:
+                self._opened = (bus, exc)
+
+    def _opened_bus(self, bus, exc) -> bool:
+        if bus is None:
             log.debug("CAN open failed: %s", exc)
             self._next_try = time.monotonic() + self.retry_period
             return False
+        self._bus = bus
         self.counters.reconnects += 1
         return True
 
@@ -267,8 +317,14 @@ class DroneCanLink:
         return self.broadcast(msg, priority=20)
 
     def close(self) -> None:
+        """Shut the bus down; an open still under way shuts its bus down when it ends."""
+        with self._lock:
+            self._closed = True
+            pending, self._opened = self._opened, None
         bus, self._bus = self._bus, None
         _shutdown_quietly(bus)
+        if pending is not None:
+            _shutdown_quietly(pending[0])
 
 
 def _shutdown_quietly(bus) -> None:

@@ -144,8 +144,10 @@ class Bridge:
         self.can: DroneCanLink | None = None
         if cfg.downstream.kind == "can":
             d = cfg.downstream
+            # opened beside the loop: a server that never answers must not hold the loop (its
+            # failsafes, the MAVLink side) or the exit on a signal; 2 s for the first open
             self.can = DroneCanLink(
-                lambda: open_bus(d.can_interface, d.can_channel), node_id=d.node_id
+                lambda: open_bus(d.can_interface, d.can_channel), node_id=d.node_id, open_wait=2.0
             )
             self.can.services = self._can_services()
         self._armed_sent: bool | None = None  # the ArmingStatus last broadcast

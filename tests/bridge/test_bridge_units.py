@@ -5,6 +5,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -12,9 +13,11 @@ import can
 import dronecan
 import numpy as np
 import pytest
+from can_remote.websocket import get_accept_key
 from dronecan.transport import Transfer
 
 from dobcbf.bridge import wire
+from dobcbf.bridge.can_bus import CLOSE_WAIT, IO_TIMEOUT, open_remote
 from dobcbf.bridge.config import load_config, parse_override, to_toml
 from dobcbf.bridge.dronecan_link import DroneCanLink, type_name
 from dobcbf.bridge.failsafe import SafeCommand
@@ -353,6 +356,55 @@ def test_tcp_client_reconnects_after_the_server_restarts():
     assert client.connected and client.connects == 2
     client.close()
     server.close()
+
+
+def _websocket_server_that_never_closes(listener: socket.socket, held: list) -> None:
+    """Answer one python-can-remote client's upgrade and bus request, then read nothing more:
+    a server whose handler hung (it never answers the client's CLOSE)."""
+    conn, _ = listener.accept()
+    held.append(conn)
+    request = b""
+    while b"\r\n\r\n" not in request:
+        request += conn.recv(4096)
+    key = next(
+        line.split(b":", 1)[1].strip().decode()
+        for line in request.split(b"\r\n")
+        if line.lower().startswith(b"sec-websocket-key:")
+    )
+    conn.sendall(
+        b"HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+        + f"Sec-WebSocket-Accept: {get_accept_key(key)}\r\n".encode()
+        + b"Sec-WebSocket-Protocol: can.binary+json.v1\r\n\r\n"
+    )
+    conn.recv(4096)  # the bus request (sent after the upgrade, so not in the HTTP read-ahead)
+    text = b'{"type": "bus_response", "payload": {"channel_info": "hung"}}'
+    conn.sendall(bytes([0x81, len(text)]) + text)  # one unmasked text frame (server to client)
+
+
+def test_remote_bus_shutdown_is_bounded_when_the_server_never_closes():
+    """python-can-remote's own shutdown reads until the server closes, for ever when it never
+    does; the bridge's remote bus gives the close handshake CLOSE_WAIT, then closes."""
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    held: list = []
+    server = threading.Thread(target=_websocket_server_that_never_closes, args=(listener, held))
+    server.start()
+    bus = open_remote(f"ws://127.0.0.1:{listener.getsockname()[1]}/")
+    server.join(5)
+    done = threading.Event()
+    closer = threading.Thread(target=lambda: (bus.shutdown(), done.set()), daemon=True)
+    t0 = time.monotonic()
+    closer.start()
+    closer.join(5)
+    took = time.monotonic() - t0
+    try:
+        assert done.is_set(), "shutdown still waiting for the server after 5 s"
+        assert CLOSE_WAIT - 0.05 <= took < CLOSE_WAIT + IO_TIMEOUT + 1.0, took
+        assert bus._is_shutdown and bus.socket.fileno() == -1
+    finally:
+        for s in (*held, listener):
+            s.close()
 
 
 # ---------------------------------------------------------------------------------- examples
