@@ -240,9 +240,11 @@ def test_robust_core_equals_reference_in_the_loop_as_deployed(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("loop", [{"latency": 0.2}, {"latency": 0.2, "latency_min": 0.1,
-                                                    "state_error": (0.01, 0.01, 0.01)}],
-                         ids=["latency", "window-and-error"])  # fmt: skip
+@pytest.mark.parametrize(
+    "loop",
+    [{"latency": 0.2}, {"latency": 0.2, "latency_min": 0.1, "state_error": (0.01, 0.01, 0.01)}],
+    ids=["latency", "window-and-error"],
+)
 def test_robust_unicycle_core_equals_reference_in_the_loop_as_deployed(loop):
     """The robust unicycle (stopping backup) as deployed: 10,000 closed-loop steps from
     certified starts, the latency drawn in the window, measurements within state_error; every
@@ -303,10 +305,14 @@ def test_the_deployed_certified_set_agrees_with_the_reference(name):
     ref = robust_filter(Quadrotor2D(), **loop)
     core = make_core_filter(Quadrotor2D(), **loop)
     rng = np.random.default_rng(4)
-    xs = np.column_stack([
-        rng.uniform(-0.9, 0.9, (300, 2)), rng.uniform(-0.3, 0.3, 300),
-        rng.uniform(-1.5, 1.5, (300, 2)), rng.uniform(-3, 3, 300),
-    ])  # fmt: skip
+    xs = np.column_stack(
+        [
+            rng.uniform(-0.9, 0.9, (300, 2)),
+            rng.uniform(-0.3, 0.3, 300),
+            rng.uniform(-1.5, 1.5, (300, 2)),
+            rng.uniform(-3, 3, 300),
+        ]
+    )
     u = np.array([0.9, 1.1])
     want = ref.certified_mask(xs, u)
     got = np.array([core.certified_set(x, u) for x in xs])
