@@ -13,7 +13,7 @@ from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 
 # (label, DobCbfFilter.for_model config or None for no filter)
-PAPER_FILTERS = (("none", None), ("nominal-cbf", "nominal"), ("dob-cbf", "paper"))
+PAPER_FILTERS = (("none", None), ("dob-cbf nominal", "nominal"), ("dob-cbf", "paper"))
 ROBUST_FILTERS = (("none", None), ("dob-cbf paper", "paper"), ("dob-cbf robust", "robust"))
 
 

@@ -432,15 +432,18 @@ FILTERS = {
     "none": _none,
     "dob-cbf": lambda model, **params: DobCbfFilter.for_model(model, **params),
     "gp-cbf": lambda model, **params: GpCbfFilter.for_model(model, **params),
-    "nominal-cbf": lambda model, **params: DobCbfFilter.for_model(model, "nominal", **params),
 }
+# Former names and what they are now (one way to name each filter).
+RENAMED = {"nominal-cbf": "dob-cbf with config='nominal' (--filter dob-cbf --config nominal)"}
 
 
 def make_filter(model, name: str, **params):
     """The filter ``name`` of :data:`FILTERS` for ``model``: ``none`` (pass-through),
-    ``dob-cbf`` (:meth:`DobCbfFilter.for_model`, ``config=`` one of :data:`CONFIGS`),
-    ``nominal-cbf`` (the same barriers, no disturbance estimate) or ``gp-cbf`` (the GP
-    baseline); ``params`` go to the filter's ``for_model``."""
+    ``dob-cbf`` (:meth:`DobCbfFilter.for_model`, ``config=`` one of :data:`CONFIGS`; the
+    nominal-model CBF is ``config="nominal"``) or ``gp-cbf`` (the GP baseline); ``params`` go
+    to the filter's ``for_model``."""
+    if name in RENAMED:
+        raise ValueError(f"filter {name!r} is now {RENAMED[name]}")
     try:
         factory = FILTERS[name]
     except (KeyError, TypeError):

@@ -10,7 +10,7 @@ def test_demo_contrast():
     lines = []
     res = run_demo(episodes=2, seed=1, out=lines.append)
     assert res[(0, "dob-cbf")] == 0 and res[(0, "none")] == 2
-    assert res[(1, "dob-cbf")] == 0 and res[(1, "nominal-cbf")] == 2
+    assert res[(1, "dob-cbf")] == 0 and res[(1, "dob-cbf nominal")] == 2
     assert res[(2, "dob-cbf robust")] == 0 and res[(2, "dob-cbf paper")] == 2
     assert len(lines) == 3 + 9
 

@@ -80,13 +80,11 @@ def test_every_entry_point_reads_the_one_registry_of_filter_names():
     from dobcbf.models import Unicycle
     from dobcbf.sim.envs import filter_wrapper
 
-    assert (
-        filter_wrapper.FILTER_CHOICES
-        == tuple(FILTERS)
-        == ("none", "dob-cbf", "gp-cbf", "nominal-cbf")
-    )
+    assert filter_wrapper.FILTER_CHOICES == tuple(FILTERS) == ("none", "dob-cbf", "gp-cbf")
     assert verify.CONFIGS == CONFIGS and bridge_config.ENGINE_CONFIGS == ("default", *CONFIGS)
-    assert make_filter(Unicycle(), "nominal-cbf").config == "nominal"
+    assert make_filter(Unicycle(), "dob-cbf", config="nominal").config == "nominal"
+    with pytest.raises(ValueError, match="'nominal-cbf' is now dob-cbf with config='nominal'"):
+        make_filter(Unicycle(), "nominal-cbf")
     with pytest.raises(ValueError, match="unknown filter 'cbf'; choose one of none, dob-cbf"):
         make_filter(Unicycle(), "cbf")
     with pytest.raises(ValueError, match="'none' takes no parameters"):

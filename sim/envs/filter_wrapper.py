@@ -24,7 +24,8 @@ NoFilter = registry.PassThrough  # the ``none`` filter
 
 def make_filter(name: str, model, **params):
     """A filter by name for ``model`` (:func:`dobcbf.filter.make_filter`): ``none``,
-    ``dob-cbf``, ``nominal-cbf`` or ``gp-cbf``; ``params`` go to the filter's ``for_model``."""
+    ``dob-cbf`` (``config=`` paper, robust or nominal) or ``gp-cbf``; ``params`` go to the
+    filter's ``for_model``."""
     return registry.make_filter(model, name, **params)
 
 

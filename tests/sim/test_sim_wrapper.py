@@ -37,8 +37,8 @@ def test_every_filter_choice_steps_and_reports(name):
 def test_filter_classes_by_name():
     assert isinstance(_wrapped("none").filter, NoFilter)
     assert isinstance(_wrapped("gp-cbf").filter, GpCbfFilter)
-    nominal = _wrapped("nominal-cbf").filter
-    assert nominal.config == "nominal" and nominal.reference.observer is None
+    nominal = SafetyFilterWrapper(gym.make("dobcbf/Unicycle-v0"), "dob-cbf", config="nominal")
+    assert nominal.filter.config == "nominal" and nominal.filter.reference.observer is None
 
 
 def test_reset_resets_the_observer():
