@@ -137,7 +137,7 @@ class MavlinkLink:
                 self.counters.rate_limited += 1
                 continue
             try:
-                msgs = self.mav.parse_buffer(chunk) or []
+                msgs = self._parse(chunk)
             except Exception as exc:  # pymavlink raises odd types on garbage; never die on input
                 self.counters.malformed += 1
                 self._reset_parser()
@@ -156,6 +156,19 @@ class MavlinkLink:
                 self.counters.malformed += 1  # a truncated frame at the end of a datagram
                 self._reset_parser()
         return frames
+
+    def _parse(self, chunk: bytes) -> list:
+        """pymavlink's ``parse_buffer``, without its last call on an empty buffer (which finds
+        nothing: a datagram holds whole frames, so that call was every frame's extra pass)."""
+        mav = self.mav
+        msgs = []
+        m = mav.parse_char(chunk)
+        while m is not None:
+            msgs.append(m)
+            if mav.buf_len() == 0:
+                break
+            m = mav.parse_char(b"")
+        return msgs
 
     def _reset_parser(self) -> None:
         self.mav.buf = bytearray()

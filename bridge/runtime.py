@@ -624,11 +624,13 @@ class Bridge:
                 "disturbance out of class: recovery" if ooc else "disturbance back in class",
                 mavlink2.MAV_SEVERITY_CRITICAL if ooc else mavlink2.MAV_SEVERITY_NOTICE,
             )
-        h = np.asarray(info.get("h", [math.nan]), float)
-        self._tele["h_min"] = float(np.min(h)) if h.size else math.nan
+        h = info.get("h")
+        if not isinstance(h, np.ndarray):  # the engines give arrays: no conversion per step
+            h = np.asarray([math.nan] if h is None else h, float)
+        self._tele["h_min"] = float(h.min()) if h.size else math.nan
         self._tele["slack"] = max(self._tele["slack"], float(info.get("slack", 0.0)))
         self._tele["solve_us"] = max(self._tele["solve_us"], float(info.get("solve_us", 0.0)))
-        self._d_hat = np.asarray(info.get("d_hat", self._d_hat), float)
+        self._d_hat = info.get("d_hat", self._d_hat)  # read (as an array) at the telemetry rate
 
     def _send_safe(self, now: float, src, rx: float | None) -> bool:
         """The configured safe command: through the filter while the state is fresh, raw else.
@@ -824,7 +826,7 @@ class Bridge:
         gcs = self.links["gcs"]
         for name, value in self._tele.items():
             gcs.send(mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode(), value))
-        d = self._d_hat[list(self.model.disturbance_channels)]
+        d = np.asarray(self._d_hat, float)[list(self.model.disturbance_channels)]
         d = np.concatenate([d, np.zeros(3)])[:3]
         usec = int((time.monotonic() - self._start) * 1e6)
         gcs.send(mavlink2.MAVLink_debug_vect_message(b"d_hat", usec, *map(float, d)))

@@ -188,12 +188,12 @@ class StateDecoder:
         # the model's angle is not wrapped and the observer differentiates it: keep it continuous
         angle = self._continuous(pitch if self.kind == "quadrotor2d" else yaw)
         if self.kind == "quadrotor2d":
-            x = np.array([pos[0], -pos[2], angle, vel[0], -vel[2], rates[1]], dtype=float)
+            x = [float(pos[0]), -pos[2], angle, float(vel[0]), -vel[2], float(rates[1])]
         else:
-            x = np.array([pos[0], pos[1], angle], dtype=float)
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"{t} holds non-finite values for the model state: {x.tolist()}")
-        return x, int(msg.time_usec)
+            x = [float(pos[0]), float(pos[1]), angle]
+        if not all(map(math.isfinite, x)):  # on the floats: numpy's per-call cost is most of it
+            raise ValueError(f"{t} holds non-finite values for the model state: {x}")
+        return np.array(x), int(msg.time_usec)
 
 
 # ----------------------------------------------------------------------------------- commands
@@ -320,7 +320,7 @@ class ActuatorMap:
     def input_to_raw(self, u) -> list[int]:
         """RawCommand counts for input ``u``, in plain floats (once per command): the array
         formulas' results (``np.clip``, ``np.rint``: half to even) at a fifth of their cost."""
-        u = [float(v) for v in u]
+        u = u.tolist() if isinstance(u, np.ndarray) else [float(v) for v in u]
         if self.kind == "quadrotor2d":  # the ESC's throttle for each rotor's thrust
             scaled = [self.curve.throttle_of(v / hi) for v, hi in zip(u, self._hi_f)]
         else:

@@ -158,6 +158,22 @@ def test_odometry_in_another_frame_is_refused():
         wire.StateDecoder("quadrotor2d").decode(msg)
 
 
+@pytest.mark.parametrize("kind, channel", [("quadrotor2d", 0), ("quadrotor2d", 5), ("unicycle", 1)])
+def test_a_state_with_a_non_finite_value_is_refused(kind, channel):
+    """NaN / inf where the model reads its state: refused, naming the message (the unicycle's
+    unknown velocity is NaN on the wire and not part of its state, so that passes)."""
+    x = np.array([0.3, 0.7, -0.2, 1.1, -0.4, 2.0])[: 6 if kind == "quadrotor2d" else 3]
+    dec = wire.StateDecoder(kind)
+    assert np.all(np.isfinite(dec.decode(wire.encode_odometry(kind, x, 0))[0]))
+    x[channel] = math.inf
+    with pytest.raises(ValueError, match="ODOMETRY holds non-finite values for the model state"):
+        dec.decode(wire.encode_odometry(kind, x, 0))
+    msg = wire.encode_odometry(kind, np.zeros_like(x), 0)
+    msg.q = [math.nan, 0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="non-finite attitude quaternion"):
+        dec.decode(msg)
+
+
 def test_actuator_maps_follow_px4_ranges():
     quad = wire.ActuatorMap(Quadrotor2D())
     assert np.allclose(quad.controls_to_input([0.0, 1.0]), [0.0, 2.0])
