@@ -346,7 +346,7 @@ class Bridge:
         if can_fd >= 0:
             fds[can_fd] = "can"
         now = time.monotonic()
-        wait = max(0.0, min(timeout, self._next_deadline() - now))
+        wait = max(0.0, min(timeout, self._next_deadline(now) - now))
         try:
             ready, _, _ = select.select(list(fds), [], [], wait)
         except (OSError, ValueError):  # a descriptor closed under us: next pass re-reads them
@@ -365,7 +365,7 @@ class Bridge:
             self._poll_can()  # buses without a descriptor (virtual) are polled every pass
         self._timers(time.monotonic())
 
-    def _next_deadline(self) -> float:
+    def _next_deadline(self, now: float) -> float:
         t = min(
             self._next_heartbeat,
             self._next_node_status if self.can is not None else math.inf,
@@ -375,7 +375,12 @@ class Bridge:
             self.services.next_deadline(),
         )
         if self.mode == MODE_UPSTREAM_SILENT:
-            t = min(t, self._next_failsafe)
+            if self.state_fresh(now) and not self._safe_retry:
+                # the samples drive the failsafe (served as they arrive); its timer matters
+                # only once the state is stale: waking at it would spin until the next sample
+                t = min(t, self.x_rx + self.cfg.state.timeout)
+            else:
+                t = min(t, self._next_failsafe)
         elif self.had_command:
             t = min(t, self.last_cmd_rx + self.cfg.upstream.timeout)
             if self.mode == MODE_ACTIVE:

@@ -154,3 +154,35 @@ def test_silent_upstream_failsafe_sends_one_command_per_state_sample():
         assert r.bridge.mode == "FAILSAFE_UPSTREAM_SILENT"
     finally:
         r.close()
+
+
+def test_silent_upstream_failsafe_does_not_spin_between_samples():
+    """Served its sample, the silent failsafe has nothing to do until the next one (or until
+    the state goes stale); its timer stayed in the past, so every loop pass found a deadline
+    already due and polled without waiting: a whole core for as long as the policy was silent.
+    Here almost no pass starts with its next deadline already past."""
+    r = Rig(**{"state.timeout": 0.5})
+    calls = {"all": 0, "past": 0}
+    next_deadline = r.bridge._next_deadline
+
+    def counted(now):
+        t = next_deadline(now)
+        calls["all"] += 1
+        calls["past"] += t <= now
+        return t
+
+    try:
+        r.step(HOVER, np.array([0.2, 0.2]))
+        r.wait_until(lambda: r.bridge.mode == "FAILSAFE_UPSTREAM_SILENT", timeout=3.0)
+        r.bridge._next_deadline = counted
+        sent_before = r.counters.failsafe_commands
+        t_next = time.monotonic()
+        for _ in range(100):  # a second of state at the model's rate, the policy silent
+            t_next += r.model.dt
+            r.send_state(HOVER)
+            time.sleep(max(0.0, t_next - time.monotonic()))
+        assert r.counters.failsafe_commands - sent_before >= 95  # still one per sample
+        assert calls["all"] > 100
+        assert calls["past"] < 0.05 * calls["all"], calls
+    finally:
+        r.close()
