@@ -486,7 +486,22 @@ def _deployed_main(args) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     policies = (*POLICIES, "flip") if args.policy == "all" else (args.policy,)
     out = {"model": args.model, "loop": loop, "results": []}
-    for policy in policies:
+    if args.check_barrier:  # the deployed certificate's own check (boxes, bound, existence)
+        from dobcbf.validity import check_deployed_validity, format_deployed_report
+
+        if args.disturbance:
+            raise ValueError("--check-barrier checks the declared class; drop --disturbance")
+        filt = DobCbfFilter.for_model(Quadrotor2D(), config="robust", backend="python", **loop)
+        if not filt.deployed:
+            raise ValueError(
+                "--check-barrier of the deployed loop needs --latency or --state-error"
+            )
+        rep = check_deployed_validity(filt, np.random.default_rng(args.seed))
+        print(format_deployed_report(rep))
+        out["validity"] = rep.summary()
+    if args.no_sweep and not args.check_barrier:
+        raise ValueError("--no-sweep needs --check-barrier")
+    for policy in () if args.no_sweep else policies:
         for rec in (False, True) if args.disturbance else (True,):
             s = run_deployed_sweep(
                 policy,
