@@ -406,6 +406,15 @@ def register(sub) -> None:
         help="per-state bound on |measured - true|: six comma-separated numbers",
     )
     g.add_argument(
+        "--slew-rate",
+        type=_slew_rates,
+        default=argparse.SUPPRESS,
+        metavar="R",
+        help="N/s: the rotors follow each command at most this fast (one rate, or one per rotor "
+        "comma-separated). OUTSIDE the filter's claim (it does not model a slew limit): measures "
+        "how the guarantee fails there",
+    )
+    g.add_argument(
         "--disturbance",
         choices=sorted(OUT_OF_CLASS),
         default=argparse.SUPPRESS,
@@ -437,6 +446,20 @@ def _floats(text: str) -> list[float]:
         ) from None
     if len(vals) != 6:
         raise argparse.ArgumentTypeError(f"expected six numbers (one per state), got {len(vals)}")
+    return vals
+
+
+def _slew_rates(text: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a slew rate in N/s or one per rotor, comma-separated, got {text!r}"
+        ) from None
+    if len(vals) not in (1, 2) or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise argparse.ArgumentTypeError(
+            f"expected one or two (one per rotor) finite rates > 0 in N/s, got {text!r}"
+        )
     return vals
 
 
@@ -476,16 +499,21 @@ def _deployed_main(args) -> int:
     from dobcbf.verify_deployed import adversarial_search, format_deployed_row, run_deployed_sweep
 
     if args.model != "quadrotor2d":
-        if args.disturbance or args.adversarial:
-            raise ValueError("--disturbance and --adversarial apply to the quadrotor")
+        if args.disturbance or args.adversarial or args.slew_rate:
+            raise ValueError("--disturbance, --adversarial and --slew-rate apply to the quadrotor")
         return _deployed_unicycle_main(args)
+    if args.slew_rate and (args.adversarial or args.check_barrier):
+        raise ValueError(
+            "--slew-rate runs the random and scripted sweeps only: the adversarial search and "
+            "--check-barrier work on the filter's certificate, which does not model a slew limit"
+        )
     if args.config not in ("robust", "all"):
         raise ValueError("the deployed-loop sweeps run the robust configuration (--config robust)")
     latency = 0.0 if args.latency is None else args.latency
     loop = {"latency": latency, "latency_min": args.latency_min, "state_error": args.state_error}
     args.out.mkdir(parents=True, exist_ok=True)
     policies = (*POLICIES, "flip") if args.policy == "all" else (args.policy,)
-    out = {"model": args.model, "loop": loop, "results": []}
+    out = {"model": args.model, "loop": {**loop, "slew_rate": args.slew_rate}, "results": []}
     if args.check_barrier:  # the deployed certificate's own check (boxes, bound, existence)
         from dobcbf.validity import check_deployed_validity, format_deployed_report
 
@@ -511,6 +539,7 @@ def _deployed_main(args) -> int:
                 disturbance=args.disturbance,
                 recovery=rec,
                 backend=args.backend,
+                slew_rate=args.slew_rate,
                 **loop,
             )
             print(format_deployed_row(s), flush=True)
@@ -526,6 +555,7 @@ def _deployed_main(args) -> int:
         out["adversarial"] = adv
     tag = f"deployed-l{latency:g}-lmin{args.latency_min:g}"
     tag += "-err" if args.state_error else ""
+    tag += f"-slew{'x'.join(f'{v:g}' for v in args.slew_rate)}" if args.slew_rate else ""
     tag += f"-{args.disturbance}" if args.disturbance else ""
     path = args.out / f"summary-{args.model}-{tag}-{args.policy}.json"
     path.write_text(json.dumps(out, indent=1) + "\n")
@@ -560,12 +590,13 @@ def _deployed_unicycle_main(args) -> int:
 
 
 def _main(args) -> int:
-    for name in ("latency", "state_error", "disturbance"):  # no default shown in --help
+    for name in ("latency", "state_error", "disturbance", "slew_rate"):  # no default in --help
         if not hasattr(args, name):
             setattr(args, name, None)
     if args.policy == "flip" and args.latency is None and args.state_error is None:
         args.latency = 0.0  # the flip policy is a deployed-loop sweep
     deployed = args.latency is not None or args.state_error is not None
+    deployed = deployed or args.slew_rate is not None
     if (deployed or args.disturbance or args.adversarial) and not args.merge:
         return _deployed_main(args)
     if args.merge:

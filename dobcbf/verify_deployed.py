@@ -12,6 +12,16 @@ in class :func:`dobcbf.robust.filter_inputs` for the whole batch at once, out of
 per rollout); the plant is :func:`dobcbf.deployed.delayed_batch` either way. In class the filter
 runs without its observer (the certified decision alone, which never reads it); out of class
 with it, because the class monitor lives in each rollout's observer.
+
+``slew_rate`` (N/s per rotor) puts the sweep *outside* the filter's claim: the plant's actuators
+follow each command at most that fast (:func:`dobcbf.deployed.slewed_batch`, the ramp integrated
+within the step), and the filter is told what acted in place of each command it returned
+(``set_applied``; the Python path passes it as the pending command): the actuators' mean over
+the period that command drives them (from ``latency`` after its measurement, one ``dt`` long;
+the rate limiter is deterministic, so this is exact when the command is returned). No filter
+models the limit (``DobCbfFilter.for_model`` refuses ``slew_rate``): such a sweep measures how
+the guarantee fails there, and its summary says so (``"claim": "outside: slew_rate not
+modelled"``).
 """
 
 from __future__ import annotations
@@ -23,7 +33,14 @@ import numpy as np
 
 from dobcbf.controllers import quadrotor_reference
 from dobcbf.core import CoreBatch
-from dobcbf.deployed import delayed_batch, measure
+from dobcbf.deployed import (
+    check_slew_rate,
+    delayed_batch,
+    measure,
+    slew_mean,
+    slew_toward,
+    slewed_batch,
+)
 from dobcbf.models import Quadrotor2D, simulate_step
 from dobcbf.robust import DisturbanceClass, filter_inputs, robust_filter
 
@@ -105,6 +122,30 @@ def batch_disturbance(model: Quadrotor2D, m: dict, rows, t: float):
     return d
 
 
+def deployed_claim(disturbance: str | None, slew_rate=None) -> str:
+    """Whether a sweep's loop is inside the robust filter's claim (``"inside"``: latency,
+    state error and disturbance as the filter was told) or outside it, and why."""
+    outside = []
+    if disturbance in OUT_OF_CLASS:
+        outside.append("disturbance outside the class")
+    if slew_rate is not None:
+        outside.append("slew_rate not modelled")
+    return "outside: " + ", ".join(outside) if outside else "inside"
+
+
+def _set_applied_batch(batch: CoreBatch, u: np.ndarray) -> None:
+    """Every instance's ``set_applied`` (:meth:`dobcbf.core.CoreFilter.set_applied`, the core's
+    ``dobcbf_core_set_applied``): row ``i`` of ``u`` acted in place of instance ``i``'s last
+    returned command. ``CoreBatch`` has no method for it, so this calls the core per handle."""
+    import ctypes
+
+    buf = (ctypes.c_double * u.shape[1])()
+    for i, h in enumerate(batch._handles):
+        buf[:] = u[i].tolist()
+        if batch._lib.dobcbf_core_set_applied(h, ctypes.addressof(buf)) != 0:
+            raise RuntimeError(f"set_applied of rollout {i} failed (not stepped since reset?)")
+
+
 def _latencies(n, latency, latency_min):
     levels = np.linspace(latency_min, latency, LATENCY_LEVELS if latency > latency_min else 1)
     return levels[np.arange(n) % len(levels)]
@@ -122,17 +163,26 @@ def run_deployed_sweep(
     recovery: bool = True,
     progress: bool = True,
     backend: str = "c",
+    slew_rate=None,
 ) -> dict:
     """One sweep of the robust quadrotor filter in the deployed loop; returns its summary.
-    ``backend``: who decides, ``"c"`` (the compiled core, batched) or ``"python"`` (numpy)."""
+    ``backend``: who decides, ``"c"`` (the compiled core, batched) or ``"python"`` (numpy).
+    ``slew_rate`` (N/s, one for both rotors or one each): actuators that follow the command at
+    most that fast, outside the filter's claim (see the module's docstring)."""
     from dobcbf.verify import batch_policy
 
     _check_backend(backend)
     model, rng, n = Quadrotor2D(), np.random.default_rng(seed), int(samples)
     if n < 1 or steps < 1:
         raise ValueError(f"samples and steps must be >= 1, got {samples!r}, {steps!r}")
+    slew = check_slew_rate(slew_rate, model.m)
     loop = {"latency": latency, "latency_min": latency_min, "state_error": state_error}
     per_instance = disturbance is not None  # the class monitor needs each rollout's observer
+    if slew is not None and per_instance and backend == "python":
+        raise ValueError(
+            "slew_rate with a named disturbance needs backend='c': the Python filter "
+            "(RobustQuadrotorFilter) has no set_applied to be told what the actuators did"
+        )
     filt = robust_filter(model, recovery=recovery, observer=per_instance, **loop)
     batch = CoreBatch(filt, n) if backend == "c" else None
     x = (batch.filter if batch is not None else filt).sample_certified(rng, n)
@@ -149,6 +199,10 @@ def run_deployed_sweep(
             filters.append(f)
     hover = np.full((n, 2), model.hover_thrust)
     cmds = [hover, hover, hover]  # returned commands, newest first
+    told = [hover, hover]  # what the filter knows acted, newest first (with slew: set_applied)
+    actuator = hover.copy()  # the actuators' state (slew: where they are on their ramp)
+    window_start = hover.copy()  # ... when the next returned command starts driving them
+    lag_max = 0.0  # the largest |command - what acted in its place|
     r = model.safe_radius
     min_h = 0.5 * (r * r - x[:, 0] ** 2 - x[:, 1] ** 2)
     first_flag = np.full(n, np.inf)
@@ -178,7 +232,7 @@ def run_deployed_sweep(
                 if not info["disturbance_in_class"] and not math.isfinite(first_flag[i]):
                     first_flag[i] = t
         elif filt.deployed:
-            boxes = filt.deployed_boxes(xm, cmds[:2])
+            boxes = filt.deployed_boxes(xm, told)
             u, status, _ = filter_inputs(filt, boxes.centre, u_rl, boxes=boxes)
         else:
             u, status, _ = filter_inputs(filt, xm, u_rl)
@@ -186,9 +240,22 @@ def run_deployed_sweep(
         counts["relaxed"] += int(np.sum(status == "infeasible_relaxed"))
         counts["out_of_class"] += int(np.sum(status == "out_of_class"))
         cmds = [u, cmds[0], cmds[1]]
-        x, at_switch = delayed_batch(
-            model, x, cmds, lat, lambda j, t=t: batch_disturbance(model, members, j, t)
-        )
+        told = [u, told[0]]
+        if slew is not None:  # u drives the actuators for dt, from where the last one left them
+            acted = slew_mean(window_start, u, slew, model.dt)
+            window_start = slew_toward(window_start, u, slew, model.dt)
+            lag_max = max(lag_max, float(np.max(np.abs(u - acted))))
+            told[0] = acted
+            if batch is not None:
+                _set_applied_batch(batch, acted)
+
+        def dist(j, t=t):
+            return batch_disturbance(model, members, j, t)
+
+        if slew is None:
+            x, at_switch = delayed_batch(model, x, cmds, lat, dist)
+        else:
+            x, at_switch, actuator, _ = slewed_batch(model, x, actuator, cmds, lat, slew, dist)
         counts["left_S_at_switch"] += int(np.sum(~filt.cert.contains(at_switch)))
         h = 0.5 * (r * r - x[:, 0] ** 2 - x[:, 1] ** 2)
         violation_time = np.where((h < 0) & ~np.isfinite(violation_time), t, violation_time)
@@ -210,6 +277,8 @@ def run_deployed_sweep(
         "disturbance": disturbance or "class (random member)",
         "recovery": recovery,
         "backend": backend,
+        "slew_rate": None if slew is None else slew.tolist(),
+        "claim": deployed_claim(disturbance, slew_rate),
         "violations": int(np.sum(violated)),
         "worst_h": float(np.min(min_h)),
         "intervention_rate": counts["changed"] / active_steps,
@@ -220,6 +289,8 @@ def run_deployed_sweep(
     }
     if policy == "tracking":
         summary["tracking_error_mean_m"] = track / active_steps
+    if slew is not None:
+        summary["actuator_lag_max"] = lag_max
     if per_instance:
         flagged = np.isfinite(first_flag)
         summary["flagged_rollouts"] = int(np.sum(flagged))
@@ -299,6 +370,7 @@ def run_deployed_unicycle(
         "disturbance": f"slip in [0, {UNICYCLE_SLIP_MAX}]",
         "recovery": False,
         "backend": backend,
+        "claim": deployed_claim(None),
         "violations": int(np.sum(min_clear < 0)),
         "worst_h": float(np.min(min_clear)),
         "min_W_at_switch": min_w,
@@ -322,12 +394,25 @@ def format_deployed_row(s: dict) -> str:
         flags = f"  flagged {s['flagged_rollouts']}/{s['rollouts']}" + (
             f" (median {ft:.2f} s)" if ft is not None else ""
         )
+    slew = ""
+    if s.get("slew_rate") is not None:
+        slew = f"  slew {_rates(s['slew_rate'])} N/s"
+    why = s.get("claim", "inside").removeprefix("outside: ")
+    claim = "" if why == "inside" else f"  OUTSIDE the filter's claim ({why})"
+    left = s.get("left_certified_set_at_switch")
+    left = "" if left is None or "min_W_at_switch" in s else f"  {left} switches outside S"
     return (
-        f"{s['policy']:9s} latency [{lat[0]:.3f}, {lat[1]:.3f}] s  {s['disturbance']:22s} "
+        f"{s['policy']:9s} latency [{lat[0]:.3f}, {lat[1]:.3f}] s{slew}  {s['disturbance']:22s} "
         f"recovery {'on ' if s['recovery'] else 'off'}  violations {s['violations']}/"
         f"{s['rollouts']}  worst h {s['worst_h']:+.4f}  interventions "
-        f"{100 * s['intervention_rate']:.1f} %  relaxed {s['relaxed_steps']}{flags}{extra}"
+        f"{100 * s['intervention_rate']:.1f} %  relaxed {s['relaxed_steps']}{left}{flags}{extra}"
+        f"{claim}"
     )
+
+
+def _rates(rates) -> str:
+    """A slew rate per input as written: one number when they are equal."""
+    return f"{rates[0]:g}" if len(set(rates)) == 1 else ",".join(f"{v:g}" for v in rates)
 
 
 def adversarial_search(
@@ -464,9 +549,9 @@ def deployed_tables(folder) -> str:
         else:
             rows += data.get("results", [])
     head = (
-        "| model | policy | latency [min, max] s | state error | disturbance | recovery | "
-        "rollouts | violations | worst h | interventions | relaxed steps | other |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| model | policy | latency [min, max] s | state error | slew N/s | disturbance | "
+        "recovery | claim | rollouts | violations | worst h | interventions | relaxed steps | "
+        "other |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for r in rows:
@@ -481,11 +566,18 @@ def deployed_tables(folder) -> str:
                 f"flagged {r['flagged_rollouts']}/{r['rollouts']}"
                 + (f", median {ft:.2f} s" if ft is not None else "")
             )
+        if r.get("left_certified_set_at_switch") and "min_W_at_switch" not in r:
+            other.append(f"{r['left_certified_set_at_switch']} switches outside S")
+        if r.get("actuator_lag_max") is not None:
+            other.append(f"command - applied up to {r['actuator_lag_max']:.2f} N")
         err = "yes" if r.get("state_error") else "-"
+        slew = "-" if r.get("slew_rate") is None else _rates(r["slew_rate"])
+        claim = r.get("claim") or deployed_claim(r["disturbance"], r.get("slew_rate"))
         lat = r["latency"]
         lines.append(
-            f"| {r['model']} | {r['policy']} | [{lat[0]:g}, {lat[1]:g}] | {err} | "
-            f"{r['disturbance']} | {'on' if r.get('recovery') else 'off'} | {r['rollouts']} | "
+            f"| {r['model']} | {r['policy']} | [{lat[0]:g}, {lat[1]:g}] | {err} | {slew} | "
+            f"{r['disturbance']} | {'on' if r.get('recovery') else 'off'} | {claim} | "
+            f"{r['rollouts']} | "
             f"{r['violations']} | {r['worst_h']:+.4f} | {100 * r['intervention_rate']:.1f} % | "
             f"{r['relaxed_steps']} | {'; '.join(other)} |"
         )
