@@ -10,5 +10,7 @@ Modules, one job each:
 - ``config``: defaults, TOML file, overrides, validation
 - ``engine``, ``fmu_engine``: the filter engines (Python reference, C filter FMU via fmpy)
 - ``failsafe``: the safe command
-- ``runtime``: the bridge loop; ``cli``: the command line
+- ``supervisor``: the mode machine (failsafe modes, engine readiness, which command source acts),
+  on an injected clock
+- ``runtime``: the bridge's I/O loop, which feeds the supervisor events; ``cli``: the command line
 """

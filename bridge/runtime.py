@@ -4,12 +4,14 @@ Per policy command (``HIL_ACTUATOR_CONTROLS`` from the upstream link, from an al
 decode -> engine.step(latest state, u_rl) -> write u_safe downstream (DroneCAN RawCommand or
 MAVLink HIL_ACTUATOR_CONTROLS). Everything it does not filter it forwards unchanged by the
 MAVLink routing rules. Failsafes replace the command when the state is stale, the policy silent
-or the command invalid; the engine only ever sees commands that were really sent.
+or the command invalid; the engine only ever sees commands that were really sent. Which of them
+acts, and when, is the supervisor's decision (:mod:`.supervisor`): this module does the I/O.
 """
 
 from __future__ import annotations
 
 import collections
+import functools
 import gc
 import json
 import logging
@@ -43,6 +45,18 @@ from .mavlink_link import MavlinkLink, load_signing_key, mavlink2
 from .params import PARAMS
 from .routing import Router
 from .services import Services
+from .supervisor import (
+    ACTIVE,
+    FILTER,
+    HOLD,
+    MODES,
+    SAFE,
+    SAFE_FILTERED,
+    STALE_STATE,
+    UPSTREAM_SILENT,
+    WAITING,
+    Supervisor,
+)
 from .transport import open_transport
 
 log = logging.getLogger("dobcbf.bridge")
@@ -55,11 +69,12 @@ COMMAND_IDS = {
 }
 STATE_IDS = {mavlink2.MAVLINK_MSG_ID_ODOMETRY, mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION}
 
-MODE_WAITING = "WAITING"  # no command received yet
-MODE_ACTIVE = "ACTIVE"
-MODE_STALE_STATE = "FAILSAFE_STALE_STATE"
-MODE_UPSTREAM_SILENT = "FAILSAFE_UPSTREAM_SILENT"
-MODES = (MODE_WAITING, MODE_ACTIVE, MODE_STALE_STATE, MODE_UPSTREAM_SILENT)
+
+# the STATUSTEXT when an engine flag turns on, and off
+FLAG_TEXTS = {
+    "infeasible": ("QP infeasible: best-effort input", "QP feasible again"),
+    "out_of_class": ("disturbance out of class: recovery", "disturbance back in class"),
+}
 
 _LATENCY_CAP = 1 << 21  # samples kept for percentiles (over 80 min at 400 Hz)
 
@@ -103,11 +118,26 @@ class Counters:
 
 
 class Bridge:
-    def __init__(self, cfg: BridgeConfig):
+    """The I/O loop: wiring, the select loop, routing, accounting, latency and telemetry. Its
+    mode machine (failsafes, engine readiness, which command source acts) is
+    :class:`~dobcbf.bridge.supervisor.Supervisor`: the loop feeds it events and asks it what to
+    do. ``clock``: monotonic seconds, shared with the supervisor."""
+
+    def __init__(self, cfg: BridgeConfig, clock=time.monotonic):
         self.cfg = cfg
+        self.clock = clock
         self.model = wire.build_model(cfg.model, cfg.model_dt)
         self.kind = wire.model_kind(self.model)
         self.dt = float(self.model.dt)
+        self.supervisor = Supervisor(
+            self.dt,
+            state_timeout=cfg.state.timeout,
+            upstream_timeout=cfg.upstream.timeout,
+            failsafe_period=cfg.failsafe.period or self.dt,
+            filter_safe_command=cfg.failsafe.filter_safe_command,
+            clock=clock,
+            on_mode=self._mode_changed,
+        )
         self.actuators = self._actuator_map()
         self._state_dts: collections.deque = collections.deque(maxlen=32)  # plant-time, s
         self._wall_dts: collections.deque = collections.deque(maxlen=32)  # read-time, s
@@ -160,41 +190,30 @@ class Bridge:
         self.write_times = np.empty(_LATENCY_CAP)
         self.n_latency = 0
         self._engine_time = math.nan
-        self.mode = MODE_WAITING
-        self.infeasible_flag = False
-        self.out_of_class_flag = False
         # state
         self.x: np.ndarray | None = None
-        self.x_time_usec = -1
-        self.x_rx = -math.inf
         self.state_src = (1, 1)
-        self.engine_ready = False
-        self.last_step_time_usec = None
         self.last_u_safe: np.ndarray | None = None
         self.last_u_written = np.zeros(self.model.m)  # motors off until the first command
         self.u_rl_last: np.ndarray | None = None  # the policy's latest valid command
         self._sample_rx = math.nan  # perf_counter when the latest new sample was read
-        self._sample_deadline = math.inf  # when the latest sample is stepped without a command
-        # timing
-        self.last_cmd_rx = -math.inf
-        self.had_command = False
-        self.failsafe_period = cfg.failsafe.period or self.dt
-        now = time.monotonic()
+        now = clock()
         # DroneCAN NodeStatus and ArmingStatus on their own timers: NodeStatus must never be
         # more than 1 s apart, whatever the heartbeat rate
         self._next_node_status = now
         self._next_arming = now
         self._next_heartbeat = now
         self._next_telemetry = now
-        self._next_failsafe = now
-        self._safe_sample = -1  # the state sample the silent failsafe last served
-        self._safe_retry = False
         self._next_log = (
             now + cfg.telemetry.log_interval if cfg.telemetry.log_interval else math.inf
         )
         self._tele = {
-            "h_min": math.nan, "slack": 0.0, "solve_us": 0.0, "interv": 0.0, "lat_us": 0.0
-        }  # fmt: skip
+            "h_min": math.nan,
+            "slack": 0.0,
+            "solve_us": 0.0,
+            "interv": 0.0,
+            "lat_us": 0.0,
+        }
         self._d_hat = np.zeros(self.model.n)
         self._start = now
         self._stop = False
@@ -236,10 +255,27 @@ class Bridge:
         self.latency = tuple(getattr(engine, "latency", (0.0, 0.0)))
         w = e.command_wait
         if w == "off" or (w == "auto" and self.latency[1] == 0.0):
-            self.command_wait = None  # only a policy command triggers a step
+            self.supervisor.command_wait = None  # only a policy command triggers a step
         else:
-            self.command_wait = 0.25 * self.latency[1] if w == "auto" else float(w)
+            self.supervisor.command_wait = 0.25 * self.latency[1] if w == "auto" else float(w)
         return engine
+
+    @property
+    def command_wait(self) -> float | None:
+        """s after a state sample before it is stepped with the policy's last command."""
+        return self.supervisor.command_wait
+
+    @property
+    def mode(self) -> str:
+        return self.supervisor.mode
+
+    @property
+    def x_time_usec(self) -> int:
+        """The latest state sample's timestamp (the plant's clock; -1 before the first)."""
+        return self.supervisor.x_time_usec
+
+    def state_fresh(self, now: float | None = None) -> bool:
+        return self.supervisor.state_fresh(now)
 
     def _actuator_map(self) -> wire.ActuatorMap:
         d = self.cfg.downstream
@@ -259,17 +295,15 @@ class Bridge:
                     self.params_changed(name)
                 return refused
 
-            params.append(
-                NodeParam(
-                    p.name, lambda name=p.name: table.get(name), p.lo, p.hi,
-                    table.get(p.name), p.integer, setter if p.name in table.writable else None,
-                )
-            )  # fmt: skip
+            getter = functools.partial(table.get, p.name)
+            writable = setter if p.name in table.writable else None
+            default = table.get(p.name)
+            params.append(NodeParam(p.name, getter, p.lo, p.hi, default, p.integer, writable))
         return NodeServices("org.dobcbf.bridge", params, self._node_health)
 
     def _node_health(self) -> tuple[int, int]:
-        failsafe = self.mode in (MODE_STALE_STATE, MODE_UPSTREAM_SILENT)
-        return (HEALTH_WARNING if failsafe else HEALTH_OK), MODE_OPERATIONAL
+        health = HEALTH_WARNING if self.supervisor.failsafe else HEALTH_OK
+        return health, MODE_OPERATIONAL
 
     def _maybe_rebuild_engine(self) -> None:
         """At an engine restart: follow a measured state rate that changes the auto latency."""
@@ -329,9 +363,9 @@ class Bridge:
         log.info("effective configuration:\n%s", self.describe())
         self.statustext("bridge started", mavlink2.MAV_SEVERITY_INFO)
         print(self.startup_summary(), file=sys.stderr, flush=True)
-        end = math.inf if duration is None else time.monotonic() + duration
+        end = math.inf if duration is None else self.clock() + duration
         gc.freeze()  # everything built so far lives for the whole run: keep it out of GC scans
-        while not self._stop and time.monotonic() < end:
+        while not self._stop and self.clock() < end:
             self.spin_once(timeout=0.005)
 
     def spin_once(self, timeout: float = 0.005) -> None:
@@ -345,7 +379,7 @@ class Bridge:
         can_fd = self.can.fileno() if self.can is not None else -1
         if can_fd >= 0:
             fds[can_fd] = "can"
-        now = time.monotonic()
+        now = self.clock()
         wait = max(0.0, min(timeout, self._next_deadline(now) - now))
         try:
             ready, _, _ = select.select(list(fds), [], [], wait)
@@ -363,7 +397,7 @@ class Bridge:
                     log.exception("internal error on a %s frame from %s", frame.msgid, name)
         if self.can is not None and (can_fd < 0 or can_fd in ready):
             self._poll_can()  # buses without a descriptor (virtual) are polled every pass
-        self._timers(time.monotonic())
+        self._timers(self.clock())
 
     def _next_deadline(self, now: float) -> float:
         t = min(
@@ -373,20 +407,8 @@ class Bridge:
             self._next_telemetry,
             self._next_log,
             self.services.next_deadline(),
+            self.supervisor.next_deadline(now),
         )
-        if self.mode == MODE_UPSTREAM_SILENT:
-            if self.state_fresh(now) and not self._safe_retry:
-                # the samples drive the failsafe (served as they arrive); its timer matters
-                # only once the state is stale: waking at it would spin until the next sample
-                t = min(t, self.x_rx + self.cfg.state.timeout)
-            else:
-                t = min(t, self._next_failsafe)
-        elif self.had_command:
-            t = min(t, self.last_cmd_rx + self.cfg.upstream.timeout)
-            if self.mode == MODE_ACTIVE:
-                t = min(t, self.x_rx + self.cfg.state.timeout)
-                if self.command_wait is not None and self._sample_due():
-                    t = min(t, self._sample_deadline)
         return t
 
     # --------------------------------------------------------------------- frame intake
@@ -451,8 +473,10 @@ class Bridge:
                 self.counters.forwarded += 1
 
     def handle_state(self, frame) -> None:
+        sup = self.supervisor
+        prev = sup.x_time_usec
         try:
-            if int(frame.msg.time_usec) < self.x_time_usec:
+            if int(frame.msg.time_usec) < prev:
                 # the plant restarted: start the filter and the angle unwrapping afresh
                 self.decoder.reset()
             x, t_usec = self.decoder.decode(frame.msg)
@@ -460,20 +484,19 @@ class Bridge:
             self.counters.state_rejected += 1
             log.debug("state rejected: %s", exc)
             return
-        if t_usec < self.x_time_usec:
+        if t_usec < prev:
             self.counters.state_time_resets += 1
-            self.engine_ready = False
             self._state_dts.clear()
-        elif t_usec > self.x_time_usec >= 0:
-            self._state_dts.append((t_usec - self.x_time_usec) * 1e-6)
+        elif t_usec > prev >= 0:
+            self._state_dts.append((t_usec - prev) * 1e-6)
             self._wall_dts.append(frame.rx_time - self._last_sample_wall)
-        if t_usec != self.x_time_usec:  # a new sample: its latency is counted from here
+        if t_usec != prev:  # a new sample: its latency is counted from here
             self._sample_rx = self._last_sample_wall = frame.rx_time
             self._scale = self.time_scale()  # once per sample, not per write
-            wait = (self.command_wait or 0.0) * self._scale  # vehicle s -> wall s
-            self._sample_deadline = time.monotonic() + wait
+        now = self.clock()
+        sup.on_state(t_usec, now, self._scale)  # the plant restarted: so does the engine
         self.counters.state_rx += 1
-        self.x, self.x_time_usec, self.x_rx = x, t_usec, time.monotonic()
+        self.x = x
         self.state_src = (frame.src_system, frame.src_component)
         # the ground station sees the vehicle's whole stream (no sequence gaps = no false
         # "packet loss"); the policy gets ODOMETRY
@@ -484,11 +507,8 @@ class Bridge:
             self.links["upstream"].send(frame.msg)
         else:
             self.links["upstream"].send(wire.encode_odometry(self.kind, x, t_usec))
-        if self.mode == MODE_UPSTREAM_SILENT:
-            self._silent_failsafe(self.x_rx)  # the sample's safe command now, not at a timer
-
-    def state_fresh(self, now: float) -> bool:
-        return self.x is not None and now - self.x_rx <= self.cfg.state.timeout
+        if sup.mode == UPSTREAM_SILENT:
+            self._silent_failsafe(now)  # the sample's safe command now, not at a timer
 
     def handle_command(self, frame) -> None:
         rx = frame.rx_time
@@ -496,9 +516,7 @@ class Bridge:
             self.counters.rejected_not_allowlisted += 1
             return
         self.counters.commands_rx += 1
-        now = time.monotonic()
-        self.last_cmd_rx = now
-        self.had_command = True
+        now = self.clock()
         try:
             if frame.msgid == MSG_HIL_ACTUATOR_CONTROLS:
                 u_rl = self.actuators.controls_to_input(frame.msg.controls)
@@ -511,17 +529,17 @@ class Bridge:
                 self.services.setpoint(now)  # an offboard setpoint: PX4's proof of life
         except ValueError as exc:
             self.u_rl_last = None  # the samples after it get the safe command, not an old one
+            self.supervisor.on_command(False, now)
             self.counters.rejected_invalid += 1
             if self.counters.rejected_invalid == 1 or self.counters.rejected_invalid % 100 == 0:
                 self.statustext(f"command rejected: {exc}"[:50], mavlink2.MAV_SEVERITY_WARNING)
             self._send_safe(now, src=None, rx=rx)
             return
-        if not self.state_fresh(now):
-            self.set_mode(MODE_STALE_STATE, now)
+        act = self.supervisor.on_command(True, now)
+        if act == SAFE:  # the state is stale
             self._send_safe(now, src=None, rx=rx)
             return
-        self.set_mode(MODE_ACTIVE, now)
-        if not self.has_new_state():
+        if act == HOLD:
             # one command per state sample: the observer must not step twice on one measurement,
             # and the actuators already hold the command written for this sample
             self.counters.commands_held += 1
@@ -540,58 +558,41 @@ class Bridge:
 
     def params_changed(self, name: str) -> None:
         """A PARAM_SET was applied to the live config: refresh what is derived from it."""
-        self.failsafe_period = self.cfg.failsafe.period or self.dt
+        sup, cfg = self.supervisor, self.cfg
+        sup.state_timeout = cfg.state.timeout
+        sup.upstream_timeout = cfg.upstream.timeout
+        sup.failsafe_period = cfg.failsafe.period or self.dt
+        sup.filter_safe_command = cfg.failsafe.filter_safe_command
         if name == "ENG_LATENCY":  # a new certificate: the engine restarts on the next sample
             self.engine = self._build_engine()
-            self.engine_ready = False
+            sup.on_new_certificate()
         if name.startswith("THR_"):  # the ESCs' thrust curve
             self.actuators = self._actuator_map()
         log.info("parameter %s set to %s", name, self.services.params.get(name))
 
     # -------------------------------------------------------------------- filter + write
-    def has_new_state(self) -> bool:
-        """True when the latest state sample has not been filtered on yet."""
-        return not self.engine_ready or self.last_step_time_usec != self.x_time_usec
-
-    def _sample_due(self) -> bool:
-        """The latest sample still needs its step: new, and about dt after the last step (a
-        state stream faster than the control rate is stepped once per dt, not per sample)."""
-        if not self.engine_ready:
-            return True
-        if self.last_step_time_usec is None:
-            return True
-        return self.x_time_usec - self.last_step_time_usec >= 0.9 * self.dt * 1e6
-
     def _held_step(self, now: float) -> None:
         """``engine.command_wait`` after a sample without a policy command for it: step the
         filter on the sample with the policy's last command, so every sample is stepped within
         the latency the filter certifies (the actuators must not hold a command longer than it
         assumes)."""
-        if (
-            self.command_wait is None
-            or self.mode != MODE_ACTIVE
-            or now < self._sample_deadline
-            or not self.state_fresh(now)
-            or not self._sample_due()
-        ):
+        act = self.supervisor.held_step(now)
+        if act is None:
             return
-        if self.u_rl_last is None:  # the policy's last command was invalid
-            self._send_safe(now, src=None, rx=None)
-            return
-        u = self._filter(self.u_rl_last)
-        if u is None:
+        u = self._filter(self.u_rl_last) if act == FILTER else None
+        if u is None:  # the policy's last command was invalid, or the step failed
             self._send_safe(now, src=None, rx=None)
             return
         self.counters.commands_reused += 1
         self._write(u, None, None, None)
 
     def _filter(self, u_rl: np.ndarray) -> np.ndarray | None:
-        """u_safe for the latest state sample (callers check :meth:`has_new_state` first)."""
-        if not self.engine_ready:
+        """u_safe for the latest state sample (the supervisor said it is new)."""
+        sup = self.supervisor
+        if not sup.engine_ready:
             self._maybe_rebuild_engine()
             self.engine.reset(self.x, u_applied=self.last_u_written)
-            self.engine_ready = True
-            self.last_step_time_usec = None
+            sup.on_engine_reset()
             self.counters.engine_resets += 1
         try:
             t0 = time.perf_counter()
@@ -600,9 +601,8 @@ class Bridge:
         except (ValueError, RuntimeError) as exc:
             self.counters.engine_errors += 1
             log.warning("engine step failed: %s", exc)
-            self.engine_ready = False
+            sup.on_engine_error()
             return None
-        self.last_step_time_usec = self.x_time_usec
         self.last_u_safe = u
         self._account(info)
         return u
@@ -614,20 +614,14 @@ class Bridge:
         infeasible = str(info.get("status", "")).startswith("infeasible")
         if infeasible:
             self.counters.infeasible += 1
-        if infeasible != self.infeasible_flag:
-            self.infeasible_flag = infeasible
-            self.statustext(
-                "QP infeasible: best-effort input" if infeasible else "QP feasible again",
-                mavlink2.MAV_SEVERITY_CRITICAL if infeasible else mavlink2.MAV_SEVERITY_NOTICE,
-            )
+        # the engine's monitor: disturbance outside its class
         ooc = bool(info.get("out_of_class", False)) or info.get("status") == "out_of_class"
         if ooc:
             self.counters.out_of_class += 1
-        if ooc != self.out_of_class_flag:  # the engine's monitor: disturbance outside its class
-            self.out_of_class_flag = ooc
+        for flag, on in self.supervisor.on_step(infeasible, ooc):
             self.statustext(
-                "disturbance out of class: recovery" if ooc else "disturbance back in class",
-                mavlink2.MAV_SEVERITY_CRITICAL if ooc else mavlink2.MAV_SEVERITY_NOTICE,
+                FLAG_TEXTS[flag][0 if on else 1],
+                mavlink2.MAV_SEVERITY_CRITICAL if on else mavlink2.MAV_SEVERITY_NOTICE,
             )
         h = info.get("h")
         if not isinstance(h, np.ndarray):  # the engines give arrays: no conversion per step
@@ -642,15 +636,17 @@ class Bridge:
 
         With a fresh state it goes out at most once per state sample (like filtered commands).
         False only when the write failed (the sample is then still owed a command)."""
+        sup = self.supervisor
+        route = sup.safe_route(now)
+        if route == HOLD:
+            return True  # this sample's command is already on the bus
+        t = sup.x_time_usec * 1e-6
         u = None
-        fresh = self.state_fresh(now)
-        if self.cfg.failsafe.filter_safe_command and fresh:
-            if not self.has_new_state():
-                return True  # this sample's command is already on the bus
-            u = self._filter(self.safe_command(self.x_time_usec * 1e-6, self.x))
+        if route == SAFE_FILTERED:
+            u = self._filter(self.safe_command(t, self.x))
         if u is None:
-            u = self.safe_command(self.x_time_usec * 1e-6, self.x if fresh else None)
-            self.engine_ready = False  # the engine did not see this command: restart it later
+            u = self.safe_command(t, self.x if sup.state_fresh(now) else None)
+            sup.on_raw_command()  # the engine did not see this command: restart it later
             self.counters.failsafe_uncertified += 1
         self.counters.failsafe_commands += 1
         return self._write(u, src, None, rx)
@@ -659,18 +655,9 @@ class Bridge:
         """While the policy is silent: one safe command per fresh state sample, as the sample
         arrives; every ``failsafe.period`` while the state is stale too (or to retry a failed
         write). Driven by both the timers and every new sample, so no sample is skipped."""
-        if self.state_fresh(now):
-            if self._safe_sample == self.x_time_usec:
-                return
-            if self._safe_retry and now < self._next_failsafe:
-                return
-        elif now < self._next_failsafe:
-            return
-        ok = self._send_safe(now, src=None, rx=None)
-        self._safe_retry = not ok
-        if ok and self.state_fresh(now):
-            self._safe_sample = self.x_time_usec
-        self._next_failsafe = now + self.failsafe_period
+        if self.supervisor.silent_failsafe_due(now):
+            ok = self._send_safe(now, src=None, rx=None)
+            self.supervisor.on_silent_failsafe(ok, now)
 
     def _write(self, u: np.ndarray, src, time_usec, rx: float | None) -> bool:
         t_write = time.perf_counter()
@@ -679,7 +666,7 @@ class Bridge:
                 self._send_arming(True)
             ok = self.can.send_raw_command(self.actuators.input_to_raw(u))
         else:
-            t = int(time_usec) if time_usec is not None else max(self.x_time_usec, 0)
+            t = int(time_usec) if time_usec is not None else max(self.supervisor.x_time_usec, 0)
             msg = self.actuators.hil_actuator_controls(u, t)
             ok = self.links["plant"].send(msg, src=src)
         t_sent = time.perf_counter()  # encode + hand to the bus: the transport's share
@@ -687,7 +674,7 @@ class Bridge:
         if ok:
             self.counters.commands_written += 1
             self.last_u_written = np.asarray(u, float)
-            if self.engine_ready and self.last_step_time_usec == self.x_time_usec:
+            if self.supervisor.stepped_on_latest():
                 wall = time.perf_counter() - self._sample_rx
                 self._record_sample_latency(wall / self._scale)
             if rx is not None:
@@ -703,9 +690,9 @@ class Bridge:
                     self.n_latency += 1
         else:
             self.counters.write_failures += 1
-            # the engine's observer assumed this command would be applied: it was not, so the
-            # next command (or failsafe) restarts the engine instead of counting the sample done
-            self.engine_ready = False
+        # a lost command: the engine's observer assumed it applied, so the next command (or
+        # failsafe) restarts the engine instead of counting the sample done
+        self.supervisor.on_write(ok)
         self._engine_time = math.nan
         return ok
 
@@ -722,28 +709,21 @@ class Bridge:
             self.n_sample_latency += 1
 
     # --------------------------------------------------------------------------- modes
-    def set_mode(self, mode: str, now: float) -> None:
-        if mode == self.mode:
-            return
-        log.info("mode %s -> %s", self.mode, mode)
-        self.mode = mode
-        if mode in (MODE_STALE_STATE, MODE_UPSTREAM_SILENT):
-            self.safe_command.engage(self.x if self.state_fresh(now) else None)
+    def _mode_changed(self, old: str, mode: str, now: float) -> None:
+        """The supervisor changed mode: engage the failsafe, count and announce it."""
+        log.info("mode %s -> %s", old, mode)
+        if mode in (STALE_STATE, UPSTREAM_SILENT):
+            self.safe_command.engage(self.x if self.supervisor.state_fresh(now) else None)
         self.counters.mode_changes += 1
-        if mode == MODE_STALE_STATE:
+        if mode == STALE_STATE:
             self.counters.failsafe_stale_state += 1
-        elif mode == MODE_UPSTREAM_SILENT:
+        elif mode == UPSTREAM_SILENT:
             self.counters.failsafe_upstream_silent += 1
-        severity = (
-            mavlink2.MAV_SEVERITY_INFO if mode == MODE_ACTIVE else mavlink2.MAV_SEVERITY_ERROR
-        )
+        severity = mavlink2.MAV_SEVERITY_INFO if mode == ACTIVE else mavlink2.MAV_SEVERITY_ERROR
         self.statustext(f"mode {mode}", severity)
 
     def _timers(self, now: float) -> None:
-        if self.had_command and self.mode == MODE_ACTIVE and not self.state_fresh(now):
-            self.set_mode(MODE_STALE_STATE, now)  # seen without waiting for the next command
-        if self.had_command and now - self.last_cmd_rx > self.cfg.upstream.timeout:
-            self.set_mode(MODE_UPSTREAM_SILENT, now)
+        if self.supervisor.tick(now):  # the policy is silent
             self._silent_failsafe(now)
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0 / self.cfg.bridge.heartbeat_hz
@@ -793,10 +773,9 @@ class Bridge:
             self.links[name].send(msg)
 
     def heartbeat_message(self):
-        failsafe = self.mode in (MODE_STALE_STATE, MODE_UPSTREAM_SILENT)
-        if failsafe:
+        if self.supervisor.failsafe:
             state = mavlink2.MAV_STATE_CRITICAL
-        elif self.mode == MODE_WAITING:
+        elif self.mode == WAITING:
             state = mavlink2.MAV_STATE_STANDBY
         else:
             state = mavlink2.MAV_STATE_ACTIVE
@@ -827,13 +806,13 @@ class Bridge:
         self._broadcast(self.heartbeat_message())
 
     def telemetry(self) -> None:
-        boot_ms = int((time.monotonic() - self._start) * 1000) & 0xFFFFFFFF
+        boot_ms = int((self.clock() - self._start) * 1000) & 0xFFFFFFFF
         gcs = self.links["gcs"]
         for name, value in self._tele.items():
             gcs.send(mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode(), value))
         d = np.asarray(self._d_hat, float)[list(self.model.disturbance_channels)]
         d = np.concatenate([d, np.zeros(3)])[:3]
-        usec = int((time.monotonic() - self._start) * 1e6)
+        usec = int((self.clock() - self._start) * 1e6)
         gcs.send(mavlink2.MAVLink_debug_vect_message(b"d_hat", usec, *map(float, d)))
         self._tele["slack"] = 0.0
         self._tele["solve_us"] = 0.0
@@ -857,9 +836,8 @@ class Bridge:
         n = self.n_latency
         if n == 0:
             return out
-        for key, arr in (
-            ("", self.latencies), ("engine_", self.engine_times), ("write_", self.write_times)
-        ):  # fmt: skip
+        parts = {"": self.latencies, "engine_": self.engine_times, "write_": self.write_times}
+        for key, arr in parts.items():
             v = arr[:n][np.isfinite(arr[:n])] * 1e6
             if v.size:
                 out[f"{key}p50_us"] = float(np.percentile(v, 50))

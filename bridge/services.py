@@ -18,11 +18,11 @@
 from __future__ import annotations
 
 import math
-import time
 
 from . import wire
 from .mavlink_link import mavlink2
 from .params import PARAMS, ParamTable
+from .supervisor import UPSTREAM_SILENT
 
 M = mavlink2
 # SYS_STATUS bits that carry the filter's health (present and enabled always; health as below)
@@ -49,7 +49,7 @@ class Services:
         self.b = bridge
         self.params = ParamTable(bridge.cfg, live={"ENG_LATENCY": lambda: bridge.latency[1]})
         self.intervals = dict(STREAMED)
-        self._next = {mid: time.monotonic() for mid in STREAMED}
+        self._next = dict.fromkeys(STREAMED, bridge.clock())
         self.acks = 0
         self.params_sent = 0
         self.armed_by_command = False
@@ -125,7 +125,7 @@ class Services:
         return len(t) >= 2 and now - t[-1] <= period and t[-1] - t[-2] <= period
 
     def _arm(self, p1: float, p2: float) -> int:
-        now = time.monotonic()
+        now = self.b.clock()
         if not math.isfinite(p1):
             return M.MAV_RESULT_DENIED
         if p1 >= 0.5:
@@ -149,7 +149,7 @@ class Services:
         custom = int(p1) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if not (custom and int(p2) == PX4_MAIN_MODE_OFFBOARD):
             return M.MAV_RESULT_UNSUPPORTED  # the bridge has no other flight modes to switch to
-        if not self.proof_of_life(time.monotonic()):
+        if not self.proof_of_life(self.b.clock()):
             self.b.statustext("Offboard denied: no setpoints", M.MAV_SEVERITY_CRITICAL)
             return M.MAV_RESULT_TEMPORARILY_REJECTED
         self.offboard = True
@@ -176,7 +176,7 @@ class Services:
                 self.intervals[mid] = math.inf  # -1: stop streaming it
             else:
                 self.intervals[mid] = max(us * 1e-6, 0.005)  # at most 200 Hz
-            self._next[mid] = time.monotonic()
+            self._next[mid] = self.b.clock()
             return M.MAV_RESULT_ACCEPTED
         return M.MAV_RESULT_UNSUPPORTED
 
@@ -237,7 +237,7 @@ class Services:
 
     def message(self, mid: int):
         b = self.b
-        boot_ms = int((time.monotonic() - b._start) * 1000) & 0xFFFFFFFF
+        boot_ms = int((b.clock() - b._start) * 1000) & 0xFFFFFFFF
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             return b.heartbeat_message()
         if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
@@ -275,17 +275,17 @@ class Services:
 
     def health(self) -> int:
         b = self.b
-        now = time.monotonic()
+        now = b.clock()
         bits = 0
         if b.state_fresh(now):
             bits |= SENSOR_STATE
-        if not b.infeasible_flag:
+        if not b.supervisor.infeasible:
             bits |= SENSOR_FILTER
         h = b._tele["h_min"]
         if not (isinstance(h, float) and h < 0):  # unknown (no step yet) counts as healthy
             bits |= SENSOR_BARRIER
         if b.last_write_ok:
             bits |= SENSOR_OUTPUTS
-        if b.mode != "FAILSAFE_UPSTREAM_SILENT":
+        if b.mode != UPSTREAM_SILENT:
             bits |= SENSOR_COMMANDS
         return bits
