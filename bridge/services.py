@@ -248,10 +248,11 @@ class Services:
                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             )
             sw = (major << 24) | (minor << 16) | (patch << 8) | 0xFF  # 0xFF: a release
+            custom = [0] * 8  # no custom version hashes
+            uid = (b.sysid << 8) | b.compid
             return M.MAVLink_autopilot_version_message(
-                caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-                (b.sysid << 8) | b.compid,
-            )  # fmt: skip
+                caps, sw, 0, 0, 0, custom, custom, custom, 0, 0, uid
+            )
         if mid == M.MAVLINK_MSG_ID_SYS_STATUS:
             return M.MAVLink_sys_status_message(
                 SENSORS, SENSORS, self.health(), 0, 0, -1, -1, 0, 0, 0, 0, 0, 0

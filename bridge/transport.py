@@ -196,8 +196,9 @@ class UdpOutTransport(Transport):
 
     datagram = True
 
-    def __init__(self, address: Address, bind: tuple[str, int] | None = None,
-                 peer_timeout: float = 5.0):  # fmt: skip
+    def __init__(
+        self, address: Address, bind: tuple[str, int] | None = None, peer_timeout: float = 5.0
+    ):
         self.address = address
         self.peer_timeout = peer_timeout
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -31,8 +31,9 @@ RAW_STEP = 2 * 2.0 / (0.95 * 8191) + 1e-9
 
 def unknown_frame(msgid: int, payload: bytes, seq: int = 7, src=POLICY_IDS) -> bytes:
     """A well-formed MAVLink 2 frame with a message id pymavlink does not know."""
-    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq, src[0], src[1],
-                         msgid & 0xFFFF, msgid >> 16)  # fmt: skip
+    header = struct.pack(
+        "<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq, src[0], src[1], msgid & 0xFFFF, msgid >> 16
+    )
     crc = mavlink2.x25crc(header[1:] + payload)
     return header + payload + struct.pack("<H", crc.crc)
 
@@ -44,8 +45,14 @@ def free_port(kind=socket.SOCK_STREAM) -> int:
 
 
 class Rig:
-    def __init__(self, model="quadrotor2d", downstream="can", key: bytes | None = None,
-                 key_file: str | None = None, **overrides):  # fmt: skip
+    def __init__(
+        self,
+        model="quadrotor2d",
+        downstream="can",
+        key: bytes | None = None,
+        key_file: str | None = None,
+        **overrides,
+    ):
         sim_port = free_port()
         up_port = free_port(socket.SOCK_DGRAM)  # the bridge's vehicle port (PX4: 14580)
         client_port = free_port(socket.SOCK_DGRAM)  # where the offboard client listens (14540)

@@ -109,12 +109,17 @@ class Chain:
 
     def plant(self, *extra: str, steps: int | None = None, can: str = "server") -> Proc:
         args = [
-            "dobcbf.sim.hil.plant_cli", "--model", self.model, "--lockstep",
-            "--mavlink", f"tcpin:127.0.0.1:{self.sim_port}", "--can", can,
-            "--can-server", f"127.0.0.1:{self.can_port}", "--can-channel", self.channel,
-            "--csv", str(self.tmp / "plant.csv"), "--summary-file", str(self.tmp / "plant.json"),
-            "--log-level", "WARNING",
-        ]  # fmt: skip
+            "dobcbf.sim.hil.plant_cli",
+            *("--model", self.model),
+            "--lockstep",
+            *("--mavlink", f"tcpin:127.0.0.1:{self.sim_port}"),
+            *("--can", can),
+            *("--can-server", f"127.0.0.1:{self.can_port}"),
+            *("--can-channel", self.channel),
+            *("--csv", str(self.tmp / "plant.csv")),
+            *("--summary-file", str(self.tmp / "plant.json")),
+            *("--log-level", "WARNING"),
+        ]
         if steps is not None:
             args += ["--steps", str(steps)]
         p = self.start("plant", args + list(extra))
@@ -125,18 +130,20 @@ class Chain:
         """``latency``: engine.latency (default 0: a lockstep plant applies each command at its
         step's start, the ideal loop); None keeps the bridge's default ("auto")."""
         args = [
-            "dobcbf.bridge.cli", "--model", self.model,
-            "--upstream", f"udpout:127.0.0.1:{self.client_port}",
-            "--upstream-bind", f"127.0.0.1:{self.up_port}",
-            "--plant", f"tcp:127.0.0.1:{self.sim_port}",
-            "--downstream", downstream,
-            "--can-channel", f"ws://127.0.0.1:{self.can_port}/",
-            "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
-            "--stats-file", str(self.tmp / "bridge.json"), "--log-level", "WARNING",
+            "dobcbf.bridge.cli",
+            *("--model", self.model),
+            *("--upstream", f"udpout:127.0.0.1:{self.client_port}"),
+            *("--upstream-bind", f"127.0.0.1:{self.up_port}"),
+            *("--plant", f"tcp:127.0.0.1:{self.sim_port}"),
+            *("--downstream", downstream),
+            *("--can-channel", f"ws://127.0.0.1:{self.can_port}/"),
+            *("--gcs", f"udpout:127.0.0.1:{self.gcs_port}"),
+            *("--stats-file", str(self.tmp / "bridge.json")),
+            *("--log-level", "WARNING"),
             # generous timeouts: a loaded CI machine must not trip a failsafe mid-run (the
             # failsafes themselves are tested with their defaults in test_bridge_faults.py)
-            "--state-timeout", "1.0", "--upstream-timeout", "1.0",
-        ]  # fmt: skip
+            *("--state-timeout", "1.0", "--upstream-timeout", "1.0"),
+        ]
         if latency is not None:
             args += ["--set", f"engine.latency={latency}"]
         p = self.start("bridge", args + list(extra))
@@ -148,10 +155,14 @@ class Chain:
             f"tcp:127.0.0.1:{self.sim_port}" if direct else f"udpin:127.0.0.1:{self.client_port}"
         )
         args = [
-            "dobcbf.sim.hil.policy_cli", "--model", self.model, "--controller", controller,
-            "--lockstep", "--connect", target, "--log-level", "WARNING",
-            "--summary-file", str(self.tmp / "policy.json"),
-        ]  # fmt: skip
+            "dobcbf.sim.hil.policy_cli",
+            *("--model", self.model),
+            *("--controller", controller),
+            "--lockstep",
+            *("--connect", target),
+            *("--log-level", "WARNING"),
+            *("--summary-file", str(self.tmp / "policy.json")),
+        ]
         return self.start("policy", args + list(extra))
 
     def json(self, name: str) -> dict:

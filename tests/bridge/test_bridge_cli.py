@@ -39,8 +39,13 @@ def test_bridge_and_policy_end_when_the_plant_is_done(chain_factory):
     assert policy.wait(30) == 0, policy.output
     assert chain.json("plant")["steps"] == 60
     summary = "\n".join(bridge.lines)
-    for part in ("dobcbf-bridge: ready: quadrotor2d", "offboard link", "(vehicle side)",
-                 "actuators can", "failsafe"):  # fmt: skip
+    for part in (
+        "dobcbf-bridge: ready: quadrotor2d",
+        "offboard link",
+        "(vehicle side)",
+        "actuators can",
+        "failsafe",
+    ):
         assert part in summary, summary
 
 

@@ -9,10 +9,12 @@ import pytest
 from bridge_rig import HOVER, POLICY_IDS, RAW_STEP, Rig, unknown_frame
 
 from dobcbf.bridge import wire
+from dobcbf.bridge.dronecan_link import type_name
 from dobcbf.bridge.mavlink_link import mavlink2
 from dobcbf.filter import DobCbfFilter
 
 STEP = RAW_STEP
+RAW_COMMAND = "uavcan.equipment.esc.RawCommand"
 
 
 @pytest.fixture
@@ -300,9 +302,13 @@ def test_unicycle_commands_go_out_as_differential_wheel_speeds():
         r.can.receive(10_000)
         r.send_command(np.array([0.5, 0.8]))  # far from the obstacles: passes unchanged
         raw = []
-        r.wait_until(lambda: raw.extend(
-            t.payload.cmd for t in r.can.receive()
-            if t.payload._type.full_name == "uavcan.equipment.esc.RawCommand") or raw)  # fmt: skip
+
+        def raw_commands() -> list:
+            frames = r.can.receive()
+            raw.extend(t.payload.cmd for t in frames if type_name(t) == RAW_COMMAND)
+            return raw
+
+        r.wait_until(raw_commands)
         left, right = list(raw[0])
         assert right > left  # turning left: the right wheel runs faster
         assert np.allclose(r.actuators.raw_to_input([left, right]), [0.5, 0.8], atol=2e-3)

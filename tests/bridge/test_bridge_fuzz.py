@@ -10,10 +10,15 @@ from bridge_rig import HOVER, RAW_STEP, Rig
 from dobcbf.bridge.mavlink_link import mavlink2
 
 _INT_RANGES = {
-    "int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767),
-    "uint16_t": (0, 65535), "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1),
-    "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1),
-}  # fmt: skip
+    "int8_t": (-128, 127),
+    "uint8_t": (0, 255),
+    "int16_t": (-32768, 32767),
+    "uint16_t": (0, 65535),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
 _SPECIAL = [math.nan, math.inf, -math.inf, 0.0, -0.0, 1e38, -1e38, 1.0, -1.0, 0.5]
 
 

@@ -44,8 +44,9 @@ def test_bridge_is_the_vehicle_towards_the_offboard_client(rig):
     assert odo and {(f.src_system, f.src_component) for f in odo} == {(1, 1)}
     assert all(f.msg.autopilot != 12 for f in _of(frames, 0))  # no plant heartbeat relayed
     # ... and it answers commands for component 1 itself (ARM: as PX4 does, state is fresh)
-    arm = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0,
-                                         0, 0)  # fmt: skip
+    arm = M.MAVLink_command_long_message(
+        1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+    )
     rig.client.send(arm)
     acks = _of(rig.read_frames(rig.client, 0.3), M.MAVLINK_MSG_ID_COMMAND_ACK)
     assert [(a.src_component, a.msg.result) for a in acks] == [(1, M.MAV_RESULT_ACCEPTED)]
@@ -211,8 +212,9 @@ def test_a_flood_from_a_foreign_sysid_does_not_starve_the_policy(rig):
     rate, seconds = 5000.0, 4.0
     flood = subprocess.Popen(
         [sys.executable, "-c", _FLOODER, str(rig.up_port), str(rate), str(seconds)],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         time.sleep(0.3)
         fwd0, filt0 = rig.counters.forwarded, rig.counters.commands_filtered

@@ -101,9 +101,12 @@ def test_parse_override_values():
 
 def _run_cli(*args):
     return subprocess.run(
-        [sys.executable, "-m", *args], capture_output=True, text=True, timeout=120,
+        [sys.executable, "-m", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
         env=dict(os.environ, OMP_NUM_THREADS="1"),
-    )  # fmt: skip
+    )
 
 
 def test_cli_help_lists_every_address_and_bad_flag_is_an_error():

@@ -60,10 +60,12 @@ def test_default_ports_find_each_other(tmp_path):
     try:
         plant = Proc(
             "plant",
-            ["dobcbf.sim.hil.plant_cli", "--lockstep", "--steps", "100", "--summary-file",
-             str(tmp_path / "plant.json"), "--log-level", "WARNING"],
+            [
+                *("dobcbf.sim.hil.plant_cli", "--lockstep", "--steps", "100"),
+                *("--summary-file", str(tmp_path / "plant.json"), "--log-level", "WARNING"),
+            ],
             tmp_path,
-        )  # fmt: skip
+        )
         procs.append(plant)
         plant.wait_for("dobcbf-plant: ready")
         bridge = Proc("bridge", ["dobcbf.bridge.cli", "--log-level", "WARNING"], tmp_path)
@@ -105,18 +107,25 @@ def test_real_time_chain_stays_safe(chain_factory):
     chain = chain_factory("quadrotor2d")
     plant = chain.start(
         "plant",
-        ["dobcbf.sim.hil.plant_cli", "--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}",
-         "--can-server", f"127.0.0.1:{chain.can_port}", "--can-channel", chain.channel,
-         "--duration", "100", "--steps", "150", "--summary-file", str(chain.tmp / "plant.json"),
-         "--time-scale", "10", "--log-level", "WARNING"],
-    )  # fmt: skip
+        [
+            "dobcbf.sim.hil.plant_cli",
+            *("--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}"),
+            *("--can-server", f"127.0.0.1:{chain.can_port}"),
+            *("--can-channel", chain.channel),
+            *("--duration", "100", "--steps", "150"),
+            *("--summary-file", str(chain.tmp / "plant.json")),
+            *("--time-scale", "10", "--log-level", "WARNING"),
+        ],
+    )
     plant.wait_for("dobcbf-plant: ready")
     bridge = chain.bridge(latency=None)  # the latency window: the plant applies on arrival
     policy = chain.start(
         "policy",
-        ["dobcbf.sim.hil.policy_cli", "--connect", f"udpout:127.0.0.1:{chain.up_port}",
-         "--time-scale", "10", "--log-level", "WARNING"],
-    )  # fmt: skip
+        [
+            *("dobcbf.sim.hil.policy_cli", "--connect", f"udpout:127.0.0.1:{chain.up_port}"),
+            *("--time-scale", "10", "--log-level", "WARNING"),
+        ],
+    )
     assert plant.wait(120) == 0, plant.output + policy.output
     bridge.wait(30)
     summary = chain.json("plant")

@@ -29,12 +29,18 @@ def _fly(chain_factory, controller: str, *bridge_set: str, policy_extra=(), flig
     scale = ["--time-scale", str(SCALE)]
     plant = chain.start(
         "plant",
-        ["dobcbf.sim.hil.plant_cli", *scale, "--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}",
-         "--can-server", f"127.0.0.1:{chain.can_port}", "--can-channel", chain.channel,
-         "--steps", str(round(flight / DT)), "--duration", "120",
-         "--summary-file", str(chain.tmp / "plant.json"), "--csv", str(chain.tmp / "plant.csv"),
-         "--log-level", "WARNING"],
-    )  # fmt: skip
+        [
+            "dobcbf.sim.hil.plant_cli",
+            *scale,
+            *("--mavlink", f"tcpin:127.0.0.1:{chain.sim_port}"),
+            *("--can-server", f"127.0.0.1:{chain.can_port}"),
+            *("--can-channel", chain.channel),
+            *("--steps", str(round(flight / DT)), "--duration", "120"),
+            *("--summary-file", str(chain.tmp / "plant.json")),
+            *("--csv", str(chain.tmp / "plant.csv")),
+            *("--log-level", "WARNING"),
+        ],
+    )
     plant.wait_for("dobcbf-plant: ready")
     sets = []
     for s in bridge_set:
@@ -42,10 +48,15 @@ def _fly(chain_factory, controller: str, *bridge_set: str, policy_extra=(), flig
     chain.bridge(*sets, latency=None)
     policy = chain.start(
         "policy",
-        ["dobcbf.sim.hil.policy_cli", *scale, "--controller", controller, "--seed", "3",
-         "--connect", f"udpin:127.0.0.1:{chain.client_port}", "--log-level", "WARNING",
-         *policy_extra],
-    )  # fmt: skip
+        [
+            "dobcbf.sim.hil.policy_cli",
+            *scale,
+            *("--controller", controller, "--seed", "3"),
+            *("--connect", f"udpin:127.0.0.1:{chain.client_port}"),
+            *("--log-level", "WARNING"),
+            *policy_extra,
+        ],
+    )
     assert plant.wait(180) == 0, plant.output + policy.output
     chain.procs[1].wait(30)  # the bridge ends with the plant and writes its stats
     return chain.json("plant"), chain.json("bridge")

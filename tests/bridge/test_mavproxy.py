@@ -24,9 +24,16 @@ def test_mavproxy_fetches_parameters_and_shows_the_failsafe(tmp_path):
         policy = chain.policy("pd-track")
         mavproxy = chain.start(
             "mavproxy",
-            ["MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{chain.gcs_port}",
-             "--non-interactive", "--source-system", "255", "--state-basedir", str(tmp_path)],
-        )  # fmt: skip
+            [
+                "MAVProxy.mavproxy",
+                f"--master=udpin:127.0.0.1:{chain.gcs_port}",
+                "--non-interactive",
+                "--source-system",
+                "255",
+                "--state-basedir",
+                str(tmp_path),
+            ],
+        )
         mavproxy.wait_for("Detected vehicle 1:191", timeout=60)  # the bridge, not the plant
         # MAVProxy tries MAVFTP first (not offered), then PARAM_REQUEST_LIST
         mavproxy.wait_for("Saved", timeout=90)

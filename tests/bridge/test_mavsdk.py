@@ -141,8 +141,9 @@ def test_arming_and_offboard_are_answered_as_px4_answers_them():
     of life), disarming in flight is refused."""
     rig = Rig(**{"upstream.timeout": 5.0, "state.timeout": 5.0})
     nan = float("nan")
-    arm = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, nan, nan,
-                                         nan, nan, nan, nan)  # fmt: skip
+    arm = M.MAVLink_command_long_message(
+        1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, nan, nan, nan, nan, nan, nan
+    )
     offboard = M.MAVLink_command_long_message(
         1,
         1,
@@ -166,16 +167,18 @@ def test_arming_and_offboard_are_answered_as_px4_answers_them():
         assert _ack(rig, offboard) == M.MAV_RESULT_TEMPORARILY_REJECTED  # no setpoints yet
         for _ in range(4):  # SET_ACTUATOR_CONTROL_TARGET at 10 Hz, as MAVSDK streams them
             rig.send_state(HOVER)
-            rig.client.send(M.MAVLink_set_actuator_control_target_message(
-                0, 0, 1, 1, [0.0, 0.0] + [0.0] * 6))  # fmt: skip
+            rig.client.send(
+                M.MAVLink_set_actuator_control_target_message(0, 0, 1, 1, [0.0, 0.0] + [0.0] * 6)
+            )
             time.sleep(0.1)
         assert rig.bridge.counters.commands_filtered >= 1
         assert _ack(rig, offboard) == M.MAV_RESULT_ACCEPTED
         assert rig.bridge.services.offboard
         other = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)
         assert _ack(rig, other) == M.MAV_RESULT_UNSUPPORTED  # no other flight mode
-        disarm = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0,
-                                                0, 0, 0, 0)  # fmt: skip
+        disarm = M.MAVLink_command_long_message(
+            1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0
+        )
         assert _ack(rig, disarm) == M.MAV_RESULT_TEMPORARILY_REJECTED  # it is commanding
         time.sleep(0.6)  # the stream stops: no proof of life any more
         assert not rig.bridge.services.proof_of_life(time.monotonic())
