@@ -42,7 +42,6 @@ from .dronecan_node import NodeParam, NodeServices
 from .engine import LatencyUnsupported, make_engine
 from .failsafe import SafeCommand
 from .mavlink_link import MavlinkLink, load_signing_key, mavlink2
-from .params import PARAMS
 from .routing import Router
 from .services import Services
 from .supervisor import (
@@ -287,7 +286,7 @@ class Bridge:
         same read-only policy (``params.writable``)."""
         table = self.services.params
         params = []
-        for p in PARAMS:
+        for p in table.params:
 
             def setter(v, name=p.name):
                 refused = table.set(name, v)

@@ -21,7 +21,7 @@ import math
 
 from . import wire
 from .mavlink_link import mavlink2
-from .params import PARAMS, ParamTable
+from .params import ParamTable
 from .supervisor import UPSTREAM_SILENT
 
 M = mavlink2
@@ -47,7 +47,12 @@ PROOF_OF_LIFE_HZ = 2.0  # PX4: offboard needs setpoints at >= 2 Hz before it tak
 class Services:
     def __init__(self, bridge):
         self.b = bridge
-        self.params = ParamTable(bridge.cfg, live={"ENG_LATENCY": lambda: bridge.latency[1]})
+        self.params = ParamTable(
+            bridge.cfg,
+            live={"ENG_LATENCY": lambda: bridge.latency[1]},
+            model=bridge.model,
+            engine=lambda: bridge.engine,
+        )
         self.intervals = dict(STREAMED)
         self._next = dict.fromkeys(STREAMED, bridge.clock())
         self.acks = 0
@@ -75,7 +80,7 @@ class Services:
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(frame)
         elif t == "PARAM_REQUEST_LIST":
-            for i in range(len(PARAMS)):
+            for i in range(len(self.params.params)):
                 self._param_value(frame, i)
         elif t == "PARAM_REQUEST_READ":
             self._param_read(frame)
@@ -182,13 +187,11 @@ class Services:
 
     # ------------------------------------------------------------------ parameters
     def _param_value(self, frame, i: int) -> None:
-        p = PARAMS[i]
+        table = self.params.params
+        name = table[i].name
+        value = self.params.get(name)
         msg = M.MAVLink_param_value_message(
-            p.name.encode(),
-            self.params.get(p.name),
-            M.MAV_PARAM_TYPE_REAL32,
-            len(PARAMS),
-            i,
+            name.encode(), value, M.MAV_PARAM_TYPE_REAL32, len(table), i
         )
         self.params_sent += 1
         self._reply(frame, msg)
@@ -201,9 +204,9 @@ class Services:
 
     def _param_read(self, frame) -> None:
         m = frame.msg
-        names = [p.name for p in PARAMS]
+        names = self.params.names
         if m.param_index >= 0:
-            if m.param_index < len(PARAMS):
+            if m.param_index < len(names):
                 self._param_value(frame, m.param_index)
             return
         name = self._name(m.param_id)
@@ -212,7 +215,7 @@ class Services:
 
     def _param_set(self, frame) -> None:
         name = self._name(frame.msg.param_id)
-        names = [p.name for p in PARAMS]
+        names = self.params.names
         if name not in names:
             self.b.statustext(f"PARAM_SET: unknown {name}"[:50], M.MAV_SEVERITY_WARNING)
             return  # the protocol's answer to an unknown name is silence

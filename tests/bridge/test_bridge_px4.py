@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from bridge_rig import HOVER, RAW_STEP, Rig, free_port, unknown_frame
 
+from dobcbf import parameters
 from dobcbf.bridge.mavlink_link import mavlink2
-from dobcbf.bridge.params import PARAMS
+from dobcbf.bridge.params import PARAMS, table_params
 from dobcbf.bridge.services import SENSOR_FILTER, SENSOR_STATE
 
 M = mavlink2
@@ -136,7 +137,7 @@ def test_parameter_protocol_with_a_config_decided_writable_set():
     r = Rig(**{"params.writable": ["TELEM_RATE", "UP_TIMEOUT"]})
     try:
         values = _param_values(_gcs_request(r, M.MAVLink_param_request_list_message(1, 191)))
-        assert set(values) == {p.name for p in PARAMS}
+        assert set(values) == {p.name for p in table_params(r.model)}
         assert values["STATE_TIMEOUT"] == pytest.approx(0.1)
         one = _param_values(
             _gcs_request(r, M.MAVLink_param_request_read_message(1, 191, b"UP_TIMEOUT", -1))
@@ -154,6 +155,61 @@ def test_parameter_protocol_with_a_config_decided_writable_set():
         assert _param_values(_gcs_request(r, bad)) == {"TELEM_RATE": pytest.approx(10.0)}
     finally:
         r.close()
+
+
+FILTER_FMU = {"quadrotor2d": "DobCbfQuadrotor2D", "unicycle": "DobCbfUnicycle"}
+
+
+@pytest.mark.parametrize("model", ["quadrotor2d", "unicycle"])
+def test_every_described_filter_parameter_is_listed_with_the_reference_value(model):
+    """The filter's parameters come from the one description (dobcbf/fmu_variables.csv): each
+    row with a MAVLink id is in the PARAM_VALUE list, after the bridge's own, with the value
+    the Python reference gives it (the engine runs its defaults here)."""
+    fmu = FILTER_FMU[model]
+    described = [v for v in parameters.INTERFACES[fmu].variables if v.mavlink]
+    assert len(described) >= 4
+    r = Rig(model=model, **{"engine.options": {}})
+    try:
+        frames = _gcs_request(r, M.MAVLink_param_request_list_message(1, 191))
+    finally:
+        r.close()
+    pv = [f.msg for f in _of(frames, M.MAVLINK_MSG_ID_PARAM_VALUE)]
+    names = [p.name for p in PARAMS] + [v.mavlink for v in described]
+    assert sorted(m.param_index for m in pv) == list(range(len(names)))
+    assert {m.param_count for m in pv} == {len(names)}
+    by_index = {m.param_index: m for m in pv}
+    assert [by_index[i].param_id for i in range(len(names))] == names
+    values = {m.param_id: m.param_value for m in pv}
+    for v in described:
+        ref = np.float32(parameters.default(fmu, v.name))
+        assert values[v.mavlink] == ref, (v.mavlink, values[v.mavlink], ref)
+
+
+def test_filter_parameters_are_the_running_engines():
+    """Read from the engine that runs: engine.options change what the table answers."""
+    r = Rig(**{"engine.options": {"alpha_rot": 120.0, "recovery": False}})
+    try:
+        values = _param_values(_gcs_request(r, M.MAVLink_param_request_list_message(1, 191)))
+    finally:
+        r.close()
+    assert values["R_ALPHA_ROT"] == 120.0 and values["R_RECOVERY"] == 0.0
+    assert values["R_TILT_MAX"] == np.float32(
+        parameters.default("DobCbfQuadrotor2D", "robust.tilt_max")
+    )
+
+
+def test_a_param_set_on_a_filter_parameter_is_refused_as_read_only(rig):
+    alpha = parameters.default("DobCbfQuadrotor2D", "robust.alpha_rot")
+    ro = M.MAVLink_param_set_message(1, 191, b"R_ALPHA_ROT", 99.0, M.MAV_PARAM_TYPE_REAL32)
+    frames = _gcs_request(rig, ro)
+    assert _param_values(frames) == {"R_ALPHA_ROT": np.float32(alpha)}  # unchanged
+    texts = [f.msg.text for f in _of(frames, M.MAVLINK_MSG_ID_STATUSTEXT)]
+    assert any("R_ALPHA_ROT is read-only" in t for t in texts), texts
+    assert rig.bridge.engine.filter.reference.params.alpha_rot == alpha  # the engine's too
+    # the bridge's DroneCAN node serves the same table, the filter's parameters read-only
+    node = {p.name: p for p in rig.bridge.can.services.params}
+    assert list(node) == [p.name for p in table_params(rig.model)]
+    assert node["R_ALPHA_ROT"].set is None and node["R_ALPHA_ROT"].get() == alpha
 
 
 # --------------------------------------------------------- SET_ACTUATOR_CONTROL_TARGET

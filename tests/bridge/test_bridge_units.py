@@ -72,6 +72,10 @@ def test_file_then_overrides(tmp_path):
         ({"signing.key_file": "/nonexistent/key"}, "signing.key_file"),
         ({"upstream.bogus": 1}, "unknown key upstream.bogus"),
         ({"nosuch.key": 1}, "unknown section [nosuch]"),
+        ({"params.writable": ["NO_SUCH"]}, "params.writable: unknown parameter 'NO_SUCH'"),
+        ({"params.writable": ["SYSID"]}, "params.writable: SYSID cannot be changed"),
+        ({"params.writable": ["R_ALPHA_ROT"]}, "R_ALPHA_ROT is a filter parameter"),
+        ({"params.writable": ["DOB_A"]}, "DOB_A is a filter parameter"),
     ],
 )
 def test_bad_config_names_the_key(overrides, message):

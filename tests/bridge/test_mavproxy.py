@@ -10,7 +10,8 @@ import re
 import pytest
 from hil_harness import Chain
 
-from dobcbf.bridge.params import PARAMS
+from dobcbf.bridge.params import table_params
+from dobcbf.models import Quadrotor2D
 
 
 @pytest.mark.slow
@@ -45,7 +46,8 @@ def test_mavproxy_fetches_parameters_and_shows_the_failsafe(tmp_path):
         chain.stop_all()
 
     received = re.search(r"Received (\d+) parameters", out)
-    assert received and int(received.group(1)) == len(PARAMS), out
+    names = {p.name for p in table_params(Quadrotor2D())}  # the bridge's own and the filter's
+    assert received and int(received.group(1)) == len(names), out
     saved = re.search(r"Saved \d+ parameters to (\S+)", out)
     assert saved, out
     values = {}
@@ -53,7 +55,7 @@ def test_mavproxy_fetches_parameters_and_shows_the_failsafe(tmp_path):
         for line in fh:
             name, value = line.split()[:2]
             values[name] = float(value)
-    assert set(values) == {p.name for p in PARAMS}
+    assert set(values) == names
     assert values["UP_TIMEOUT"] == pytest.approx(1.0)  # the harness's --upstream-timeout
     assert values["THR_IDLE"] == pytest.approx(0.05)
     assert values["SYSID"] == 1 and values["COMPID"] == 191
