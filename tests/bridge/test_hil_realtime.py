@@ -2,14 +2,13 @@
 arrives, so the loop's real latency reaches the vehicle. With the bridge's latency window the
 quadrotor never leaves its keep-in circle under flip commands, random commands and a policy
 that goes silent after a full-thrust climb; the same chain with the window set to 0 (the ideal
-loop's filter) should leave it, but does not reliably yet (see docs/bridge.md: the filter's
-out-of-class recovery engages and brakes it).
+loop's certificate) and the out-of-class recovery off leaves it under flip commands.
 
-The vehicle's clock runs SCALE times slower than the wall clock (``--time-scale``): the Python
-filter's latency-aware step costs 17-55 ms on a loaded 2-core machine, more than the model's
-10 ms period (the compiled core has no latency model yet). Every process still runs on its own
-wall-clock timing, asynchronously; the bridge measures the scale from the state stream. Each
-flight lasts 2 s of vehicle time.
+The vehicle's clock runs SCALE times slower than the wall clock (``--time-scale``), so the
+loop's timing holds on a loaded CI machine (at time scale 1 on a machine at load 12 the bridge
+overran its window; docs/bridge.md). Every process still runs on its own wall-clock timing,
+asynchronously; the bridge measures the scale from the state stream. Each flight lasts 2 s of
+vehicle time.
 """
 
 from __future__ import annotations
@@ -120,3 +119,19 @@ def test_real_time_silent_policy_after_a_climb_stays_inside(chain_factory):
     assert c["failsafe_upstream_silent"] == 1
     assert c["failsafe_commands"] > 0.4 * plant["steps"]
     assert c["failsafe_uncertified"] == 0  # every failsafe command was the engine's
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["flip"])
+def test_real_time_without_the_latency_model_leaves(chain_factory, controller):
+    """The test that can fail: the same chain with the bridge's window set to 0 (the ideal
+    loop's certificate, commands stepped only when the policy's arrive) and the out-of-class
+    recovery off (otherwise the monitor, seeing the estimate the latency distorts, brakes the
+    vehicle and hides what the window does). The real loop's latency then takes the vehicle
+    out of its keep-in circle."""
+    opts = "engine.options={recovery=false}"
+    plant, bridge = _fly(chain_factory, controller, "engine.latency=0", opts)
+    _report(f"{controller}, window 0", plant, bridge)
+    assert plant["steps"] == round(FLIGHT / DT)
+    assert bridge["latency"]["window_s"] == [0.0, 0.0]
+    assert plant["violations"] > 0 and plant["h_min"] < 0.0
