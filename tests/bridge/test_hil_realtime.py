@@ -13,9 +13,12 @@ vehicle time.
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
-SCALE = 10.0  # wall-clock seconds per vehicle second (--time-scale)
+# wall-clock seconds per vehicle second (--time-scale); DOBCBF_HIL_TIME_SCALE=1 flies in real time
+SCALE = float(os.environ.get("DOBCBF_HIL_TIME_SCALE", "10"))
 FLIGHT = 2.0  # s of vehicle time per run (20 s of wall-clock time)
 DT = 0.01
 # every run waits half a period for the policy's command before it steps the filter with the
