@@ -299,9 +299,9 @@ def check_deployed_soundness(
     t, m = cert.inputs_to_tm(u)
     t1, m1 = cert.inputs_to_tm(p1)
     t2, m2 = cert.inputs_to_tm(p2)
-    cls = filt._cls()
+    cls = filt.loop.disturbance_bounds()
     n_lo, n_hi = next_measurement_box(
-        model, boxes.meas_lo, boxes.meas_hi, (t, m), [(t1, m1), (t2, m2)], filt._latency, *cls
+        model, boxes.meas_lo, boxes.meas_hi, (t, m), [(t1, m1), (t2, m2)], filt.loop.window, *cls
     )
     in_next = np.all((nxt >= n_lo - tol) & (nxt <= n_hi + tol), -1)
     bound = cert.successor_value(boxes.centre, t, m, err=boxes.half)

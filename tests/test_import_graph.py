@@ -12,23 +12,32 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "dobcbf"
 
 
+def _module_name(path: Path) -> str:
+    parts = ("dobcbf", *path.relative_to(PACKAGE).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
 def _module_imports() -> dict[str, set[str]]:
-    """``dobcbf.<module>`` -> the ``dobcbf`` modules it imports at module level (imports
-    inside functions are deferred: they run after both modules are loaded)."""
-    names = {f"dobcbf.{p.stem}" for p in PACKAGE.glob("*.py") if p.stem != "__init__"}
+    """``dobcbf.<module>`` (subpackages' modules included) -> the ``dobcbf`` modules it imports
+    at module level (imports inside functions are deferred: they run after both modules are
+    loaded)."""
+    paths = sorted(PACKAGE.rglob("*.py"))
+    names = {_module_name(p) for p in paths}
     graph = {}
-    for path in PACKAGE.glob("*.py"):
-        name = "dobcbf" if path.stem == "__init__" else f"dobcbf.{path.stem}"
+    for path in paths:
+        name = _module_name(path)
+        package = name if path.stem == "__init__" else name.rpartition(".")[0]
         deps = set()
         for node in ast.parse(path.read_text()).body:
             if isinstance(node, ast.Import):
                 deps |= {a.name for a in node.names if a.name in names}
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                module = node.module if node.level == 0 else f"dobcbf.{node.module}"
+            elif isinstance(node, ast.ImportFrom):
+                base = package.rsplit(".", node.level - 1)[0] if node.level else ""
+                module = ".".join(p for p in (base, node.module or "") if p)
                 if module in names:
                     deps.add(module)
-                if module == "dobcbf":  # from dobcbf import core
-                    deps |= {f"dobcbf.{a.name}" for a in node.names} & names
+                # from dobcbf import core, from dobcbf.robust import params: submodules
+                deps |= {f"{module}.{a.name}" for a in node.names} & names
         graph[name] = deps - {name}
     return graph
 
@@ -55,10 +64,27 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_no_import_cycle_among_dobcbf_modules():
     graph = _module_imports()
-    assert "dobcbf.filter" in graph and "dobcbf.robust" in graph
-    assert "dobcbf.robust" not in graph["dobcbf.filter"]  # for_model imports it when asked
-    assert "dobcbf.filter" not in graph["dobcbf.robust"]  # robust_filter likewise
+    robust = {m for m in graph if m == "dobcbf.robust" or m.startswith("dobcbf.robust.")}
+    assert "dobcbf.filter" in graph and {"dobcbf.robust", "dobcbf.robust.filter"} <= robust
+    assert not robust & graph["dobcbf.filter"]  # for_model imports the package when asked
+    assert all("dobcbf.filter" not in graph[m] for m in robust)  # robust_filter likewise
     assert _cycles(graph) == []
+
+
+def test_the_graph_sees_subpackages_and_relative_imports(tmp_path, monkeypatch):
+    pkg = tmp_path / "dobcbf"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from dobcbf.sub import b\n")
+    (pkg / "sub" / "__init__.py").write_text("from .b import X\n")
+    (pkg / "sub" / "b.py").write_text("from .. import a\n\ndef f():\n    import dobcbf.c\n")
+    (pkg / "c.py").write_text("")
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", pkg)
+    graph = _module_imports()
+    assert graph["dobcbf.a"] == {"dobcbf.sub", "dobcbf.sub.b"}
+    assert graph["dobcbf.sub"] == {"dobcbf.sub.b"}
+    assert graph["dobcbf.sub.b"] == {"dobcbf", "dobcbf.a"}  # the deferred import is not counted
+    assert _cycles(graph) == [["dobcbf.a", "dobcbf.sub", "dobcbf.sub.b", "dobcbf.a"]]
 
 
 def test_the_filter_module_imports_on_its_own():

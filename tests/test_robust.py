@@ -9,6 +9,7 @@ from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 from dobcbf.robust import (
     DisturbanceClass,
+    PointCertificate,
     RobustParams,
     RobustQuadrotorFilter,
     filter_inputs,
@@ -191,7 +192,7 @@ def test_rotation_time_is_continuous_across_the_alignment_boundary(robust):
     """In the arc but rotating out of it, with the stopping point just past the arc's edge:
     the time counts only the excursion outside the arc, so it vanishes at the boundary (a jump
     of |omega| / alpha_rot there made the worst thrust loss an interior one)."""
-    cert = robust.cert
+    cert, point = robust.cert, robust.point
     a = cert.params.alpha_rot
     for i in cert.partial:
         side, edge = cert.side[i], cert.edge[i]
@@ -201,7 +202,7 @@ def test_rotation_time_is_continuous_across_the_alignment_boundary(robust):
         for w in (w_edge * (1 - 1e-6), w_edge * (1 + 1e-6)):
             th, om = np.array(edge + side * psi), np.array(-side * w)
             ts.append(cert.rotation_time(th, om)[i])
-            assert cert.scalar_value([0.0, 0.0, float(th), 0.0, 0.0, float(om)]) == pytest.approx(
+            assert point.value([0.0, 0.0, float(th), 0.0, 0.0, float(om)]) == pytest.approx(
                 float(cert.value(np.array([0.0, 0.0, th, 0.0, 0.0, om]))), abs=1e-12
             )
         assert ts[0] == 0.0 and 0.0 < ts[1] < 1e-4
@@ -243,7 +244,7 @@ def test_travel_bound_covers_a_peak_during_the_rotation(robust):
     t = cert.rotation_time(np.array(th), np.array(0.0))[i]
     assert t > vn / pull > 0  # the turn-around happens during the rotation
     assert cert.facet_values(x)[i] >= 0.5 + vn**2 / (2 * pull) - 1e-12
-    assert cert.scalar_value(x) == pytest.approx(cert.value(x), abs=1e-12)
+    assert robust.point.value(x) == pytest.approx(cert.value(x), abs=1e-12)
 
 
 def test_scalar_fast_path_equals_the_vectorised_certificate(robust, quad):
@@ -253,11 +254,12 @@ def test_scalar_fast_path_equals_the_vectorised_certificate(robust, quad):
     xs = sample_certified_states(cert, rng, 500, speed=2.0)
     t, m = cert.inputs_to_tm(rng.uniform(quad.u_min, quad.u_max, (500, 2)))
     vec = cert.successor_value(xs, t, m)
-    sca = np.array([cert.scalar_successor_value(x, a, b) for x, a, b in zip(xs, t, m)])
+    point = PointCertificate(cert)
+    sca = np.array([point.successor_value(x, a, b) for x, a, b in zip(xs, t, m)])
     assert np.array_equal(np.isfinite(vec), np.isfinite(sca))
     fin = np.isfinite(vec)
     np.testing.assert_allclose(sca[fin], vec[fin], rtol=0, atol=1e-12)
-    np.testing.assert_allclose([cert.scalar_value(x) for x in xs], cert.value(xs), atol=1e-12)
+    np.testing.assert_allclose([point.value(x) for x in xs], cert.value(xs), atol=1e-12)
 
 
 def _successor_at(cert, lam):

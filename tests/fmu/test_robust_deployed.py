@@ -41,11 +41,11 @@ def _boxes(rng, n):
 def test_interval_boxes_agree(pair):
     filt, c = pair
     model, rng, n = filt.model, np.random.default_rng(11), 400
-    cls = filt._cls()
+    cls = filt.loop.disturbance_bounds()
     ctr, e = _boxes(rng, n)
     u = rng.uniform(-0.2, 2.2, (n, 3, 2))
     tm = np.stack([u[..., 0] + u[..., 1], u[..., 1] - u[..., 0]], -1)  # (n, 3, 2)
-    lat = filt._latency
+    lat = filt.loop.window
     for k in range(n):
         lo, hi = ctr[k] - e[k], ctr[k] + e[k]
         s = sorted(rng.uniform(0, 2 * DT, 2))
