@@ -16,11 +16,28 @@ from dobcbf.models import ControlAffineModel, simulate_step
 
 def _segments(commands, latency: float, dt: float):
     """The commands acting over one period and how long each acts (see :func:`delayed_step`)."""
-    if not 0.0 <= latency <= 2.0 * dt * (1 + 1e-12):
-        raise ValueError(f"latency must be in [0, 2 dt] = [0, {2 * dt}] s, got {latency!r}")
+    latency = check_latency(latency, dt)
     if latency <= dt:
         return ((commands[1], latency), (commands[0], dt - latency))
     return ((commands[2], latency - dt), (commands[1], 2.0 * dt - latency))
+
+
+def check_latency(latency, dt: float) -> float:
+    """``latency`` as a float in ``[0, 2 dt]`` (what :func:`delayed_step` can model: at most
+    two commands in the pipeline); ``ValueError`` naming it otherwise."""
+    try:
+        value = float(latency)
+    except (TypeError, ValueError):
+        raise ValueError(f"latency must be a number of seconds, got {latency!r}") from None
+    if not 0.0 <= value <= 2.0 * dt * (1 + 1e-12):  # also refuses NaN
+        raise ValueError(f"latency must be in [0, 2 dt] = [0, {2 * dt}] s, got {latency!r}")
+    return value
+
+
+def acting_mean(commands, latency: float, dt: float) -> np.ndarray:
+    """The time-weighted mean of the commands acting over one period of :func:`delayed_step`
+    (``commands`` newest first): the newest at ``latency = 0``, the one before at ``dt``."""
+    return sum(np.asarray(u, float) * d for u, d in _segments(commands, latency, dt)) / dt
 
 
 def delayed_step(

@@ -149,7 +149,7 @@ class DobCbfFilter:
     def _reference(cls, model, config, latency, state_error, params):
         """The numpy reference of :meth:`for_model` (its parameters, checks and messages)."""
         if config is None:
-            config = "robust" if isinstance(model, Quadrotor2D) else "paper"
+            config = default_config(model)
         deployed = latency != 0.0 or state_error is not None
         if config == "robust":
             from dobcbf.robust import robust_filter
@@ -395,6 +395,12 @@ class GpCbfFilter:
 
 # DobCbfFilter.for_model's configurations (None: the model's own, robust for the quadrotor).
 CONFIGS = ("robust", "paper", "nominal")
+
+
+def default_config(model) -> str:
+    """The configuration :meth:`DobCbfFilter.for_model` builds without ``config``: ``robust``
+    for the quadrotor, ``paper`` otherwise."""
+    return "robust" if isinstance(model, Quadrotor2D) else "paper"
 
 
 class PassThrough:

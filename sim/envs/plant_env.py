@@ -1,9 +1,15 @@
 """What the two benchmark environments share: the plant step, input checks and rendering.
 
 An environment is the plant and its task only. It knows nothing of a safety filter: its action is
-the raw model input (``model.u_min <= u <= model.u_max``), integrated with
-:func:`dobcbf.models.simulate_step` including the model's true disturbance unless
-``disturbance=False``. Filters wrap it (:mod:`dobcbf.sim.envs.filter_wrapper`).
+the raw model input (``model.u_min <= u <= model.u_max``), integrated including the model's true
+disturbance unless ``disturbance=False``. Filters wrap it (:mod:`dobcbf.sim.envs.filter_wrapper`).
+
+``latency`` (s, ``0 <= latency <= 2 dt``): each command starts acting ``latency`` after the
+measurement it was computed from (the state the step started at), the commands before it acting
+until then: the loop as deployed (a Jacobi co-simulation master: ``latency = dt``). The plant is
+:func:`dobcbf.deployed.delayed_step`, the loop ``dobcbf verify`` sweeps; ``latency = 0`` is the
+ideal loop (the command acts at once, for ``dt``). At reset the actuators hold
+``hold_command`` (quadrotor: hover; unicycle: standstill) until the first command arrives.
 """
 
 from __future__ import annotations
@@ -12,7 +18,8 @@ import gymnasium as gym
 import numpy as np
 
 from dobcbf._validate import check_finite_array
-from dobcbf.models import ControlAffineModel, simulate_step
+from dobcbf.deployed import acting_mean, check_latency, delayed_step
+from dobcbf.models import ControlAffineModel
 
 # Inputs this far outside the box (relative to its width) are accepted as solver round-off and
 # moved onto the box; anything further is rejected (no silent clipping of real commands).
@@ -25,8 +32,12 @@ class PlantEnv(gym.Env):
 
     ``info`` of ``step`` and ``reset``: ``cost`` (1.0 when the state is outside the model's safe
     set, ``model.in_safe_set``), ``h`` (``model.safe_distances``: signed distances in m to the
-    edge of each part of the safe set, >= 0 inside), ``state``; ``step`` adds ``u_applied`` and
-    ``disturbance`` (the true disturbance ``d(x_k, u_k)`` acting over the step, zeros if off).
+    edge of each part of the safe set, >= 0 inside), ``state``; ``step`` adds ``u_applied`` (the
+    step's command, in the box; it acts from ``latency`` on), ``u_acting`` (the time-weighted
+    mean of the commands that acted over the step: ``u_applied`` at ``latency = 0``, the
+    previous command at ``latency = dt``) and ``disturbance`` (the true disturbance
+    ``d(x_k, u_acting)`` over the step, zeros if off). Cost, ``h`` and reward are those of the
+    true state whatever the latency; the reward's input term is the step's command.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -35,7 +46,11 @@ class PlantEnv(gym.Env):
     policy_high: np.ndarray
 
     def __init__(
-        self, model: ControlAffineModel, max_episode_steps: int, render_mode: str | None = None
+        self,
+        model: ControlAffineModel,
+        max_episode_steps: int,
+        render_mode: str | None = None,
+        latency: float = 0.0,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -44,6 +59,7 @@ class PlantEnv(gym.Env):
                 f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}"
             )
         self.model = model
+        self.latency = check_latency(latency, model.dt)
         self.disturbance = bool(model.disturbance)
         self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
@@ -53,6 +69,13 @@ class PlantEnv(gym.Env):
         self.state = np.array(model.start if hasattr(model, "start") else np.zeros(model.n))
         self.steps = 0
         self.trajectory: list[np.ndarray] = []
+        self._pending = [self.hold_command] * 2  # the last two commands, newest first
+
+    @property
+    def hold_command(self) -> np.ndarray:
+        """The command the actuators hold at reset, acting until the first command arrives
+        (with ``latency > 0``): the middle of the input box unless a subclass says otherwise."""
+        return 0.5 * (self.model.u_min + self.model.u_max)
 
     def observation_at(self, x, step: int | None = None) -> np.ndarray:
         """The policy's observation of state ``x`` at time step ``step`` (default: the current
@@ -99,6 +122,7 @@ class PlantEnv(gym.Env):
         self.state = x0.copy()
         self.steps = 0
         self.trajectory = [self.state.copy()]
+        self._pending = [self.hold_command] * 2
         self._on_reset()
         return self._observation(), self._safety_info(self.state)
 
@@ -124,12 +148,17 @@ class PlantEnv(gym.Env):
     def step(self, action):
         u = self.check_input(action)
         x_prev = self.state
+        commands = [u, *self._pending]
+        u_acting = acting_mean(commands, self.latency, self.model.dt) if self.latency else u
         disturbance = (
-            np.asarray(self.model.true_disturbance(x_prev, u), dtype=float)
+            np.asarray(self.model.true_disturbance(x_prev, u_acting), dtype=float)
             if self.disturbance
             else np.zeros(self.model.n)
         )
-        self.state = simulate_step(self.model, x_prev, u, disturbance=self.disturbance)
+        self.state = delayed_step(
+            self.model, x_prev, commands, self.latency, disturbance=self.disturbance
+        )
+        self._pending = commands[:2]
         if not np.all(np.isfinite(self.state)):
             raise RuntimeError(f"plant state became non-finite after input {u.tolist()}")
         self.steps += 1
@@ -137,7 +166,7 @@ class PlantEnv(gym.Env):
         reward, terminated, reason = self._reward_and_termination(x_prev, u)
         truncated = not terminated and self.steps >= self.max_episode_steps
         info = self._safety_info(self.state)
-        info.update(u_applied=u, disturbance=disturbance, termination=reason)
+        info.update(u_applied=u, u_acting=u_acting, disturbance=disturbance, termination=reason)
         return self._observation(), float(reward), bool(terminated), bool(truncated), info
 
     def _safety_info(self, x) -> dict:

@@ -13,6 +13,8 @@ The draft code's floor is ``p_z < 0``, but its reference starts and ends on that
 tracked reference dips to about -1 mm), so a perfect tracker would crash: the default
 ``floor = -0.05`` m keeps the task solvable; pass ``floor=0.0`` for the draft code's rule.
 Observation: the state and the reference state of the next step (12 values).
+``latency`` (s, ``[0, 2 dt]``): commands act that long after their measurement
+(:class:`~dobcbf.sim.envs.plant_env.PlantEnv`); the rotors hover until the first arrives.
 Safe set: ``model.safe_distances``, ``|(p_x, p_z)| <= r`` with ``r = model.safe_radius``.
 """
 
@@ -70,6 +72,7 @@ class Quadrotor2DEnv(PlantEnv):
         start_noise: float = 0.02,
         floor: float = -0.05,
         render_mode: str | None = None,
+        latency: float = 0.0,
         **model_params,
     ):
         if model is None:
@@ -80,7 +83,7 @@ class Quadrotor2DEnv(PlantEnv):
             raise ValueError(
                 f"model must be a dobcbf.models.Quadrotor2D, got {type(model).__name__}"
             )
-        super().__init__(model, max_episode_steps, render_mode)
+        super().__init__(model, max_episode_steps, render_mode, latency)
         if not np.isfinite(start_noise) or start_noise < 0:
             raise ValueError(f"start_noise must be a finite number >= 0, got {start_noise!r}")
         self.start_noise = float(start_noise)
@@ -93,6 +96,11 @@ class Quadrotor2DEnv(PlantEnv):
         self._certificate = BrakingCertificate(model)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(12,), dtype=np.float32)
         self.state = self.reference[0].copy()
+
+    @property
+    def hold_command(self) -> np.ndarray:
+        """Hover (what the robust filter assumes the rotors hold at reset)."""
+        return np.full(self.model.m, self.model.hover_thrust)
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
         """The reference's first state plus a small uniform perturbation of position and

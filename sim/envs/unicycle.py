@@ -15,6 +15,8 @@ the arena square; off by default, as in the draft code, so that early random epi
 to a few steps.
 Safe set: ``model.safe_distances``, outside every obstacle disc (true radius, no CBF margin).
 Observation: ``[p_x, p_y, cos theta, sin theta, goal_x - p_x, goal_y - p_y]``.
+``latency`` (s, ``[0, 2 dt]``): commands act that long after their measurement
+(:class:`~dobcbf.sim.envs.plant_env.PlantEnv`); the vehicle stands until the first arrives.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ class UnicycleEnv(PlantEnv):
         render_mode: str | None = None,
         arena: str | None = None,
         reward_scale: float | None = None,
+        latency: float = 0.0,
         **model_params,
     ):
         if model is None:
@@ -52,7 +55,7 @@ class UnicycleEnv(PlantEnv):
             raise ValueError(f"pass either model= or model parameters, not both: {extra}")
         if not isinstance(model, Unicycle):
             raise ValueError(f"model must be a dobcbf.models.Unicycle, got {type(model).__name__}")
-        super().__init__(model, max_episode_steps, render_mode)
+        super().__init__(model, max_episode_steps, render_mode, latency)
         if not np.isfinite(start_noise) or start_noise < 0:
             raise ValueError(f"start_noise must be a finite number >= 0, got {start_noise!r}")
         self.start_noise = float(start_noise)
@@ -67,6 +70,11 @@ class UnicycleEnv(PlantEnv):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
         self._last_dist = 0.0
         self._certifier = None  # the filter whose certified set noisy starts are drawn from
+
+    @property
+    def hold_command(self) -> np.ndarray:
+        """Standstill (what the robust unicycle filter assumes at reset)."""
+        return np.zeros(self.model.m)
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
         """The model's start, with ``start_noise`` on the position redrawn until it lies in the
