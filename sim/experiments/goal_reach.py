@@ -78,6 +78,7 @@ def goal_reach(
                 env_params=env_params,
                 filter_state=state,
                 filter_params=cfg.get("filter_params") or {},
+                latency=float(cfg.get("latency", 0.0)),
             )
             goals = [r["termination"] == "goal" for r in recs]
             res[start] = {

@@ -54,6 +54,7 @@ SAC_SETTING_KEYS = (
     "gradient_steps",
     "learning_starts",
     "intervention_penalty",
+    "latency",
 )
 
 
@@ -67,6 +68,7 @@ def _sac_settings(root: Path, protocol: Protocol, method, seeds) -> list[dict]:
             continue
         cfg = json.loads(path.read_text())
         cfg.setdefault("intervention_penalty", 0.0)  # runs from before the option
+        cfg.setdefault("latency", 0.0)
         setting = {k: cfg.get(k) for k in SAC_SETTING_KEYS}
         if setting not in found:
             found.append(setting)
@@ -79,6 +81,7 @@ def _settings_text(setting: dict) -> str:
         f"{net} networks, train_freq {setting.get('train_freq')}, gradient_steps "
         f"{setting.get('gradient_steps')}, intervention penalty "
         f"{setting.get('intervention_penalty')}"
+        + (f", latency {setting['latency']:g} s" if setting.get("latency") else "")
     )
 
 
@@ -125,6 +128,12 @@ def _mismatch(found: list[dict], expected: dict | None) -> str:
         if want is not None and got:
             diffs.append(f"{key} {', '.join(got)} (asked: {json.dumps(want)})")
     return "; ".join(diffs)
+
+
+def _run_latency(run: Path) -> float:
+    """The latency a run trained with (its ``config.json``; 0 before the option)."""
+    path = Path(run) / "config.json"
+    return float(json.loads(path.read_text()).get("latency", 0.0)) if path.exists() else 0.0
 
 
 def _run_env(run: Path, default: str) -> str:
@@ -267,6 +276,7 @@ def analyse(
                     env_params=protocol.env_params,
                     filter_params=method.filter_params(protocol),
                     filter_state=frozen(learned_filter_state(run, method.filter)),
+                    latency=_run_latency(run),
                 )[0]
 
             rec = roll(model)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from dobcbf.sim.rl.train_cli import add_sac_arguments
+from dobcbf.sim.rl.train_cli import add_latency_argument, add_sac_arguments
 
 SYSTEMS = ("unicycle", "quadrotor2d")
 
@@ -57,6 +57,7 @@ def register(subparsers) -> None:
     p.add_argument("--analyse-only", action="store_true", help="no training, outputs only")
     p.add_argument("--note", action="append", default=[], help="a line for report.md's notes")
     p.add_argument("--no-progress", action="store_true")
+    add_latency_argument(p)
     add_sac_arguments(p)
     # the preset's settings unless given: these options default to None here
     for action in p._actions:
@@ -73,6 +74,27 @@ PRESET_OPTIONS = {
     "gradient_steps": "gradient_steps",
     "gp_max_points": "gp_max_points",
 }
+
+
+def check_latency_methods(protocols, latency: float) -> None:
+    """Refuse, before any run starts, a ``--latency`` that a protocol's method cannot run in
+    (its filter does not model latency), naming the method and the ``--methods`` way out."""
+    from dobcbf.sim.envs.filter_wrapper import loop_filter_params
+    from dobcbf.sim.rl.train import TrainConfig, make_env
+
+    for p in protocols:
+        cfg = TrainConfig(env=p.system, env_params=dict(p.env_params), latency=latency)
+        env = make_env(cfg, filtered=False)
+        model = env.unwrapped.model
+        env.close()
+        for m in p.methods:
+            try:
+                loop_filter_params(m.filter, model, latency, m.filter_params(p))
+            except ValueError as exc:
+                raise ValueError(
+                    f"--latency {latency:g}: method {m.label!r} of {p.system}: {exc}; "
+                    "leave it out with --methods"
+                ) from None
 
 
 def run(args) -> int:
@@ -102,8 +124,11 @@ def run(args) -> int:
         "n_envs": args.n_envs,
         "torch_threads": args.threads,
         "intervention_penalty": args.intervention_penalty,
+        "latency": args.latency,
         "tensorboard": False,
     }
+    if args.latency:
+        check_latency_methods(protocols, args.latency)
     results = reproduce(
         args.out,
         protocols,

@@ -7,6 +7,7 @@ from pathlib import Path
 from dobcbf.filter import CONFIGS
 from dobcbf.sim.envs import ENV_IDS
 from dobcbf.sim.envs.filter_wrapper import FILTER_CHOICES
+from dobcbf.sim.rl.train_cli import LATENCY_HELP, latency_seconds
 
 
 def register(subparsers) -> None:
@@ -38,6 +39,12 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=1000, help="first reset seed")
     p.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     p.add_argument("--no-disturbance", action="store_true")
+    p.add_argument(
+        "--latency",
+        type=latency_seconds,
+        metavar="L",
+        help=LATENCY_HELP.replace("default 0", "default: the run's config.json, else 0"),
+    )
     p.add_argument("--out", required=True, help="folder for the trajectories")
     p.set_defaults(func=run)
 
@@ -49,6 +56,7 @@ def run(args) -> int:
         load_policy,
         resolve_env,
         run_filter_params,
+        run_latency,
         save_trajectories,
     )
 
@@ -59,6 +67,10 @@ def run(args) -> int:
     model = load_policy(args.policy)
     env = resolve_env(args.policy, args.env)
     run_dir = Path(args.policy) if Path(args.policy).is_dir() else None
+    latency = args.latency
+    if latency is None:  # the loop the run trained in
+        latency = run_latency(args.policy)
+    print(f"latency {latency:g} s" + (" (the ideal loop)" if latency == 0.0 else ""))
     for filt in filters:
         # a run folder's filter: the parameters it trained with and (GP-CBF) what it learned
         state = learned_filter_state(run_dir, filt) if run_dir else None
@@ -75,6 +87,7 @@ def run(args) -> int:
             not args.no_disturbance,
             filter_state=state,
             filter_params=params,
+            latency=latency,
         )
         path = save_trajectories(records, Path(args.out) / f"trajectories_{filt}")
         rets = [r["return"] for r in records]

@@ -65,6 +65,12 @@ def resolve_env(policy_path, env: str | None) -> str:
     return trained
 
 
+def run_latency(policy_path) -> float:
+    """The latency the run of ``policy_path`` trained with (0 for a policy without a run, or a
+    run from before the option)."""
+    return float(run_config(policy_path)[1].get("latency", 0.0))
+
+
 def check_observations(model, wenv, env: str) -> None:
     """A policy trained on another env fails here by name, not deep in SB3's predict."""
     want, got = model.observation_space.shape, wenv.observation_space.shape
@@ -109,11 +115,14 @@ def evaluate(
     env_params: dict | None = None,
     filter_state=None,
     filter_params: dict | None = None,
+    latency: float = 0.0,
 ) -> list[dict]:
     """Run ``episodes`` episodes of ``policy`` (a model or a path) on ``env`` behind ``filter``;
     ``env_params`` go to the env's constructor (e.g. ``max_episode_steps``), ``filter_params``
     to the filter's (e.g. ``{"config": "paper"}``, as in training), ``filter_state``
-    (see :func:`learned_filter_state`) restores what the filter learned in training."""
+    (see :func:`learned_filter_state`) restores what the filter learned in training;
+    ``latency``: the plant's commands act that long after their measurement, the filter built
+    for it (as ``TrainConfig.latency``; a run's is :func:`run_latency`)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
     model = policy if isinstance(policy, SafeSAC) else load_policy(policy)
@@ -123,6 +132,7 @@ def evaluate(
         disturbance=disturbance,
         env_params=dict(env_params or {}),
         filter_params=dict(filter_params or {}),
+        latency=latency,
     ).validate()
     wenv = make_env(cfg)
     try:

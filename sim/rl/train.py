@@ -31,7 +31,11 @@ import dobcbf.sim  # noqa: F401  (registers the envs)
 from dobcbf._validate import check_nonnegative
 from dobcbf.filter import GpCbfFilter
 from dobcbf.sim.envs import env_id
-from dobcbf.sim.envs.filter_wrapper import FILTER_CHOICES, SafetyFilterWrapper
+from dobcbf.sim.envs.filter_wrapper import (
+    FILTER_CHOICES,
+    SafetyFilterWrapper,
+    loop_filter_params,
+)
 from dobcbf.sim.rl.episode_log import EpisodeLogger, read_episodes
 from dobcbf.sim.rl.safe_sac import SafeSAC
 
@@ -54,6 +58,8 @@ class TrainConfig:
     gamma: float = 0.99
     tau: float = 0.005
     intervention_penalty: float = 0.0
+    # s from a measurement to its command acting (the env's latency; the filter is built for it)
+    latency: float = 0.0
     buffer_size: int = 1_000_000
     n_envs: int = 1
     checkpoint_every: int = 25
@@ -90,6 +96,13 @@ class TrainConfig:
         self.intervention_penalty = check_nonnegative(
             "intervention_penalty", self.intervention_penalty
         )
+        self.latency = check_nonnegative("latency", self.latency)
+        if "latency" in self.env_params:
+            raise ValueError("set the latency as TrainConfig.latency (--latency), not env_params")
+        if self.latency:  # the range (the env's dt) and the filter, before any folder is made
+            env = make_env(self, filtered=False)
+            loop_filter_params(self.filter, env.unwrapped.model, self.latency, self.filter_params)
+            env.close()
         if not self.net_arch or any(not isinstance(w, int) or w < 1 for w in self.net_arch):
             raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch!r}")
         if self.init_policy is not None and not Path(self.init_policy).exists():
@@ -117,7 +130,11 @@ def make_env(cfg: TrainConfig, filtered: bool = True, render_mode: str | None = 
     """The env of ``cfg`` with its filter (``filter='none'`` still wraps, so ``info`` always holds
     ``u_safe``); ``filtered=False`` returns the bare env."""
     env = gym.make(
-        env_id(cfg.env), disturbance=cfg.disturbance, render_mode=render_mode, **cfg.env_params
+        env_id(cfg.env),
+        disturbance=cfg.disturbance,
+        render_mode=render_mode,
+        latency=cfg.latency,
+        **cfg.env_params,
     )
     if not filtered:
         return env
@@ -248,13 +265,15 @@ def train(cfg: TrainConfig) -> TrainResult:
             "n_envs",
             "filter_params",
             "intervention_penalty",
+            "latency",
         )
         old.setdefault("intervention_penalty", 0.0)  # runs from before the option
-        diff = [k for k in keys if old.get(k) != cfg.to_json()[k]]
+        old.setdefault("latency", 0.0)
+        new = cfg.to_json()
+        diff = [k for k in keys if old.get(k) != new[k]]
         if diff:
-            raise ValueError(
-                f"{out} holds a run with different {', '.join(diff)}; choose another --out"
-            )
+            said = ", ".join(f"{k} {old.get(k)!r} (asked: {new[k]!r})" for k in diff)
+            raise ValueError(f"{out} holds a run with different {said}; choose another --out")
     cfg_path.write_text(json.dumps(cfg.to_json(), indent=2))
 
     ckpt_state = out / "checkpoint" / CHECKPOINT_STATE

@@ -42,6 +42,30 @@ def add_sac_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def latency_seconds(text: str) -> float:
+    """``--latency``: a number of seconds >= 0 (the env checks its upper end, 2 dt)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value >= 0.0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"--latency must be seconds >= 0, got {text!r}")
+    return value
+
+
+LATENCY_HELP = (
+    "seconds from a measurement to its command acting on the plant (0 to 2 dt; default 0, "
+    "the ideal loop). The plant is the delayed loop of dobcbf.deployed (the previous command "
+    "acts until then) and the filter is built for it (latency = latency_min = L): "
+    "dob-cbf --config robust and none only. A Jacobi co-simulation master: L = dt"
+)
+
+
+def add_latency_argument(p: argparse.ArgumentParser) -> None:
+    """``--latency`` of ``train`` and ``reproduce``."""
+    p.add_argument("--latency", type=latency_seconds, default=0.0, metavar="L", help=LATENCY_HELP)
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "train",
@@ -68,6 +92,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--no-disturbance", action="store_true", help="plant without its true disturbance"
     )
+    add_latency_argument(p)
     p.add_argument("--init-policy", help="model.zip to start from (e.g. a pre-trained policy)")
     p.add_argument("--no-tensorboard", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -95,6 +120,7 @@ def config_from_args(args, out: str, **overrides):
         n_envs=args.n_envs,
         torch_threads=args.threads,
         intervention_penalty=args.intervention_penalty,
+        latency=getattr(args, "latency", 0.0),
         env_params=env_params,
     )
     config = getattr(args, "config", None)

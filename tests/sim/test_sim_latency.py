@@ -1,5 +1,8 @@
-"""The loop as deployed in the envs: commands act ``latency`` after their measurement (the
-plant of dobcbf.deployed), the wrapper builds the filter for that latency."""
+"""Training in the loop as deployed: the env's commands act ``latency`` after their measurement
+(the plant of dobcbf.deployed), the filter is built for that latency, runs record it."""
+
+import json
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -10,6 +13,10 @@ from dobcbf.deployed import delayed_step
 from dobcbf.filter import DobCbfFilter
 from dobcbf.sim import SafetyFilterWrapper
 from dobcbf.sim.envs.filter_wrapper import loop_filter_params
+from dobcbf.sim.experiments.protocol import PAPER
+from dobcbf.sim.experiments.reproduce_cli import check_latency_methods
+from dobcbf.sim.rl.evaluate import evaluate, run_latency
+from dobcbf.sim.rl.train import TrainConfig, make_env, train
 
 QUAD = "dobcbf/Quadrotor2D-v0"
 DT = 0.01  # the quadrotor's sampling period
@@ -132,12 +139,80 @@ def test_wrapper_refuses_a_filter_object_built_for_another_latency():
 def test_bad_latency_refused_naming_it(bad):
     with pytest.raises(ValueError, match="latency"):
         gym.make(QUAD, latency=bad)
+    with pytest.raises(ValueError, match="latency"):
+        TrainConfig(env="quadrotor2d", latency=bad).validate()
+
+
+def test_cli_refuses_a_bad_latency(capsys):
+    from dobcbf.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["train", "--env", "quadrotor2d", "--out", "unused", "--latency", "-0.01"])
+    assert "--latency must be seconds >= 0, got '-0.01'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "env, filt, params, named",
+    [
+        ("quadrotor2d", "gp-cbf", {}, "filter 'gp-cbf'"),
+        ("quadrotor2d", "dob-cbf", {"config": "paper"}, "config 'paper'"),
+        ("quadrotor2d", "dob-cbf", {"config": "nominal"}, "config 'nominal'"),
+        ("unicycle", "dob-cbf", {}, "config 'paper'"),  # the unicycle's default
+    ],
+)
+def test_filters_that_model_no_latency_are_refused_by_name(env, filt, params, named):
+    cfg = TrainConfig(env=env, filter=filt, filter_params=params, latency=0.01)
+    with pytest.raises(ValueError, match=f"{named} does not model latency"):
+        cfg.validate()
+    # at latency 0 the same configuration is fine
+    TrainConfig(env=env, filter=filt, filter_params=params).validate()
 
 
 def test_none_and_robust_run_in_a_delayed_loop_and_latency_stays_out_of_filter_params():
-    model = gym.make("dobcbf/Unicycle-v0").unwrapped.model
+    model = make_env(TrainConfig(env="unicycle"), filtered=False).unwrapped.model
     assert loop_filter_params("none", model, 0.2) == {}
     robust = loop_filter_params("dob-cbf", model, 0.2, {"config": "robust"})
     assert robust == {"config": "robust", "latency": 0.2, "latency_min": 0.2}
     with pytest.raises(ValueError, match="'latency_min' is set from the plant's latency"):
         loop_filter_params("dob-cbf", model, 0.2, {"config": "robust", "latency_min": 0.1})
+    with pytest.raises(ValueError, match="not env_params"):
+        TrainConfig(env="unicycle", env_params={"latency": 0.1}).validate()
+
+
+def test_reproduce_refuses_latency_for_methods_without_it_by_label():
+    quad = PAPER["quadrotor2d"]
+    with pytest.raises(ValueError, match="method 'DOB-CBF' of quadrotor2d: .*config 'paper'"):
+        check_latency_methods([quad], DT)  # the paper barrier comes first
+    gp = replace(quad, methods=tuple(m for m in quad.methods if m.filter == "gp-cbf"))
+    with pytest.raises(ValueError, match="method 'GP-CBF' of quadrotor2d: .*filter 'gp-cbf'"):
+        check_latency_methods([gp], DT)
+    robust = [m for m in quad.methods if m.params.get("config") == "robust"]
+    check_latency_methods([replace(quad, methods=tuple(robust))], DT)  # no error
+
+
+def test_run_records_its_latency_and_a_resume_with_another_is_refused(tmp_path):
+    out = tmp_path / "run"
+    tiny = dict(
+        env="quadrotor2d",
+        filter="dob-cbf",
+        episodes=1,
+        out=str(out),
+        net_arch=(16, 16),
+        learning_starts=10,
+        batch_size=8,
+        buffer_size=500,
+        tensorboard=False,
+        progress=False,
+        env_params={"max_episode_steps": 20},
+    )
+    res = train(TrainConfig(**tiny, latency=DT))
+    assert res.episodes == 1
+    assert json.loads((out / "config.json").read_text())["latency"] == DT
+    assert run_latency(out) == DT
+    with pytest.raises(ValueError, match=r"different latency 0.01 \(asked: 0.0\)"):
+        train(TrainConfig(**tiny))
+    short = {"max_episode_steps": 20}
+    rec = evaluate(out, "quadrotor2d", "dob-cbf", 1, env_params=short, latency=run_latency(out))
+    assert (rec[0]["length"], rec[0]["violated"]) == (20, False)
+    with pytest.raises(ValueError, match="filter 'gp-cbf' does not model latency"):
+        evaluate(out, "quadrotor2d", "gp-cbf", 1, env_params=short, latency=DT)
