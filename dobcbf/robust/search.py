@@ -1,7 +1,7 @@
 """The robust quadrotor filter's input search: the fixed candidate set over the input box, the
 nearest certified candidate, local refinement when none is, and the bisection towards the
-command, for a batch of states (:func:`filter_inputs`) and for one state in floats
-(:func:`search_one`)."""
+command; for a batch of states (:func:`filter_inputs`) and for one state in floats
+(:func:`search_one`, the per-step path), one search with two ways of evaluating it."""
 
 from __future__ import annotations
 
@@ -17,6 +17,10 @@ if TYPE_CHECKING:
 
 # What an input whose next box fails the look-ahead counts as above rho (it is not certified).
 LOOKAHEAD_FAIL = 1e-6
+# The local refinement around the best candidate when none is certified: a 7 x 7 grid of
+# offsets, in units of a span that starts at a quarter of u_max and halves each round.
+_OFFSETS = np.linspace(-1.0, 1.0, 7)
+REFINE_GRID = np.stack(np.meshgrid(_OFFSETS, _OFFSETS), -1).reshape(-1, 2)
 
 
 def candidate_inputs(model: Quadrotor2D, t_rot: float, m_env: float) -> np.ndarray:
@@ -36,6 +40,128 @@ def candidate_inputs(model: Quadrotor2D, t_rot: float, m_env: float) -> np.ndarr
     return np.unique(np.clip(np.array(cands), model.u_min, model.u_max), axis=0)
 
 
+# ---- the search, written once ------------------------------------------------------------
+def candidate_order(filt: RobustQuadrotorFilter, target, env_ok=None):
+    """Distances ``(B, C)`` (weight ``P``) from each row's target ``(B, 2)`` to the candidates,
+    and the candidates nearest first (stable on ties); with ``env_ok (B, C)``, those whose
+    successor keeps the attitude envelope first."""
+    diff = filt.candidates[None, :, :] - target[:, None, :]
+    dist = np.einsum("bci,ij,bcj->bc", diff, filt.P, diff)
+    key = dist if env_ok is None else np.where(env_ok, dist, np.inf)
+    return dist, np.argsort(key, -1, kind="stable")
+
+
+def nearest_certified(certifier, order, first_pass: int):
+    """Each row's fallback candidate: the first in ``order (B, C)`` (nearest first) whose
+    successor is certified, looked for among the first ``first_pass`` and, where none of those
+    is, among all. Returns ``best (B,)`` (a candidate index, -1: none is certified) and, from a
+    certifier that evaluates every candidate it is given (a batch), ``W (B, C)`` by candidate
+    (``inf`` where not evaluated; complete on the rows without a certified one), else ``None``."""
+    best, w_all = certifier.first_certified(slice(None), order[:, :first_pass])
+    if first_pass < order.shape[1]:
+        miss = np.nonzero(best < 0)[0]
+        if miss.size:
+            best[miss], w_miss = certifier.first_certified(miss, order[miss])
+            if w_all is not None:
+                w_all[miss] = w_miss
+    return best, w_all
+
+
+def bisect(passes, steps: int, lo, hi):
+    """The bisection on the fraction ``s`` of the segment from a certified input (``s = 0``)
+    towards the target (``s = 1``): ``steps`` halvings of ``[lo, hi]``, ``passes(s)`` telling
+    whether the input at ``s`` is certified. Floats for one state, arrays ``(B,)`` for a batch
+    (``passes`` then returns a bool array). Returns the largest fraction found to pass."""
+    batch = isinstance(lo, np.ndarray)
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        ok = passes(mid)
+        if batch:
+            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        elif ok:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def on_segment(lo, target, s, model: Quadrotor2D):
+    """The input at fraction ``s`` from ``lo`` towards ``target``, inside the input box: one
+    input ``(2,)`` and a float, or rows ``(B, 2)`` and ``s (B, 1)``."""
+    u = lo + s * (target - lo)
+    return np.minimum(np.maximum(u, model.u_min), model.u_max)
+
+
+# ---- two ways of evaluating it -------------------------------------------------------------
+class _BatchCertifier:
+    """The worst successor ``W`` of inputs from a batch of states ``x (B, 6)``, vectorised; with
+    ``boxes`` (the loop as deployed) from the box of states each command may start from, an
+    input whose next box fails the look-ahead counting as just above ``rho``. ``rows`` index
+    the batch (an index array or a slice); inputs ``(n,)``, or ``(n, k)`` for ``k`` inputs per
+    row."""
+
+    def __init__(self, filt: RobustQuadrotorFilter, x, boxes: DeployedBoxes | None):
+        self.filt, self.cert, self.x, self.boxes = filt, filt.cert, x, boxes
+        self.rho = filt.cert.rho
+
+    def values(self, rows, thrust, moment):
+        per_row = np.ndim(thrust) == 2
+        xb = self.x[rows][:, None, :] if per_row else self.x[rows]
+        if self.boxes is None:
+            return self.cert.successor_value(xb, thrust, moment)
+        e = self.boxes.half[rows]
+        w = self.cert.successor_value(xb, thrust, moment, err=e[:, None, :] if per_row else e)
+        if self.filt.latency == 0.0:  # the next box is the next measurement's error box alone
+            return w
+        ok = self.filt.loop.lookahead_ok(self.boxes, rows, thrust, moment, per_row)
+        return np.where(ok, w, np.maximum(w, self.rho) + LOOKAHEAD_FAIL)
+
+    def passes(self, rows, thrust, moment):
+        return self.values(rows, thrust, moment) <= self.rho
+
+    def envelope_ok(self, rows):
+        """``(n, C)``: whether each candidate's successor keeps the attitude envelope (cheap:
+        attitude only), to try those first."""
+        err = None if self.boxes is None else self.boxes.half[rows][:, None, :]
+        return self.cert.envelope_ok(self.x[rows][:, None, :], self.filt._cand_m[None, :], err)
+
+    def first_certified(self, rows, idx):
+        """Each row's first certified candidate of ``idx (n, k)`` (-1: none), and ``W`` of
+        every candidate of the filter by candidate (``inf`` where not in ``idx``)."""
+        w = self.values(rows, self.filt._cand_t[idx], self.filt._cand_m[idx])
+        ok = w <= self.rho
+        first = np.where(np.any(ok, -1), idx[np.arange(len(idx)), np.argmax(ok, -1)], -1)
+        w_all = np.full((len(idx), len(self.filt.candidates)), np.inf)
+        w_all[np.arange(len(idx))[:, None], idx] = w
+        return first, w_all
+
+
+class _PointCertifier:
+    """The same for one state in plain floats (:class:`~dobcbf.robust.point.PointCertificate`):
+    a test stops once the value exceeds ``rho``, a scan at the first certified candidate."""
+
+    def __init__(self, filt: RobustQuadrotorFilter, xl: list):
+        value, rho = filt.point.successor_value, filt.cert.rho
+        self.cands = cands = filt._cand_list
+
+        def passes(t1, t2):
+            """Whether the input ``(t1, t2)`` (floats) is certified."""
+            return value(xl, t1 + t2, t2 - t1, rho) <= rho
+
+        def first_certified(rows, idx):
+            """The first certified candidate of ``idx (1, k)`` in its order (-1: none); no
+            values (a failing test stops early, so its value is only a lower bound)."""
+            for c in idx[0].tolist():
+                _, _, t, m = cands[c]
+                if value(xl, t, m, rho) <= rho:
+                    return np.array([c]), None
+            return np.array([-1]), None
+
+        # Closures over locals: this runs some twenty times a step.
+        self.passes, self.first_certified = passes, first_certified
+
+
+# ---- the two drivers ---------------------------------------------------------------------
 def filter_inputs(
     filt: RobustQuadrotorFilter,
     x: np.ndarray,
@@ -48,25 +174,17 @@ def filter_inputs(
     part in the decision), so a sweep may call it on many rollouts at once. ``boxes``
     (:meth:`RobustQuadrotorFilter.deployed_boxes`, latency or measurement error): certify from
     the box of states each command may start from (``x``: its centre), and accept only inputs
-    after which the next command's box passes :meth:`~RobustQuadrotorFilter.lookahead_ok`
-    (others count as just above ``rho``)."""
-    err = None if boxes is None else boxes.half
-    if boxes is not None:
-        sv, rho = filt.cert.successor_value, filt.cert.rho
+    after which the next command's box passes
+    :meth:`~dobcbf.robust.loop.DeployedLoop.lookahead_ok` (others count as just above ``rho``).
 
-        def succ(xb, t, m, rows=slice(None), extra_axis=False):
-            e = err[rows]
-            w = sv(xb, t, m, err=e[:, None, :] if extra_axis else e)
-            if filt.latency == 0.0:  # the next box is the next measurement's error box alone
-                return w
-            ok = filt.loop.lookahead_ok(boxes, rows, t, m, extra_axis)
-            return np.where(ok, w, np.maximum(w, rho) + LOOKAHEAD_FAIL)
-    else:
-
-        def succ(xb, t, m, rows=slice(None), extra_axis=False):
-            return filt.cert.successor_value(xb, t, m)
-
-    cert, model = filt.cert, filt.model
+    Policy: a command inside the input box whose worst successor is certified passes unchanged;
+    otherwise the nearest certified candidate (:func:`nearest_certified`, the first pass among
+    those keeping the attitude envelope), moved towards the box-projected command by
+    :func:`bisect`. No candidate certified: a local grid refinement around the one with the
+    least ``W``; still nothing: that input, status ``"infeasible_relaxed"``, slack ``W - rho``.
+    """
+    ev = _BatchCertifier(filt, x, boxes)
+    cert, model, rho = filt.cert, filt.model, filt.cert.rho
     B = x.shape[0]
     u_out = u_rl.copy()
     status = np.full(B, "unchanged", dtype=object)
@@ -78,130 +196,80 @@ def filter_inputs(
         ok[:] = False
     elif np.any(in_box):
         idx = np.nonzero(in_box)[0]
-        ok[idx] = succ(x[idx], T[idx], M[idx], idx) <= cert.rho
+        ok[idx] = ev.passes(idx, T[idx], M[idx])
     bad = np.nonzero(~ok)[0]
     if bad.size == 0:
         return u_out, status, slack
-    xb = x[bad]
+    # The search runs on the rows whose command failed.
+    ev = _BatchCertifier(filt, x[bad], None if boxes is None else boxes.rows(bad))
     target = np.clip(u_rl[bad], model.u_min, model.u_max)
-    diff = filt.candidates[None, :, :] - target[:, None, :]
-    dist = np.einsum("bci,ij,bcj->bc", diff, filt.P, diff)
-    # First the candidates nearest the command among those whose successor stays in the
-    # attitude envelope (cheap: attitude only); the whole set only where none of them works.
-    nc = len(filt.candidates)
-    eb = None if err is None else err[bad][:, None, :]
-    env_ok = cert.envelope_ok(xb[:, None, :], filt._cand_m[None, :], eb)
-    near = np.argsort(np.where(env_ok, dist, np.inf), -1, kind="stable")
-    near = near[:, : min(filt.params.first_pass, nc)]
-    wc = np.full((bad.size, nc), np.inf)
-    rows = np.arange(bad.size)[:, None]
-    wc[rows, near] = succ(xb[:, None, :], filt._cand_t[near], filt._cand_m[near], bad, True)
-    rest = np.nonzero(~np.any(wc <= cert.rho, -1))[0]
-    if rest.size:
-        ct, cm = filt._cand_t[None, :], filt._cand_m[None, :]
-        wc[rest] = succ(xb[rest, None, :], ct, cm, bad[rest], True)
-    feasible = wc <= cert.rho
-    dist = np.where(feasible, dist, np.inf)
-    best = np.argmin(dist, -1)
-    has = np.isfinite(dist[np.arange(bad.size), best])
-    lo = filt.candidates[best]
+    rows = np.arange(bad.size)
+    _, order = candidate_order(filt, target, ev.envelope_ok(rows))
+    first, wc = nearest_certified(ev, order, filt.params.first_pass)
+    has = first >= 0
     least = np.argmin(wc, -1)
     w_least = wc[np.arange(bad.size), least]
-    lo = np.where(has[:, None], lo, filt.candidates[least])
+    lo = filt.candidates[np.where(has, first, least)]
     # Nothing in the fixed set certified: refine locally around the best candidate (a 7 x 7
     # grid, halving its spacing each round); still nothing: the smallest worst-case W.
     span = 0.25 * float(model.u_max[0])
-    offs = np.linspace(-1.0, 1.0, 7)
-    grid = np.stack(np.meshgrid(offs, offs), -1).reshape(-1, 2)
     for _ in range(filt.params.refine_rounds):
         j = np.nonzero(~has)[0]
         if j.size == 0:
             break
-        cand = np.clip(lo[j, None, :] + span * grid[None], model.u_min, model.u_max)
+        cand = np.clip(lo[j, None, :] + span * REFINE_GRID[None], model.u_min, model.u_max)
         ct, cm = cert.inputs_to_tm(cand)
-        wr = succ(xb[j, None, :], ct, cm, bad[j], True)
+        wr = ev.values(j, ct, cm)
         k = np.argmin(wr, -1)
         wk = wr[np.arange(j.size), k]
         better = wk < w_least[j]
         lo[j[better]] = cand[better, k[better]]
         w_least[j[better]] = wk[better]
-        has[j] = w_least[j] <= cert.rho
+        has[j] = w_least[j] <= rho
         span *= 0.5
-    # Bisection from the certified candidate towards the (box-projected) command.
-    a_lo, a_hi = np.zeros(bad.size), np.ones(bad.size)
-    tgt_ok = in_box[bad] == False  # noqa: E712 - projected targets are tried once
-    if np.any(has & tgt_ok):
-        j = np.nonzero(has & tgt_ok)[0]
+    # Bisection from the certified input towards the (box-projected) command; a projected
+    # command (the command was outside the box) is tried first.
+    a_lo = np.zeros(bad.size)
+    j = np.nonzero(has & ~in_box[bad])[0]
+    if j.size:
         tt, mm = cert.inputs_to_tm(target[j])
-        pass_t = succ(xb[j], tt, mm, bad[j]) <= cert.rho
-        a_lo[j[pass_t]] = 1.0
-    if bad.size == 1 and has[0] and a_lo[0] < 1.0 and err is None:  # step(): plain floats
-        xl, (l1, l2), (t1, t2) = xb[0].tolist(), lo[0].tolist(), target[0].tolist()
-        lo_f, hi_f = 0.0, 1.0
-        for _ in range(filt.params.bisection_steps):
-            mid = 0.5 * (lo_f + hi_f)
-            v1, v2 = l1 + mid * (t1 - l1), l2 + mid * (t2 - l2)
-            if filt.point.successor_value(xl, v1 + v2, v2 - v1) <= cert.rho:
-                lo_f = mid
-            else:
-                hi_f = mid
-        a_lo[0] = lo_f
-        has_todo = False
-    else:
-        has_todo = True
-    for _ in range(filt.params.bisection_steps if has_todo else 0):
-        mid = 0.5 * (a_lo + a_hi)
-        todo = has & (a_lo < 1.0)
-        if not np.any(todo):
-            break
-        j = np.nonzero(todo)[0]
-        um = lo[j] + mid[j, None] * (target[j] - lo[j])
-        tt, mm = cert.inputs_to_tm(um)
-        passed = succ(xb[j], tt, mm, bad[j]) <= cert.rho
-        a_lo[j] = np.where(passed, mid[j], a_lo[j])
-        a_hi[j] = np.where(passed, a_hi[j], mid[j])
-    u_new = lo + a_lo[:, None] * (target - lo)
-    u_new = np.minimum(np.maximum(u_new, model.u_min), model.u_max)
-    u_out[bad] = u_new
+        a_lo[j[ev.passes(j, tt, mm)]] = 1.0
+    j = np.nonzero(has & (a_lo < 1.0))[0]
+    if j.size:
+
+        def passes(s):
+            tt, mm = cert.inputs_to_tm(lo[j] + s[:, None] * (target[j] - lo[j]))
+            return ev.passes(j, tt, mm)
+
+        a_lo[j] = bisect(passes, filt.params.bisection_steps, a_lo[j], np.ones(j.size))
+    u_out[bad] = on_segment(lo, target, a_lo[:, None], model)
     status[bad] = np.where(has, "solved", "infeasible_relaxed")
-    slack[bad] = np.where(has, 0.0, w_least - cert.rho)
+    slack[bad] = np.where(has, 0.0, w_least - rho)
     return u_out, status, slack
 
 
 def search_one(filt: RobustQuadrotorFilter, x, xl, u_rl, in_box: bool):
-    """:func:`filter_inputs` for one state whose command is not certified, in plain
-    floats: the candidates in the batch's order (nearest first, stable on ties; those whose
-    attitude leaves the envelope fail at once, as the batch puts them last), stopping at
-    the first certified one -- the batch's choice -- then the same bisection. Nothing
-    certified: the batch function."""
-    point, model, rho = filt.point, filt.model, filt.cert.rho
+    """:func:`filter_inputs` for one state whose command is not certified, evaluated in plain
+    floats (:class:`_PointCertifier`): the same order (the envelope is tested first inside each
+    test, so no pre-sorting), the same first certified candidate and bisection. No candidate
+    certified: the batch function (refinement, least ``W``)."""
+    model = filt.model
     target = np.minimum(np.maximum(u_rl, model.u_min), model.u_max)
-    diff = filt.candidates - target
-    dist = np.einsum("ci,ij,cj->c", diff, filt.P, diff)
-    order = np.argsort(dist, kind="stable").tolist()
-    cands = filt._cand_list
-    best = None
-    for c in order:
-        _, _, t, m = cands[c]
-        if point.successor_value(xl, t, m, rho) <= rho:
-            best = c
-            break
-    if best is None:  # outside the certified set: the batch search (refinement, least W)
+    ev = _PointCertifier(filt, xl)
+    _, order = candidate_order(filt, target[None])
+    first = int(nearest_certified(ev, order, order.shape[1])[0][0])
+    if first < 0:  # outside the certified set
         u, status, slack = filter_inputs(filt, x[None, :], u_rl[None, :], known_bad=True)
         return u[0], str(status[0]), float(slack[0])
-    l1, l2 = cands[best][0], cands[best][1]
+    l1, l2, _, _ = ev.cands[first]
     t1, t2 = target.tolist()
-    lo_f, hi_f = 0.0, 1.0
-    if not in_box and point.successor_value(xl, t1 + t2, t2 - t1, rho) <= rho:
-        lo_f = 1.0  # the box-projected command itself is certified
+    passes = ev.passes
+    if not in_box and passes(t1, t2):
+        s = 1.0  # the box-projected command itself is certified
     else:
-        for _ in range(filt.params.bisection_steps):
-            mid = 0.5 * (lo_f + hi_f)
-            v1, v2 = l1 + mid * (t1 - l1), l2 + mid * (t2 - l2)
-            if point.successor_value(xl, v1 + v2, v2 - v1, rho) <= rho:
-                lo_f = mid
-            else:
-                hi_f = mid
-    lo = np.array([l1, l2])
-    u = lo + lo_f * (target - lo)
-    return np.minimum(np.maximum(u, model.u_min), model.u_max), "solved", 0.0
+
+        def on_line(s):
+            return passes(l1 + s * (t1 - l1), l2 + s * (t2 - l2))
+
+        s = bisect(on_line, filt.params.bisection_steps, 0.0, 1.0)
+    return on_segment(np.array([l1, l2]), target, s, model), "solved", 0.0
