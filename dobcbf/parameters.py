@@ -156,6 +156,18 @@ def value(var: V, refs: dict) -> float:
     return float(obj)
 
 
+def by_reference(model_id: str, root: str) -> dict[str, V]:
+    """The variables of FMU ``model_id`` whose default the reference keeps under ``root`` (e.g.
+    ``"robust:params."``), by the rest of that path (``"alpha_rot"``, ``"brake_thrusts[0]"``,
+    ``"disturbance.wind_max[1]"``): the ranges a reference configuration checks its own
+    parameters against, so each range is written once."""
+    return {
+        v.start[len(root) :]: v
+        for v in INTERFACES[model_id].variables
+        if isinstance(v.start, str) and v.start.startswith(root)
+    }
+
+
 def default(model_id: str, name: str) -> float:
     """The default (FMU start value) of variable ``name`` of FMU ``model_id``."""
     return value(INTERFACES[model_id][name], _default_references(model_id))

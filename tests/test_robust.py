@@ -1,10 +1,13 @@
 """The robust quadrotor configuration: dispatch, certified set, minimal modification, validity."""
 
 import math
+import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from dobcbf import parameters
 from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, Unicycle, simulate_step
 from dobcbf.robust import (
@@ -172,6 +175,56 @@ def test_bad_input_is_rejected(robust):
         RobustQuadrotorFilter(Unicycle())
     with pytest.raises(RuntimeError, match="before reset"):
         RobustQuadrotorFilter(Quadrotor2D()).step(np.zeros(6), np.zeros(2))
+
+
+def _with(params: RobustParams, path: str, value) -> RobustParams:
+    """``params`` with the field at ``path`` (a parameter-table path: ``alpha_rot``,
+    ``brake_thrusts[1]``, ``disturbance.wind_max[0]``) set to ``value``, built anew (checked)."""
+    head, _, rest = path.partition(".")
+    if rest:  # disturbance.<field>
+        return replace(params, **{head: _with(getattr(params, head), rest, value)})
+    name, _, index = head.partition("[")
+    if index:
+        seq = list(getattr(params, name))
+        seq[int(index[:-1])] = value
+        value = tuple(seq)
+    return replace(params, **{name: value})
+
+
+def test_parameters_outside_the_table_range_are_refused_naming_them_and_the_range():
+    """RobustParams and DisturbanceClass take their ranges from the one parameter table
+    (fmu_variables.csv, which the FMUs and the bridge read too): the nearest value outside
+    each row's range is refused with the field and the range named, its ends are accepted."""
+    table = parameters.by_reference("DobCbfQuadrotor2D", "robust:params.")
+    assert {"alpha_rot", "brake_thrusts[1]", "disturbance.wind_max[1]"} <= set(table)
+    base = RobustParams()
+    for path, var in table.items():
+        name = path.rpartition(".")[2]
+        integer = var.kind == "integer"
+        for edge in (var.lo, var.hi):
+            _with(base, path, int(edge) if integer else edge)  # the range's ends are in it
+        outside = (
+            (var.lo - 1, var.hi + 1)
+            if integer
+            else (np.nextafter(var.lo, -np.inf), np.nextafter(var.hi, np.inf))
+        )
+        for bad in outside:
+            with pytest.raises(ValueError) as err:
+                _with(base, path, int(bad) if integer else float(bad))
+            msg = str(err.value)
+            assert msg.startswith(f"{name} must be"), msg
+            assert f"({var.name} in fmu_variables.csv)" in msg, msg
+            lo, hi = re.search(r"in \[(\S+), (\S+)\]", msg).groups()
+            assert (float(lo), float(hi)) == (var.lo, var.hi), msg
+    # what the C port cannot hold is refused where the reference is built
+    with pytest.raises(ValueError, match=r"facets must be an integer in \[6, 64\]"):
+        RobustParams(facets=65)
+    with pytest.raises(ValueError, match=r"facets must be an integer in \[6, 64\].*got 16.0"):
+        RobustParams(facets=16.0)
+    with pytest.raises(ValueError, match=r"wind_max\[1\] must be in \[0, 1000000\]"):
+        DisturbanceClass(wind_max=(1.0, -0.5))
+    with pytest.raises(ValueError, match=r"first_pass must be an integer >= 1"):
+        RobustParams(first_pass=0)  # not in the table: the reference's own check
 
 
 def test_rotation_time_decreases_along_full_acceleration(robust):

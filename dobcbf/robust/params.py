@@ -1,15 +1,64 @@
 """The robust quadrotor configuration's parameters: the certificate's design (RobustParams) and
-the disturbance class it is certified for (DisturbanceClass)."""
+the disturbance class it is certified for (DisturbanceClass), checked against the ranges of the
+one parameter table (``dobcbf/fmu_variables.csv``, read through :mod:`dobcbf.parameters`)."""
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from functools import cache
 
 import numpy as np
 
-from dobcbf._validate import check_finite_array, check_nonnegative, check_positive
+from dobcbf import parameters
+from dobcbf._validate import check_finite_array
 from dobcbf.models import Quadrotor2D
+
+# The FMU whose parameter table describes the robust quadrotor configuration; its rows whose
+# default is read from ``robust:params.<path>`` give the range of that field.
+TABLE_FMU = "DobCbfQuadrotor2D"
+TABLE_ROOT = "robust:params."
+
+
+@cache
+def _table_rows() -> dict[str, parameters.V]:
+    return parameters.by_reference(TABLE_FMU, TABLE_ROOT)
+
+
+def _number(x: float) -> str:
+    return f"{x:.15g}"
+
+
+def check_table_range(name: str, value, var: parameters.V) -> None:
+    """``ValueError`` naming ``name`` and its range unless ``value`` lies in ``[var.lo,
+    var.hi]`` (an integer where the table says so)."""
+    integer = var.kind == "integer"
+    where = f"in [{_number(var.lo)}, {_number(var.hi)}] ({var.name} in {parameters.TABLE.name})"
+    if integer and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
+        raise ValueError(f"{name} must be an integer {where}, got {value!r}")
+    try:
+        ok = var.lo <= float(value) <= var.hi  # NaN is refused too
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} must be {'an integer ' if integer else ''}{where}, got {value!r}")
+
+
+def check_table_ranges(obj, prefix: str = "") -> None:
+    """Check every field of the dataclass ``obj`` the table has a range for (the row whose
+    default path is ``prefix + field``; for a sequence, element ``i`` by the row of
+    ``field[i]``, elements beyond the table's by its last row)."""
+    rows = _table_rows()
+    for f in fields(obj):
+        path, value = prefix + f.name, getattr(obj, f.name)
+        if path in rows:
+            check_table_range(f.name, value, rows[path])
+        elif f"{path}[0]" in rows:
+            if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+                raise ValueError(f"{f.name} must be a sequence of numbers, got {value!r}")
+            var = rows[f"{path}[0]"]
+            for i, v in enumerate(value):
+                var = rows.get(f"{path}[{i}]", var)
+                check_table_range(f"{f.name}[{i}]", v, var)
 
 
 @dataclass(frozen=True)
@@ -24,12 +73,8 @@ class DisturbanceClass:
     wind_max: tuple = (1.0, 1.0)
 
     def __post_init__(self):
-        if not (math.isfinite(self.thrust_loss_max) and 0.0 <= self.thrust_loss_max < 1.0):
-            raise ValueError(f"thrust_loss_max must be in [0, 1), got {self.thrust_loss_max!r}")
-        check_nonnegative("drag_max", self.drag_max)
-        w = check_finite_array("wind_max", self.wind_max, (2,))
-        if np.any(w < 0):
-            raise ValueError(f"wind_max must be >= 0, got {self.wind_max!r}")
+        check_finite_array("wind_max", self.wind_max, (2,))
+        check_table_ranges(self, "disturbance.")
 
     def contains(self, model: Quadrotor2D) -> bool:
         """Whether ``model``'s true disturbance lies in the class."""
@@ -78,27 +123,8 @@ class RobustParams:
     disturbance: DisturbanceClass = field(default_factory=DisturbanceClass)
 
     def __post_init__(self):
-        if not isinstance(self.facets, int) or self.facets < 6:
-            raise ValueError(f"facets must be an integer >= 6, got {self.facets!r}")
-        check_positive("alpha_rot", self.alpha_rot)
-        check_positive("a_brake", self.a_brake)
-        if not math.isfinite(self.tilt_max) or not 0.0 < self.tilt_max < math.pi / 2:
-            raise ValueError(f"tilt_max must be in (0, pi/2), got {self.tilt_max!r}")
-        check_nonnegative("tau", self.tau)
-        check_nonnegative("drag_speed_margin", self.drag_speed_margin)
-        if not math.isfinite(self.rot_thrust_factor) or self.rot_thrust_factor < 1.0:
-            raise ValueError(f"rot_thrust_factor must be >= 1, got {self.rot_thrust_factor!r}")
-        for t in self.brake_thrusts:
-            check_positive("brake_thrusts", t)
-        check_nonnegative("integration_margin", self.integration_margin)
-        if not isinstance(self.first_pass, int) or self.first_pass < 1:
-            raise ValueError(f"first_pass must be an integer >= 1, got {self.first_pass!r}")
-        if not isinstance(self.refine_rounds, int) or self.refine_rounds < 0:
-            raise ValueError(f"refine_rounds must be an integer >= 0, got {self.refine_rounds!r}")
-        if not isinstance(self.loss_intervals, int) or not 1 <= self.loss_intervals <= 8:
-            raise ValueError(
-                "loss_intervals must be an integer in [1, 8] (the C port's fixed size), "
-                f"got {self.loss_intervals!r}"
-            )
-        if not isinstance(self.bisection_steps, int) or self.bisection_steps < 0:
-            raise ValueError(f"bisection_steps must be an integer >= 0, got {self.bisection_steps}")
+        check_table_ranges(self)
+        # Not in the table (the C port has no such parameter).
+        fp = self.first_pass
+        if isinstance(fp, bool) or not isinstance(fp, int) or fp < 1:
+            raise ValueError(f"first_pass must be an integer >= 1, got {fp!r}")
