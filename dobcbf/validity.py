@@ -48,9 +48,15 @@ class ValidityReport:
         }
 
 
-def boundary_layer(filt: RobustQuadrotorFilter, directions: int = 24, speeds: int = 9,
-                   attitudes: int = 7, rates: int = 7, offsets=(0.0, 2e-3),
-                   max_speed: float = 2.0) -> np.ndarray:  # fmt: skip
+def boundary_layer(
+    filt: RobustQuadrotorFilter,
+    directions: int = 24,
+    speeds: int = 9,
+    attitudes: int = 7,
+    rates: int = 7,
+    offsets=(0.0, 2e-3),
+    max_speed: float = 2.0,
+) -> np.ndarray:
     """Grid states on the boundary layer of the certified set (rows ``(K, 6)``)."""
     tm = filt.cert.params.tilt_max
     ang = 2 * math.pi * np.arange(directions) / directions
@@ -60,16 +66,25 @@ def boundary_layer(filt: RobustQuadrotorFilter, directions: int = 24, speeds: in
     return _push_to_layer(filt, g.reshape(-1, 5), offsets)
 
 
-def random_boundary_layer(filt: RobustQuadrotorFilter, rng: np.random.Generator, size: int,
-                          offsets=(0.0, 2e-3), max_speed: float = 2.0) -> np.ndarray:  # fmt: skip
+def random_boundary_layer(
+    filt: RobustQuadrotorFilter,
+    rng: np.random.Generator,
+    size: int,
+    offsets=(0.0, 2e-3),
+    max_speed: float = 2.0,
+) -> np.ndarray:
     """Random states on the boundary layer: direction, velocity, attitude and (envelope-scaled)
     rate uniform, layer depth uniform in ``[min(offsets), max(offsets)]`` (complements the
     grid between its nodes)."""
     tm = filt.cert.params.tilt_max
-    g = np.column_stack([
-        rng.uniform(0, 2 * math.pi, size), rng.uniform(-max_speed, max_speed, (size, 2)),
-        rng.uniform(-tm, tm, size), rng.uniform(-1, 1, size),
-    ])  # fmt: skip
+    g = np.column_stack(
+        [
+            rng.uniform(0, 2 * math.pi, size),
+            rng.uniform(-max_speed, max_speed, (size, 2)),
+            rng.uniform(-tm, tm, size),
+            rng.uniform(-1, 1, size),
+        ]
+    )
     depth = rng.uniform(min(offsets), max(offsets), size)
     return _push_to_layer(filt, g, (depth,))
 

@@ -91,10 +91,12 @@ def initial_states(model, rng: np.random.Generator, size: int, robust=None) -> n
     while len(out) < size:
         n = 4 * (size - len(out)) + 16
         xs = np.column_stack(
-            [rng.uniform(model.x_min[0], model.x_max[0], n) * 0.9,
-             rng.uniform(model.x_min[1], model.x_max[1], n) * 0.9,
-             rng.uniform(-math.pi, math.pi, n)]
-        )  # fmt: skip
+            [
+                rng.uniform(model.x_min[0], model.x_max[0], n) * 0.9,
+                rng.uniform(model.x_min[1], model.x_max[1], n) * 0.9,
+                rng.uniform(-math.pi, math.pi, n),
+            ]
+        )
         h = np.min(np.stack([b.h(xs) for b in filt.barriers], -1), -1)
         for x in xs[h >= 0.05]:  # the cheap test first, the QP only on what passes it
             if len(out) < size and filt.certified_set(x):
@@ -130,9 +132,18 @@ def safe_values(model, X: np.ndarray) -> np.ndarray:
 
 
 # ---- the sweep ---------------------------------------------------------------------------------
-def run_sweep(model_name: str, config: str, policy: str, samples: int, steps: int | None = None,
-              seed: int = 0, timing_rollouts: int = 20, chunk: int = 2500, keep_worst: int = 5,
-              progress: bool = True) -> dict:  # fmt: skip
+def run_sweep(
+    model_name: str,
+    config: str,
+    policy: str,
+    samples: int,
+    steps: int | None = None,
+    seed: int = 0,
+    timing_rollouts: int = 20,
+    chunk: int = 2500,
+    keep_worst: int = 5,
+    progress: bool = True,
+) -> dict:
     """One closed-loop sweep; returns the summary dict (plus ``worst_paths`` for the figure)."""
     if model_name not in MODELS:
         raise ValueError(f"unknown model {model_name!r}; choose one of {', '.join(MODELS)}")
@@ -314,15 +325,24 @@ def plot_worst(results: list[dict], path: Path) -> None:
 
     configs = sorted({r["config"] for r in results}, key=CONFIGS.index)
     policies = sorted({r["policy"] for r in results}, key=POLICIES.index)
-    fig, axes = plt.subplots(len(configs), len(policies), squeeze=False,
-                             figsize=(4.2 * len(policies), 4.0 * len(configs)))  # fmt: skip
+    fig, axes = plt.subplots(
+        len(configs),
+        len(policies),
+        squeeze=False,
+        figsize=(4.2 * len(policies), 4.0 * len(configs)),
+    )
     for r in results:
         ax = axes[configs.index(r["config"])][policies.index(r["policy"])]
         if r["model"] == "quadrotor2d":
             model = Quadrotor2D()
             th = np.linspace(0, 2 * math.pi, 200)
-            ax.plot(model.safe_radius * np.cos(th), model.safe_radius * np.sin(th), "k-", lw=1.5,
-                    label="safe disc")  # fmt: skip
+            ax.plot(
+                model.safe_radius * np.cos(th),
+                model.safe_radius * np.sin(th),
+                "k-",
+                lw=1.5,
+                label="safe disc",
+            )
             if r["config"] == "robust":
                 rb = RobustQuadrotorFilter(model).cert
                 a = np.append(rb.phi, rb.phi[0]) + math.pi / rb.params.facets
@@ -368,19 +388,34 @@ def register(sub) -> None:
     p.add_argument("--config", choices=(*CONFIGS, "all"), default="all")
     p.add_argument("--steps", type=int, default=400, help="steps per rollout")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--timing-rollouts", type=int, default=20,
-                   help="rollouts run through the per-instance step() and timed")  # fmt: skip
-    p.add_argument("--out", type=Path, default=Path("runs/verify"),
-                   help="output directory (runs/ is gitignored)")  # fmt: skip
-    p.add_argument("--check-barrier", action="store_true",
-                   help="also run the gridded validity check of the certificate")  # fmt: skip
-    p.add_argument("--grid", choices=("coarse", "fine"), default="fine",
-                   help="resolution of --check-barrier")  # fmt: skip
-    p.add_argument("--layer-samples", type=int, default=0,
-                   help="--check-barrier also at this many random layer states")  # fmt: skip
+    p.add_argument(
+        "--timing-rollouts",
+        type=int,
+        default=20,
+        help="rollouts run through the per-instance step() and timed",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/verify"),
+        help="output directory (runs/ is gitignored)",
+    )
+    p.add_argument(
+        "--check-barrier",
+        action="store_true",
+        help="also run the gridded validity check of the certificate",
+    )
+    p.add_argument(
+        "--grid", choices=("coarse", "fine"), default="fine", help="resolution of --check-barrier"
+    )
+    p.add_argument(
+        "--layer-samples",
+        type=int,
+        default=0,
+        help="--check-barrier also at this many random layer states",
+    )
     p.add_argument("--no-sweep", action="store_true", help="only --check-barrier")
-    p.add_argument("--merge", action="store_true",
-                   help="combine the per-run summaries in --out")  # fmt: skip
+    p.add_argument("--merge", action="store_true", help="combine the per-run summaries in --out")
     g = p.add_argument_group(
         "the loop as deployed (robust quadrotor)",
         "any of these runs dobcbf.verify_deployed: each rollout has its own constant latency in "
@@ -624,15 +659,18 @@ def _main(args) -> int:
             xs = random_boundary_layer(filt, np.random.default_rng(args.seed), args.layer_samples)
             rnd = check_validity(filt, states=xs, progress=True)
             print("random layer: " + format_report(rnd))
-            out["validity"]["random_layer"] = {"drawn": args.layer_samples, "seed": args.seed,
-                                               **rnd.summary()}  # fmt: skip
+            out["validity"]["random_layer"] = {
+                "drawn": args.layer_samples,
+                "seed": args.seed,
+                **rnd.summary(),
+            }
     if not args.no_sweep:
         configs = CONFIGS if args.config == "all" else (args.config,)
         policies = POLICIES if args.policy == "all" else (args.policy,)
+        sweep = (args.samples, args.steps, args.seed, args.timing_rollouts)
         for config in configs:
             for policy in policies:
-                s = run_sweep(args.model, config, policy, args.samples, args.steps, args.seed,
-                              args.timing_rollouts)  # fmt: skip
+                s = run_sweep(args.model, config, policy, *sweep)
                 print(format_row(s), flush=True)
                 out["results"].append(s)
     tag = f"{args.model}-{args.config}-{args.policy}"

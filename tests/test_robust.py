@@ -139,8 +139,14 @@ def test_one_state_path_decides_like_the_batch_bit_for_bit(robust, quad):
     inputs out, exactly, inside and outside the certified set and for commands off the box."""
     rng = np.random.default_rng(8)
     inside = sample_certified_states(robust.cert, rng, 250, speed=2.0, tilt=0.55, rate=15.0)
-    outside = np.column_stack([rng.uniform(-0.85, 0.85, (150, 2)), rng.uniform(-0.7, 0.7, 150),
-                               rng.uniform(-2, 2, (150, 2)), rng.uniform(-8, 8, 150)])  # fmt: skip
+    outside = np.column_stack(
+        [
+            rng.uniform(-0.85, 0.85, (150, 2)),
+            rng.uniform(-0.7, 0.7, 150),
+            rng.uniform(-2, 2, (150, 2)),
+            rng.uniform(-8, 8, 150),
+        ]
+    )
     xs = np.vstack([inside, outside])
     us = rng.uniform(-0.3, 2.3, (len(xs), 2))
     ub, sb, slb = filter_inputs(robust, xs, us)
@@ -336,8 +342,9 @@ def test_successor_bound_covers_every_thrust_loss_in_the_interval(robust, quad):
     u = np.vstack([rng.uniform(quad.u_min, quad.u_max, (len(xs), 2)), robust.candidates[pick]])
     xs = np.vstack([xs, xs])
     t, m = cert.inputs_to_tm(u)
-    values = np.array([_successor_at(cert, lam)(xs, t, m) for lam in
-                       np.linspace(0.0, cert.lam_max, 41)])  # fmt: skip
+    values = np.array(
+        [_successor_at(cert, lam)(xs, t, m) for lam in np.linspace(0.0, cert.lam_max, 41)]
+    )
     worst, ends = values.max(0), np.maximum(values[0], values[-1])
     fin = np.isfinite(worst)
     assert fin.sum() > 2000
@@ -364,10 +371,9 @@ def test_rotation_time_is_monotone_in_the_thrust_loss(robust):
     lam = np.linspace(0.0, cert.lam_max, 26)
     a = km[:, None] * (1.0 - lam)
     dt = cert.dt
-    t = cert.rotation_time(th[:, None] + om[:, None] * dt + 0.5 * dt * dt * a,
-                           om[:, None] + a * dt)  # fmt: skip
-    inside = np.all(cert.envelope(th[:, None] + om[:, None] * dt + 0.5 * dt * dt * a,
-                                  om[:, None] + a * dt) <= 0, -1)  # fmt: skip
+    th1, om1 = th[:, None] + om[:, None] * dt + 0.5 * dt * dt * a, om[:, None] + a * dt
+    t = cert.rotation_time(th1, om1)
+    inside = np.all(cert.envelope(th1, om1) <= 0, -1)
     d = np.diff(t[inside], axis=1)  # (states, steps, facets)
     tol = 1e-9
     monotone = np.all(d <= tol, 1) | np.all(d >= -tol, 1)

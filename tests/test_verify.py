@@ -13,12 +13,12 @@ from dobcbf.verify import initial_states, run_sweep
 # The pose the old start rule (h >= 0.05 only) drew at seed 0 that left the margin in all three
 # 10,000-rollout sweeps (see tests/test_filter.py).
 CUSP_START = np.array([1.1926606216405706, -0.27223409952424255, -0.6562636992771096])
+QUICK = {"timing_rollouts": 2, "progress": False}  # the sweeps' figures only
 
 
 @pytest.mark.parametrize("policy", ["random", "outward", "tracking"])
 def test_robust_quadrotor_sweep_has_no_violation(policy):
-    s = run_sweep("quadrotor2d", "robust", policy, samples=300, steps=150, seed=11,
-                  timing_rollouts=2, progress=False)  # fmt: skip
+    s = run_sweep("quadrotor2d", "robust", policy, samples=300, steps=150, seed=11, **QUICK)
     assert s["violations"] == 0 and s["worst_h"] > 0
     assert s["left_certified_set"] == 0
     assert s["infeasible_steps"] == 0
@@ -30,23 +30,20 @@ def test_robust_quadrotor_sweep_has_no_violation(policy):
 @pytest.mark.parametrize("policy", ["random", "outward"])
 def test_paper_quadrotor_configuration_is_not_enough(policy):
     """The contrast: the paper's position-only barrier lets these commands leave the disc."""
-    s = run_sweep("quadrotor2d", "paper", policy, samples=40, steps=150, seed=11,
-                  timing_rollouts=2, progress=False)  # fmt: skip
+    s = run_sweep("quadrotor2d", "paper", policy, samples=40, steps=150, seed=11, **QUICK)
     assert s["violations"] >= 10
 
 
 def test_unicycle_nominal_cbf_is_not_enough():
     """The contrast for the unicycle: the same barriers without the disturbance estimate let the
     slip carry random commands across the margin."""
-    s = run_sweep("unicycle", "nominal", "random", samples=40, steps=100, seed=3,
-                  timing_rollouts=2, progress=False)  # fmt: skip
+    s = run_sweep("unicycle", "nominal", "random", samples=40, steps=100, seed=3, **QUICK)
     assert s["violations"] >= 5 and s["worst_h"] < 0
 
 
 @pytest.mark.parametrize("policy", ["random", "outward", "tracking"])
 def test_unicycle_sweep_has_no_violation(policy):
-    s = run_sweep("unicycle", "paper", policy, samples=150, steps=60, seed=3,
-                  timing_rollouts=2, progress=False)  # fmt: skip
+    s = run_sweep("unicycle", "paper", policy, samples=150, steps=60, seed=3, **QUICK)
     assert s["violations"] == 0 and s["worst_h"] >= 0
     assert s["first_step_infeasible"] == 0  # every start is in the certified set
     assert s["infeasible_rollouts"] <= s["rollouts"] and s["infeasible_max_slack"] >= 0
@@ -84,8 +81,8 @@ def test_sweep_rejects_bad_arguments():
 
 def test_cli_writes_summary_figure_and_merges(tmp_path, capsys):
     out = tmp_path / "v"
-    rc = main(["verify", "--model", "quadrotor2d", "--samples", "30", "--steps", "30",
-               "--policy", "outward", "--timing-rollouts", "2", "--out", str(out)])  # fmt: skip
+    args = "verify --model quadrotor2d --samples 30 --steps 30 --policy outward"
+    rc = main([*args.split(), "--timing-rollouts", "2", "--out", str(out)])
     assert rc == 0
     data = json.loads((out / "summary-quadrotor2d-all-outward.json").read_text())
     configs = {r["config"]: r for r in data["results"]}
@@ -99,8 +96,8 @@ def test_cli_writes_summary_figure_and_merges(tmp_path, capsys):
 
 
 def test_cli_check_barrier_prints_the_worst_point(tmp_path, capsys):
-    rc = main(["verify", "--check-barrier", "--no-sweep", "--grid", "coarse",
-               "--layer-samples", "2000", "--out", str(tmp_path)])  # fmt: skip
+    args = "verify --check-barrier --no-sweep --grid coarse --layer-samples 2000 --out"
+    rc = main([*args.split(), str(tmp_path)])
     assert rc == 0
     text = capsys.readouterr().out
     assert "validity check" in text and "worst point" in text and "random layer" in text

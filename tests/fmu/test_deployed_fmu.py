@@ -54,8 +54,9 @@ def filter_parameters(latency: float) -> dict:
     return {"latency": latency, "latency_min": latency}
 
 
-def jacobi_fmpy(slave_class, fmus: Path, latency: float, x0, phase: int, steps: int = STEPS,
-                record=None):  # fmt: skip
+def jacobi_fmpy(
+    slave_class, fmus: Path, latency: float, x0, phase: int, steps: int = STEPS, record=None
+):
     """A fixed-step Jacobi master: at each communication point every FMU's outputs are read
     first, then every input is set from them, then both FMUs step. Returns the states."""
     plant = slave_class(fmus / "Quadrotor2D.fmu", "plant", plant_parameters(x0))
@@ -88,19 +89,22 @@ def max_radius(xs) -> float:
 
 
 @pytest.mark.parametrize("fmi_version", [2, 3])
-def test_jacobi_fmpy_latency_aware_filter_keeps_the_circle(slave_class, fmu_build, starts,
-                                                           fmi_version):  # fmt: skip
+def test_jacobi_fmpy_latency_aware_filter_keeps_the_circle(
+    slave_class, fmu_build, starts, fmi_version
+):
     fmus = fmu_build.build_dir / "fmus" / f"fmi{fmi_version}"
-    radii = [max_radius(jacobi_fmpy(slave_class, fmus, DT, x0, j % 2))
-             for j, x0 in enumerate(starts)]  # fmt: skip
+    radii = [
+        max_radius(jacobi_fmpy(slave_class, fmus, DT, x0, j % 2)) for j, x0 in enumerate(starts)
+    ]
     assert max(radii) <= RADIUS, radii
 
 
 def test_jacobi_fmpy_ideal_loop_filter_leaves(slave_class, fmu_build, starts):
     """The same loop with latency 0: the filter certifies commands for a loop it is not in."""
     fmus = fmu_build.build_dir / "fmus" / "fmi2"
-    radii = [max_radius(jacobi_fmpy(slave_class, fmus, 0.0, x0, j % 2))
-             for j, x0 in enumerate(starts)]  # fmt: skip
+    radii = [
+        max_radius(jacobi_fmpy(slave_class, fmus, 0.0, x0, j % 2)) for j, x0 in enumerate(starts)
+    ]
     assert max(radii) > RADIUS, radii
 
 
@@ -117,9 +121,10 @@ def test_fmu_matches_the_reference_in_the_jacobi_loop(slave_class, fmu_build, st
         u, _ = ref.step(x, np.array(u_rl))
         want.append(u)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+    # the filter did intervene
     assert any(
         np.any(np.abs(np.array(u) - np.array(r)) > 1e-3) for (_, r, _), u in zip(record[:-1], got)
-    )  # fmt: skip - the filter did intervene
+    )
 
 
 def jacobi_libcosim(fmus: Path, latency: float, x0, phase: int, steps: int = STEPS):
@@ -132,8 +137,7 @@ def jacobi_libcosim(fmus: Path, latency: float, x0, phase: int, steps: int = STE
     ex = CosimExecution.from_step_size(step_size=int(DT * 1e9))
     plant = ex.add_local_slave(CosimLocalSlave_(fmus / "Quadrotor2D.fmu", "plant"))
     filt = ex.add_local_slave(CosimLocalSlave_(fmus / "DobCbfQuadrotor2D.fmu", "filter"))
-    ref = {(i, v.name.decode()): v.reference for i in (plant, filt)
-           for v in ex.slave_variables(i)}  # fmt: skip
+    ref = {(i, v.name.decode()): v.reference for i in (plant, filt) for v in ex.slave_variables(i)}
     for name, value in plant_parameters(x0).items():
         ex.real_initial_value(plant, ref[plant, name], value)
     for name, value in filter_parameters(latency).items():
@@ -164,8 +168,9 @@ def CosimLocalSlave_(path: Path, name: str):
 
 @pytest.fixture(scope="module")
 def libcosim():
-    lc = pytest.importorskip("libcosimpy", reason="libcosimpy not installed (pip install "
-                             "libcosimpy)")  # fmt: skip
+    lc = pytest.importorskip(
+        "libcosimpy", reason="libcosimpy not installed (pip install libcosimpy)"
+    )
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
     log_output_level(CosimLogLevel.ERROR)  # its debug log names every FMI call
@@ -212,8 +217,9 @@ def test_loop_parameters_and_monitor_outputs_are_declared(fmu_build, fmi_version
     ],
     ids=["unicycle", "above_2T", "min_above_max", "paper_config"],
 )
-def test_a_latency_the_filter_cannot_honour_is_rejected_by_name(fmu_build, fmi_version, model,
-                                                                parameters, words):  # fmt: skip
+def test_a_latency_the_filter_cannot_honour_is_rejected_by_name(
+    fmu_build, fmi_version, model, parameters, words
+):
     from fmpy.fmi1 import FMICallException
     from fmu_runner import FmuInstance
 

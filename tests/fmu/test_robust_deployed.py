@@ -32,8 +32,14 @@ def pair(fmu_build, request):
 
 
 def _boxes(rng, n):
-    c = np.column_stack([rng.uniform(-0.8, 0.8, (n, 2)), rng.uniform(-0.6, 0.6, n),
-                         rng.uniform(-3, 3, (n, 2)), rng.uniform(-8, 8, n)])  # fmt: skip
+    c = np.column_stack(
+        [
+            rng.uniform(-0.8, 0.8, (n, 2)),
+            rng.uniform(-0.6, 0.6, n),
+            rng.uniform(-3, 3, (n, 2)),
+            rng.uniform(-8, 8, n),
+        ]
+    )
     e = rng.uniform(0, 1, (n, 6)) * np.array([0.01, 0.01, 0.05, 0.1, 0.1, 2.0])
     return c, e
 
@@ -99,8 +105,9 @@ def test_deployed_decisions_agree(pair):
     filt, c = pair
     rng = np.random.default_rng(13)
     n_cert, n_rand = 150, 150
-    xs = np.vstack([filt.sample_certified(rng, n_cert, speed=1.0, tilt=0.3, rate=2.0),
-                    _boxes(rng, n_rand)[0]])  # fmt: skip
+    xs = np.vstack(
+        [filt.sample_certified(rng, n_cert, speed=1.0, tilt=0.3, rate=2.0), _boxes(rng, n_rand)[0]]
+    )
     hover = filt.model.hover_thrust
     pend = hover + rng.uniform(-0.05, 0.05, (len(xs), 2, 2))
     pend[n_cert // 2 : n_cert] = rng.uniform(0, 2, (n_cert - n_cert // 2, 2, 2))
@@ -161,8 +168,10 @@ def test_step_state_machine_agrees_in_closed_loop(fmu_build, loss, loop):
     filt.reset(x)
     cmds = [np.full(2, model.hover_thrust)] * 3
     seen = set()
-    dist = quadrotor_disturbance(model, {"thrust_loss": np.array([loss]), "drag": np.array([0.1]),
-                                         "wind": np.array([[0.3, 0.0]])})  # fmt: skip
+    dist = quadrotor_disturbance(
+        model,
+        {"thrust_loss": np.array([loss]), "drag": np.array([0.1]), "wind": np.array([[0.3, 0.0]])},
+    )
     for k in range(150):
         u_rl = rng.uniform(0, 2, 2) if k % 20 < 10 else np.array([2.0, 0.0])
         u_obs = c.observed_input()
