@@ -10,7 +10,12 @@ import numpy as np
 def check_finite_array(name: str, value, shape: tuple | None = None) -> np.ndarray:
     """``value`` as a float array; ``ValueError`` naming ``name`` if it is not finite or has the
     wrong shape (``None`` in ``shape`` matches any length)."""
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == shape:
+    if (
+        type(value) is np.ndarray
+        and value.dtype == np.float64
+        and value.shape == shape
+        and value.ndim == 1
+    ):
         # fast path of the filter's hot loop: a few floats are checked quicker as Python floats
         if not all(map(math.isfinite, value.tolist())):
             raise ValueError(f"{name} must be finite, got {value!r}")

@@ -233,6 +233,17 @@ def test_parameters_outside_the_table_range_are_refused_naming_them_and_the_rang
         RobustParams(first_pass=0)  # not in the table: the reference's own check
 
 
+def test_the_weight_may_be_an_array_and_is_checked(quad):
+    """``P`` as a float array (the hot path's quick finiteness check took only vectors: a
+    matrix raised TypeError)."""
+    P = np.array([[2.0, 0.1], [0.1, 1.0]])
+    np.testing.assert_array_equal(RobustQuadrotorFilter(quad, P=P).P, P)
+    with pytest.raises(ValueError, match="P must be finite"):
+        RobustQuadrotorFilter(quad, P=np.array([[1.0, np.nan], [0.0, 1.0]]))
+    with pytest.raises(ValueError, match="P must be symmetric positive definite"):
+        RobustQuadrotorFilter(quad, P=-np.eye(2))
+
+
 def test_rotation_time_decreases_along_full_acceleration(robust):
     """The alignment time of the certificate is a hitting time: one step of the full-rate
     rotation towards the arc shortens it by at least dt (up to the O(dt^2) integration)."""
