@@ -99,6 +99,14 @@ class EngineSection:
     # 2 dt, for an engine with a latency model (0 for the others, said in the start-up summary)
     latency: object = "auto"
     latency_min: float = 0.0
+    # when a sample's safe command is written: "scheduled" = at the sample's read + L (L =
+    # engine.latency, the state period for "auto"), never earlier, the filter certifying
+    # [L - release_lead, L + release_jitter] (latency_min unused); "immediate" = as soon as it
+    # is computed, certifying [latency_min, latency]. Without a latency model (or latency 0)
+    # every command goes out at once
+    release: str = "scheduled"
+    release_jitter: object = "auto"  # s a write may come after read + L: "auto" = 0.2 L
+    release_lead: object = "auto"  # s the latency may fall short of L: "auto" = 0.1 L
     # how long after a state sample the bridge waits for the policy's command before it steps
     # the filter on that sample with the policy's last command: "auto" = latency / 4 (off when
     # latency is 0: then only a command triggers a step), "off", or seconds
@@ -288,6 +296,35 @@ def _auto_or_seconds(key: str, v, words: tuple[str, ...]):
     raise ValueError(f"{key}: expected {' or '.join(map(repr, words))} or seconds >= 0, got {v!r}")
 
 
+RELEASES = ("scheduled", "immediate")
+RELEASE_JITTER = 0.2  # engine.release_jitter = "auto": this share of L
+RELEASE_LEAD = 0.1  # engine.release_lead = "auto": this share of L
+
+
+def release_window(e: EngineSection, latency: float, dt: float, derived: bool) -> tuple:
+    """The latency window ``(lo, hi)`` (s) a scheduled release at ``latency`` (L) certifies:
+    ``[L - release_lead, L + release_jitter]``. It must lie within ``[0, 2 dt]``: a bad value is
+    an error naming its key, except for a ``derived`` L (``engine.latency = "auto"``, which
+    follows the measured state rate), whose window is clipped to it."""
+    jitter = RELEASE_JITTER * latency if e.release_jitter == "auto" else float(e.release_jitter)
+    lead = RELEASE_LEAD * latency if e.release_lead == "auto" else float(e.release_lead)
+    lo, hi = latency - lead, latency + jitter
+    if derived:
+        return round(max(0.0, lo), 9), round(min(2.0 * dt, hi), 9)
+    if lo < 0.0:
+        raise ValueError(
+            f"engine.release_lead: {lead:g} s exceeds engine.latency = {latency:g} s "
+            f"(the window's bottom {lo:g} s is below 0)"
+        )
+    if hi > 2.0 * dt + 1e-12:
+        key = "engine.latency" if latency > 2.0 * dt else "engine.release_jitter"
+        raise ValueError(
+            f"{key}: the certified window's top, latency {latency:g} s + release_jitter "
+            f"{jitter:g} s = {hi:g} s, exceeds 2 dt = {2.0 * dt:g} s"
+        )
+    return round(lo, 9), round(hi, 9)
+
+
 def validate(cfg: BridgeConfig) -> None:
     if cfg.model not in MODELS:
         raise ValueError(f"model: {cfg.model!r} is not one of {', '.join(MODELS)}")
@@ -374,6 +411,15 @@ def validate(cfg: BridgeConfig) -> None:
             f"engine.latency_min: {e.latency_min:g} s exceeds engine.latency = {e.latency:g} s"
         )
     e.command_wait = _auto_or_seconds("engine.command_wait", e.command_wait, ("auto", "off"))
+    if e.release not in RELEASES:
+        raise ValueError(f"engine.release: {e.release!r} is not one of {', '.join(RELEASES)}")
+    e.release_jitter = _auto_or_seconds("engine.release_jitter", e.release_jitter, ("auto",))
+    e.release_lead = _auto_or_seconds("engine.release_lead", e.release_lead, ("auto",))
+    if e.release == "scheduled" and e.latency_min:
+        raise ValueError(
+            f"engine.latency_min = {e.latency_min:g} s applies to engine.release = 'immediate'; "
+            "a scheduled release certifies [latency - release_lead, latency + release_jitter]"
+        )
     if not isinstance(e.options, dict) or not all(isinstance(k, str) for k in e.options):
         raise ValueError(f"engine.options: expected a table of filter keywords, got {e.options!r}")
     lim = cfg.limits

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import wire
 from .admission import Admission
-from .config import BridgeConfig, to_toml
+from .config import BridgeConfig, release_window, to_toml
 from .dronecan_link import (
     ARMING_STATUS_PERIOD,
     HEALTH_OK,
@@ -84,7 +84,8 @@ class Counters:
     commands_filtered: int = 0
     commands_held: int = 0  # commands before a new state sample: not written (one per sample)
     commands_reused: int = 0  # samples stepped with the policy's last command (command_wait)
-    latency_overruns: int = 0  # sample -> command written took longer than engine.latency
+    latency_overruns: int = 0  # sample -> command written took longer than the window's top
+    releases_dropped: int = 0  # scheduled commands overtaken by a raw one or an engine restart
     failsafe_uncertified: int = 0  # safe commands written without the engine (no fresh state)
     interventions: int = 0
     infeasible: int = 0
@@ -141,6 +142,10 @@ class Bridge:
         self._state_dts: collections.deque = collections.deque(maxlen=32)  # plant-time, s
         self._wall_dts: collections.deque = collections.deque(maxlen=32)  # read-time, s
         self._last_sample_wall = math.nan
+        # read intervals of a stream whose clock has not moved yet (a plant that starts with the
+        # first command repeats its first sample): the time scale until the plant's clock moves
+        self._idle_wall_dts: collections.deque = collections.deque(maxlen=32)
+        self._last_read = math.nan
         self._scale = 1.0  # time_scale() at the latest sample
         self.latency_note = ""
         self.engine = self._build_engine()
@@ -227,9 +232,13 @@ class Bridge:
 
     def time_scale(self) -> float:
         """Wall-clock seconds per vehicle second, measured (a plant run with ``--time-scale``):
-        the median read interval over the median sampling interval, at least 1."""
-        if len(self._state_dts) < 4 or len(self._wall_dts) < 4:
-            return 1.0
+        the median read interval over the median sampling interval, at least 1 (1 before the
+        second sample: from the second on, a scheduled release counts on it)."""
+        if not self._state_dts or not self._wall_dts:
+            if len(self._idle_wall_dts) < 2:
+                return 1.0
+            # before the plant's clock moves: its samples' read interval over dt
+            return min(100.0, max(1.0, statistics.median(self._idle_wall_dts) / self.dt))
         # statistics.median: 32 floats, once per sample; np.median costs 20x more on a deque
         plant = statistics.median(self._state_dts)
         return min(100.0, max(1.0, statistics.median(self._wall_dts) / plant)) if plant else 1.0
@@ -239,25 +248,51 @@ class Bridge:
         return round(min(2.0 * self.dt, max(self.state_period(), self.dt)), 6)
 
     def _build_engine(self):
-        e = self.cfg.engine
-        if e.latency == "auto":
-            lat = self.auto_latency()
-            try:
-                engine = make_engine(self.model, self.cfg, lat, min(e.latency_min, lat))
-                self.latency_note = f"auto: one state period of {self.state_period():g} s"
-            except LatencyUnsupported:
-                engine = make_engine(self.model, self.cfg)
-                self.latency_note = "auto: this engine has no latency model (ideal loop)"
+        """The engine for the configured latency. ``engine.release = "scheduled"`` (the default)
+        with a latency L > 0 and an engine with a latency model: each command is written at its
+        sample's read + L and the filter certifies ``[L - release_lead, L + release_jitter]``;
+        else commands go out at once and it certifies ``[latency_min, latency]``."""
+        e, sup = self.cfg.engine, self.supervisor
+        derived = e.latency == "auto"
+        delay = self.auto_latency() if derived else float(e.latency)
+        scheduled = e.release == "scheduled" and delay > 0.0
+        if scheduled:
+            lo, hi = release_window(e, delay, self.dt, derived)
         else:
-            engine = make_engine(self.model, self.cfg, e.latency, e.latency_min)
-            self.latency_note = "set"
+            lo, hi = min(e.latency_min, delay), delay
+        try:
+            engine = make_engine(self.model, self.cfg, hi, lo)
+            self.latency_note = (
+                f"auto: one state period of {self.state_period():g} s" if derived else "set"
+            )
+        except LatencyUnsupported:
+            if not derived:
+                raise
+            engine = make_engine(self.model, self.cfg)
+            self.latency_note = "auto: this engine has no latency model (ideal loop)"
         self.latency = tuple(getattr(engine, "latency", (0.0, 0.0)))
+        scheduled = scheduled and self.latency[1] > 0.0
+        self.release_delay = delay if scheduled else 0.0
+        sup.drop_releases()  # a new certificate: the old engine's commands are not its own
+        sup.release_delay = delay if scheduled else None
+        sup.release_late = self.latency[1] if scheduled else math.inf
         w = e.command_wait
         if w == "off" or (w == "auto" and self.latency[1] == 0.0):
-            self.supervisor.command_wait = None  # only a policy command triggers a step
+            sup.command_wait = None  # only a policy command triggers a step
         else:
-            self.supervisor.command_wait = 0.25 * self.latency[1] if w == "auto" else float(w)
+            sup.command_wait = 0.25 * (self.release_delay or self.latency[1]) if w == "auto" else w
+        if scheduled and sup.command_wait is not None and sup.command_wait >= delay:
+            raise ValueError(
+                f"engine.command_wait: {sup.command_wait:g} s is not below the release delay "
+                f"{delay:g} s (engine.latency): a sample without its command would miss its "
+                "scheduled write"
+            )
         return engine
+
+    @property
+    def latency_setting(self) -> float:
+        """engine.latency as it runs: the release delay L (scheduled), else the window's top."""
+        return self.release_delay or self.latency[1]
 
     @property
     def command_wait(self) -> float | None:
@@ -331,7 +366,9 @@ class Bridge:
             f"  ground station {c.telemetry.address}; failsafe {c.failsafe.safe_command}, "
             f"timeouts state {c.state.timeout:g} s, upstream {c.upstream.timeout:g} s\n"
             f"  latency window [{self.latency[0]:g}, {self.latency[1]:g}] s "
-            f"({self.latency_note}), command wait "
+            f"({self.latency_note}), release "
+            + (f"at read + {self.release_delay:g} s" if self.release_delay else "immediate")
+            + ", command wait "
             + ("off" if self.command_wait is None else f"{self.command_wait:g} s")
         )
 
@@ -384,6 +421,7 @@ class Bridge:
             ready, _, _ = select.select(list(fds), [], [], wait)
         except (OSError, ValueError):  # a descriptor closed under us: next pass re-reads them
             ready = []
+        self._release(self.clock())  # a write due during the wait goes out before any frame
         for fd in ready:
             name = fds[fd]
             if name == "can":
@@ -486,14 +524,21 @@ class Bridge:
         if t_usec < prev:
             self.counters.state_time_resets += 1
             self._state_dts.clear()
+            self._idle_wall_dts.clear()
         elif t_usec > prev >= 0:
+            if self._state_dts:  # (the first interval's read time is not the plant's step)
+                self._wall_dts.append(frame.rx_time - self._last_sample_wall)
             self._state_dts.append((t_usec - prev) * 1e-6)
-            self._wall_dts.append(frame.rx_time - self._last_sample_wall)
+        elif t_usec == prev and not self._state_dts:
+            self._idle_wall_dts.append(frame.rx_time - self._last_read)
+            self._scale = self.time_scale()
+        self._last_read = frame.rx_time
         if t_usec != prev:  # a new sample: its latency is counted from here
             self._sample_rx = self._last_sample_wall = frame.rx_time
             self._scale = self.time_scale()  # once per sample, not per write
         now = self.clock()
-        sup.on_state(t_usec, now, self._scale)  # the plant restarted: so does the engine
+        read = now - (time.perf_counter() - frame.rx_time)  # the read, on the loop's clock
+        sup.on_state(t_usec, now, self._scale, read)  # the plant restarted: so does the engine
         self.counters.state_rx += 1
         self.x = x
         self.state_src = (frame.src_system, frame.src_component)
@@ -548,7 +593,7 @@ class Bridge:
             self._send_safe(now, src=None, rx=rx)
             return
         self.counters.commands_filtered += 1
-        self._write(u, (frame.src_system, frame.src_component), frame.msg.time_usec, rx)
+        self._emit(u, (frame.src_system, frame.src_component), frame.msg.time_usec, rx)
 
     def send_vehicle(self, msg) -> None:
         """Vehicle telemetry (ATTITUDE, ...) to the offboard client and the ground station."""
@@ -583,12 +628,14 @@ class Bridge:
             self._send_safe(now, src=None, rx=None)
             return
         self.counters.commands_reused += 1
-        self._write(u, None, None, None)
+        self._emit(u, None, None, None)
 
     def _filter(self, u_rl: np.ndarray) -> np.ndarray | None:
         """u_safe for the latest state sample (the supervisor said it is new)."""
         sup = self.supervisor
         if not sup.engine_ready:
+            # the actuators hold the last command written: scheduled ones are overtaken
+            self.counters.releases_dropped += sup.drop_releases()
             self._maybe_rebuild_engine()
             self.engine.reset(self.x, u_applied=self.last_u_written)
             sup.on_engine_reset()
@@ -648,7 +695,7 @@ class Bridge:
             sup.on_raw_command()  # the engine did not see this command: restart it later
             self.counters.failsafe_uncertified += 1
         self.counters.failsafe_commands += 1
-        return self._write(u, src, None, rx)
+        return self._emit(u, src, None, rx, certified=route == SAFE_FILTERED and sup.engine_ready)
 
     def _silent_failsafe(self, now: float) -> None:
         """While the policy is silent: one safe command per fresh state sample, as the sample
@@ -658,7 +705,38 @@ class Bridge:
             ok = self._send_safe(now, src=None, rx=None)
             self.supervisor.on_silent_failsafe(ok, now)
 
-    def _write(self, u: np.ndarray, src, time_usec, rx: float | None) -> bool:
+    def _emit(self, u: np.ndarray, src, time_usec, rx: float | None, certified=True) -> bool:
+        """A command for the actuators. The engine's step on the latest sample (``certified``)
+        waits for its scheduled release when the release is scheduled; anything else (a raw
+        failsafe command) goes out at once and overtakes the queued ones."""
+        sup = self.supervisor
+        if sup.scheduled:
+            if certified and sup.stepped_on_latest():
+                start = None
+                if self.counters.commands_written == 0:
+                    # nothing written yet: first what the engine assumes the actuators hold
+                    # (motors off), at once, and the certified command L after it. A plant that
+                    # starts its clock with the first command it receives (dobcbf-plant) would
+                    # otherwise apply that command at latency 0, below the window
+                    if self._write(self.last_u_written, None, None, None, record=False):
+                        start = self.clock()
+                sup.schedule((u, src, time_usec, rx), start)
+                self._release(self.clock())  # due already (a late step): out now
+                return True
+            self.counters.releases_dropped += sup.drop_releases()
+        return self._write(u, src, time_usec, rx)
+
+    def _release(self, now: float) -> None:
+        """Write the scheduled commands that are due."""
+        for r in self.supervisor.due_releases(now):
+            u, src, time_usec, rx = r.payload
+            self._write(u, src, time_usec, rx, release=r)
+
+    def _write(
+        self, u: np.ndarray, src, time_usec, rx: float | None, release=None, record=True
+    ) -> bool:
+        """Hand ``u`` to the actuators now. ``release``: the scheduled release it is (its
+        latency then comes from the supervisor's clock); ``record``: count its latency."""
         t_write = time.perf_counter()
         if self.can is not None:
             if not self._armed_sent:  # ESCs that honour ArmingStatus hear it before throttle
@@ -673,9 +751,12 @@ class Bridge:
         if ok:
             self.counters.commands_written += 1
             self.last_u_written = np.asarray(u, float)
-            if self.supervisor.stepped_on_latest():
+            if release is not None:
+                self._record_sample_latency(release.latency, release.late)
+            elif record and self.supervisor.stepped_on_latest():
                 wall = time.perf_counter() - self._sample_rx
-                self._record_sample_latency(wall / self._scale)
+                lat = wall / self._scale
+                self._record_sample_latency(lat, 0.0 < self.latency[1] < lat)
             if rx is not None:
                 done = time.perf_counter()
                 latency = done - rx
@@ -695,12 +776,12 @@ class Bridge:
         self._engine_time = math.nan
         return ok
 
-    def _record_sample_latency(self, lat: float) -> None:
+    def _record_sample_latency(self, lat: float, late: bool) -> None:
         """State sample read -> its command written, in vehicle seconds (the bridge's share of
-        the loop latency)."""
+        the loop latency); ``late``: past the certified window's top (an overrun)."""
         if not math.isfinite(lat):
             return
-        if self.latency[1] > 0.0 and lat > self.latency[1]:
+        if late:
             self.counters.latency_overruns += 1
         self._tele["lat_us"] = max(self._tele["lat_us"], lat * 1e6)
         if self.n_sample_latency < _LATENCY_CAP:
@@ -722,6 +803,7 @@ class Bridge:
         self.statustext(f"mode {mode}", severity)
 
     def _timers(self, now: float) -> None:
+        self._release(now)  # first: a scheduled write is the most time-critical
         if self.supervisor.tick(now):  # the policy is silent
             self._silent_failsafe(now)
         if now >= self._next_heartbeat:
@@ -824,13 +906,19 @@ class Bridge:
     # --------------------------------------------------------------------------- stats
     def latency_stats(self) -> dict:
         """Percentiles (us) of arrival -> written, and of its engine step and bus write parts."""
-        out = {"n": self.n_latency, "window_s": list(self.latency)}
+        out = {
+            "n": self.n_latency,
+            "window_s": list(self.latency),
+            "release": "scheduled" if self.release_delay else "immediate",
+            "release_delay_s": self.release_delay,
+        }
         k = self.n_sample_latency
         if k:
             v = self.sample_latencies[:k] * 1e6
             out["sample_n"] = k
             out["sample_p50_us"] = float(np.percentile(v, 50))
             out["sample_p99_us"] = float(np.percentile(v, 99))
+            out["sample_min_us"] = float(v.min())
             out["sample_max_us"] = float(v.max())
         n = self.n_latency
         if n == 0:

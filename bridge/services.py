@@ -49,7 +49,7 @@ class Services:
         self.b = bridge
         self.params = ParamTable(
             bridge.cfg,
-            live={"ENG_LATENCY": lambda: bridge.latency[1]},
+            live={"ENG_LATENCY": lambda: bridge.latency_setting},
             model=bridge.model,
             engine=lambda: bridge.engine,
         )

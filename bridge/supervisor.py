@@ -24,13 +24,22 @@ new certificate is built; the next step then resets the engine first.
 
 The engine's own flags (infeasible QP, disturbance out of class) are tracked here too, so their
 transitions are reported once each.
+
+Scheduled release (``engine.release = "scheduled"``, :meth:`schedule`): a command the engine
+computed on a state sample is written ``release_delay`` (vehicle seconds) after that sample was
+read, not earlier, so the latency the actuators see is a known one and the filter certifies the
+narrow window around it. The commands wait in a queue, first in first out; a write later than
+``release_late`` after the read is an overrun. ``release_delay = None``: every command is written
+at once (``"immediate"``).
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 WAITING = "WAITING"  # no command received yet
 ACTIVE = "ACTIVE"
@@ -50,6 +59,17 @@ SAFE_RAW = "safe_raw"  # as it is: the engine does not see it
 
 # a stream faster than the control rate is stepped once per dt: a sample is due at 0.9 dt
 _SAMPLE_FRACTION = 0.9
+
+
+@dataclass(frozen=True)
+class Release:
+    """A scheduled command written (:meth:`Supervisor.due_releases`): ``payload`` as given to
+    :meth:`Supervisor.schedule`, ``latency`` its sample read -> written (vehicle s) and ``late``
+    whether that exceeds ``release_late`` (an overrun)."""
+
+    payload: object
+    latency: float
+    late: bool
 
 
 class Supervisor:
@@ -89,7 +109,9 @@ class Supervisor:
         # the latest state sample
         self.has_state = False
         self.x_time_usec = -1  # its timestamp (the plant's clock)
-        self.x_rx = -math.inf  # when it was read (the supervisor's clock)
+        self.x_rx = -math.inf  # when it was handled (the supervisor's clock)
+        self.x_read = -math.inf  # when its bytes were read (the same clock; <= x_rx)
+        self.x_scale = 1.0  # wall seconds per vehicle second at that sample
         self.sample_deadline = math.inf  # when it is stepped without a command (command_wait)
         # the policy
         self.had_command = False
@@ -104,6 +126,12 @@ class Supervisor:
         self.next_failsafe = clock()
         self.safe_sample = -1  # the state sample it last served
         self.safe_retry = False  # its last write failed
+        # scheduled release: vehicle s after the read a command is written (None: at once), and
+        # past which its write is an overrun
+        self.release_delay: float | None = None
+        self.release_late = math.inf
+        # (due, read, scale, payload), first in first out
+        self._releases: collections.deque = collections.deque()
 
     # ------------------------------------------------------------------------ queries
     def _now(self, now: float | None) -> float:
@@ -140,6 +168,10 @@ class Supervisor:
     def next_deadline(self, now: float | None = None) -> float:
         """When the loop must wake for the mode machine (inf: no timer of its own)."""
         now = self._now(now)
+        t = self._releases[0][0] if self._releases else math.inf
+        return min(t, self._mode_deadline(now))
+
+    def _mode_deadline(self, now: float) -> float:
         if self.mode == UPSTREAM_SILENT:
             if self.state_fresh(now) and not self.safe_retry:
                 # the samples drive the failsafe (served as they arrive); its timer matters
@@ -199,16 +231,21 @@ class Supervisor:
         if self.on_mode is not None:
             self.on_mode(old, mode, now)
 
-    def on_state(self, t_usec: int, now: float | None = None, scale: float = 1.0) -> bool:
+    def on_state(
+        self, t_usec: int, now: float | None = None, scale: float = 1.0, read: float | None = None
+    ) -> bool:
         """A decoded state sample stamped ``t_usec`` (the plant's clock); ``scale``: wall seconds
-        per vehicle second (``command_wait`` is in vehicle seconds). True when the plant's time
-        went back (it restarted): the engine then restarts at its next step."""
+        per vehicle second (``command_wait`` is in vehicle seconds); ``read``: when its bytes
+        were read (default ``now``), the instant a scheduled release counts from. True when the
+        plant's time went back (it restarted): the engine then restarts at its next step."""
         now = self._now(now)
         went_back = t_usec < self.x_time_usec
         if went_back:
             self.engine_ready = False
         if t_usec != self.x_time_usec:  # a new sample: its held-command step is timed from here
             self.sample_deadline = now + (self.command_wait or 0.0) * scale
+            self.x_read = now if read is None else min(read, now)
+        self.x_scale = scale
         self.x_time_usec = t_usec
         self.x_rx = now
         self.has_state = True
@@ -284,6 +321,45 @@ class Supervisor:
         assumed a lost command applied, so the next step restarts the engine."""
         if not ok:
             self.engine_ready = False
+
+    # --------------------------------------------------------------- scheduled release
+    @property
+    def scheduled(self) -> bool:
+        """Commands stepped on a sample wait for their release (``release_delay`` > 0)."""
+        return bool(self.release_delay)
+
+    @property
+    def pending_releases(self) -> int:
+        return len(self._releases)
+
+    def schedule(self, payload, start: float | None = None) -> float:
+        """A command the engine computed on the latest sample: queue it for ``release_delay``
+        after that sample's read (or after ``start``, when the latency counts from a later
+        instant). Returns when it is due."""
+        if not self.scheduled:
+            raise RuntimeError("schedule: the release is immediate (release_delay not set)")
+        t0 = self.x_read if start is None else max(start, self.x_read)
+        due = t0 + self.release_delay * self.x_scale
+        self._releases.append((due, t0, self.x_scale, payload))
+        return due
+
+    def due_releases(self, now: float | None = None) -> list[Release]:
+        """The queued commands due by ``now``, in order, each with its read -> now latency
+        (vehicle s) and whether it overran ``release_late``. They leave the queue."""
+        now = self._now(now)
+        out = []
+        while self._releases and self._releases[0][0] <= now:
+            _, read, scale, payload = self._releases.popleft()
+            lat = (now - read) / scale
+            out.append(Release(payload, lat, lat > self.release_late))
+        return out
+
+    def drop_releases(self) -> int:
+        """Forget the queued commands (a raw command or an engine restart overtakes them: the
+        actuators then hold what was last written). Returns how many."""
+        n = len(self._releases)
+        self._releases.clear()
+        return n
 
     def on_new_certificate(self) -> None:
         """A new engine (another latency window): it starts at the next sample."""

@@ -333,3 +333,97 @@ def test_a_lost_write_is_retried_for_the_same_state_sample():
         assert rig.bridge.mode == "FAILSAFE_UPSTREAM_SILENT"
     finally:
         rig.close()
+
+
+# ------------------------------------------------------------------ scheduled release
+L = 0.015  # engine.latency for these rigs (dt 0.01): the window [L - 0.01, L + 0.005]
+SCHEDULED = {"engine.latency": L, "engine.release_jitter": 0.005, "engine.release_lead": 0.01}
+
+
+def _timed_write(rig, command=None) -> float:
+    """Wall seconds from just before a new state sample is sent to its RawCommand read (the
+    bridge read the sample after the start, so a write at read + L takes at least L)."""
+    rig.can.receive(10_000)  # forget what was written before
+    t0 = time.monotonic()
+    rig.send_state(HOVER)
+    if command is not None:
+        rig.wait_until(lambda: rig.bridge.x_time_usec == rig.t_usec)
+        rig.send_command(command)
+    rig.read_raw_commands(1)
+    return time.monotonic() - t0
+
+
+def test_a_scheduled_release_writes_at_the_samples_read_plus_the_latency():
+    rig = Rig(**SCHEDULED)
+    try:
+        b = rig.bridge
+        assert b.latency == pytest.approx((0.005, 0.02)) and b.release_delay == L
+        # the first exchange: what the engine assumes the actuators hold (motors off) at once,
+        # then the certified command L after that write
+        t0 = time.monotonic()
+        rig.send_state(HOVER)
+        rig.wait_until(lambda: b.x_time_usec == rig.t_usec)
+        rig.send_command(np.array([1.0, 1.0]))
+        off, u = rig.read_raw_commands(2)
+        assert time.monotonic() - t0 >= L
+        assert np.allclose(off, 0.0, atol=RAW_STEP) and np.all(u > 0.1)
+        for _ in range(2):
+            assert _timed_write(rig, np.array([1.0, 1.0])) >= L
+        # a sample whose command does not come: the policy's last one, stepped through the
+        # filter after command_wait, still goes out at read + L
+        assert _timed_write(rig) >= L
+        c = rig.counters  # (under load a command may come after command_wait: then reused too)
+        assert c.commands_reused >= 1 and c.commands_filtered + c.commands_reused == 4
+        n = b.n_sample_latency
+        assert n == 4 and b.sample_latencies[:n].min() >= L  # never before read + L
+        stats = b.latency_stats()
+        assert stats["release"] == "scheduled" and stats["release_delay_s"] == L
+        assert stats["window_s"] == pytest.approx([0.005, 0.02])
+    finally:
+        rig.close()
+
+
+def test_a_write_later_than_the_windows_top_is_an_overrun():
+    rig = Rig(**SCHEDULED, **{"engine.command_wait": "off", "state.timeout": 1.0})
+    try:
+        rig.send_state(HOVER)  # the first exchange: motors off at once, the command L later
+        rig.wait_until(lambda: rig.bridge.x_time_usec == rig.t_usec)
+        rig.send_command(np.array([1.0, 1.0]))
+        rig.read_raw_commands(2)
+        overruns = rig.counters.latency_overruns  # 0 unless this machine stalled the loop
+        rig.send_state(HOVER)
+        rig.wait_until(lambda: rig.bridge.x_time_usec == rig.t_usec)
+        time.sleep(0.2)  # the command comes 0.2 s after its sample: past read + L + jitter
+        rig.send_command(np.array([1.0, 1.0]))
+        rig.read_raw_commands(1)  # written as soon as it was computed, late
+        assert rig.counters.latency_overruns == overruns + 1
+        assert rig.counters.commands_written == 3
+        # vehicle seconds (the rig's read intervals make the measured time scale a few)
+        assert rig.bridge.sample_latencies[1] > 0.02
+    finally:
+        rig.close()
+
+
+@pytest.mark.parametrize(
+    "overrides, window",
+    [
+        ({"engine.latency": L, "engine.release": "immediate", "engine.latency_min": 0.005}, 0.005),
+        ({"engine.latency": 0.0}, 0.0),  # window 0: the ideal loop, released at once
+    ],
+    ids=["immediate", "latency-0"],
+)
+def test_an_immediate_release_writes_as_soon_as_computed(overrides, window):
+    rig = Rig(**overrides)
+    try:
+        b = rig.bridge
+        top = overrides["engine.latency"]
+        assert b.latency == pytest.approx((window, top)) and b.release_delay == 0.0
+        assert not b.supervisor.scheduled
+        for _ in range(3):
+            rig.step(HOVER, np.array([1.0, 1.0]))
+            assert b.supervisor.pending_releases == 0  # nothing waits
+        stats = b.latency_stats()
+        assert stats["release"] == "immediate" and stats["window_s"] == pytest.approx([window, top])
+        assert rig.counters.commands_written == 3
+    finally:
+        rig.close()

@@ -405,3 +405,69 @@ def test_tunables_changed_at_run_time_take_effect(m):
 def test_a_bad_control_period_is_refused_by_name(dt):
     with pytest.raises(ValueError, match="dt: expected a positive number"):
         Supervisor(dt, state_timeout=0.1, upstream_timeout=0.2, failsafe_period=0.01)
+
+
+# ------------------------------------------------------------------ scheduled release
+def scheduled(delay=0.01, late=0.012, **kw) -> Machine:
+    m = Machine(**kw)
+    m.sup.release_delay, m.sup.release_late = delay, late
+    return m
+
+
+def test_a_scheduled_command_is_released_at_the_read_plus_the_delay_not_before():
+    m = scheduled()
+    m.sample()
+    read = m.clock.t - 0.0004
+    m.t_usec += DT_USEC
+    m.sup.on_state(m.t_usec, read=read)  # its bytes were read 0.4 ms before it was handled
+    assert m.sup.on_command(True) == FILTER
+    m.step()
+    assert m.sup.schedule("u") == pytest.approx(read + 0.01)
+    assert m.sup.next_deadline() == pytest.approx(read + 0.01)
+    assert m.sup.due_releases(read + 0.01 - 1e-6) == []  # not before
+    (r,) = m.sup.due_releases(read + 0.01)
+    assert r.payload == "u" and r.latency == pytest.approx(0.01) and not r.late
+    assert m.sup.pending_releases == 0 and m.sup.due_releases(read + 1.0) == []
+
+
+def test_the_release_delay_is_in_vehicle_seconds():
+    m = scheduled()
+    m.sample(scale=10.0)  # a plant run 10x slower than real time
+    t_read = m.clock.t
+    m.sup.schedule("u")
+    assert m.sup.due_releases(t_read + 0.099) == []
+    (r,) = m.sup.due_releases(t_read + 0.100)
+    assert r.latency == pytest.approx(0.01)
+
+
+def test_a_release_past_the_windows_top_is_late():
+    m = scheduled()
+    m.sample()
+    t_read = m.clock.t
+    m.sup.schedule("u")
+    (r,) = m.sup.due_releases(t_read + 0.0121)  # the loop woke 2.1 ms after the due time
+    assert r.late and r.latency == pytest.approx(0.0121)
+
+
+def test_releases_go_out_in_order_and_a_raw_command_drops_them():
+    m = scheduled(delay=0.015, late=0.02)
+    m.sample()
+    t0 = m.clock.t
+    m.sup.schedule("first")
+    m.clock.advance(DT)
+    m.sample()
+    m.sup.schedule("second")
+    assert m.sup.pending_releases == 2
+    assert [r.payload for r in m.sup.due_releases(t0 + 0.015)] == ["first"]
+    m.sup.schedule("third")
+    assert m.sup.drop_releases() == 2 and m.sup.pending_releases == 0
+    assert m.sup.due_releases(t0 + 1.0) == []
+
+
+def test_an_immediate_release_schedules_nothing(m):
+    assert not m.sup.scheduled
+    m.active()
+    with pytest.raises(RuntimeError, match="immediate"):
+        m.sup.schedule("u")
+    m.sup.release_delay = 0.0  # latency 0: immediate too
+    assert not m.sup.scheduled

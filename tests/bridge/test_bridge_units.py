@@ -18,7 +18,7 @@ from dronecan.transport import Transfer
 
 from dobcbf.bridge import wire
 from dobcbf.bridge.can_bus import CLOSE_WAIT, IO_TIMEOUT, open_remote
-from dobcbf.bridge.config import load_config, parse_override, to_toml
+from dobcbf.bridge.config import load_config, parse_override, release_window, to_toml
 from dobcbf.bridge.dronecan_link import DroneCanLink, type_name
 from dobcbf.bridge.failsafe import SafeCommand
 from dobcbf.bridge.mavlink_link import Frame, mavlink2
@@ -76,11 +76,44 @@ def test_file_then_overrides(tmp_path):
         ({"params.writable": ["SYSID"]}, "params.writable: SYSID cannot be changed"),
         ({"params.writable": ["R_ALPHA_ROT"]}, "R_ALPHA_ROT is a filter parameter"),
         ({"params.writable": ["DOB_A"]}, "DOB_A is a filter parameter"),
+        ({"engine.release": "later"}, "engine.release: 'later'"),
+        ({"engine.release_jitter": -0.001}, "engine.release_jitter"),
+        ({"engine.release_lead": "some"}, "engine.release_lead"),
+        ({"engine.latency_min": 0.005}, "engine.latency_min = 0.005 s applies to"),
     ],
 )
 def test_bad_config_names_the_key(overrides, message):
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("(", r"\(")):
         load_config(None, overrides)
+
+
+def _engine(**kw):
+    return load_config(None, {f"engine.{k}": v for k, v in kw.items()}).engine
+
+
+def test_the_scheduled_release_certifies_the_window_around_its_latency():
+    """[L - release_lead, L + release_jitter]: by default 0.1 L below and 0.2 L above."""
+    dt = 0.01
+    assert release_window(_engine(), 0.01, dt, False) == pytest.approx((0.009, 0.012))
+    e = _engine(release_jitter=0.004, release_lead=0.0)
+    assert release_window(e, 0.015, dt, False) == pytest.approx((0.015, 0.019))
+    # the derived L follows the state rate up to 2 dt: its window is clipped to [0, 2 dt]
+    assert release_window(_engine(), 0.02, dt, True) == pytest.approx((0.018, 0.02))
+    assert release_window(_engine(release_lead=0.05), 0.01, dt, True)[0] == 0.0
+
+
+@pytest.mark.parametrize(
+    "kw, latency, message",
+    [
+        ({}, 0.02, "engine.release_jitter: the certified window's top"),  # 0.024 > 2 dt
+        ({"release_jitter": 0.011}, 0.01, "engine.release_jitter: .* 0.021 s, exceeds 2 dt"),
+        ({"release_jitter": 0.0}, 0.025, "engine.latency: the certified window's top"),
+        ({"release_lead": 0.011}, 0.01, "engine.release_lead: 0.011 s exceeds engine.latency"),
+    ],
+)
+def test_a_release_window_outside_0_to_2_dt_names_the_key(kw, latency, message):
+    with pytest.raises(ValueError, match=message):
+        release_window(_engine(**kw), latency, 0.01, False)
 
 
 def test_bad_toml_file(tmp_path):

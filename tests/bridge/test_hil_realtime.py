@@ -96,7 +96,12 @@ def _assert_inside_steps(plant, bridge, steps):
         )
     assert plant["violations"] == 0 and plant["h_min"] >= 0.0, (plant, bridge)
     assert c["engine_errors"] == 0 and c["internal_errors"] == 0
-    assert bridge["latency"]["window_s"] == [0.0, DT]  # auto: one state period
+    # auto: L = one state period, each command written at its sample's read + L, the filter
+    # certifying [L - 0.1 L, L + 0.2 L]
+    lat = bridge["latency"]
+    assert lat["release"] == "scheduled" and lat["release_delay_s"] == DT
+    assert lat["window_s"] == pytest.approx([0.9 * DT, 1.2 * DT])
+    assert lat["sample_n"] > 0 and lat["sample_min_us"] >= DT * 1e6 - 1.0  # never before read + L
 
 
 @pytest.mark.slow
@@ -137,4 +142,5 @@ def test_real_time_without_the_latency_model_leaves(chain_factory, controller):
     _report(f"{controller}, window 0", plant, bridge)
     assert plant["steps"] == round(FLIGHT / DT)
     assert bridge["latency"]["window_s"] == [0.0, 0.0]
+    assert bridge["latency"]["release"] == "immediate"  # window 0: written as computed
     assert plant["violations"] > 0 and plant["h_min"] < 0.0
