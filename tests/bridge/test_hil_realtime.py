@@ -1,5 +1,6 @@
 """Real-time software HIL (no lockstep anywhere): the plant applies each command when it
-arrives, so the loop's real latency reaches the vehicle. With the bridge's latency window the
+arrives, so the loop's real latency reaches the vehicle. The bridge writes each command at its
+sample's read + L (L one state period) and the filter certifies [0.9 L, 1.2 L]; with it the
 quadrotor never leaves its keep-in circle under flip commands, random commands and a policy
 that goes silent after a full-thrust climb; the same chain with the window set to 0 (the ideal
 loop's certificate) and the out-of-class recovery off leaves it under flip commands.
