@@ -17,12 +17,15 @@
 
 from __future__ import annotations
 
+import logging
 import math
 
 from . import wire
 from .mavlink_link import mavlink2
 from .params import ParamTable
 from .supervisor import UPSTREAM_SILENT
+
+log = logging.getLogger(__name__)
 
 M = mavlink2
 # SYS_STATUS bits that carry the filter's health (present and enabled always; health as below)
@@ -219,11 +222,18 @@ class Services:
         if name not in names:
             self.b.statustext(f"PARAM_SET: unknown {name}"[:50], M.MAV_SEVERITY_WARNING)
             return  # the protocol's answer to an unknown name is silence
+        old = self.params.get(name)
         refused = self.params.set(name, float(frame.msg.param_value))
+        if not refused:
+            try:
+                self.b.params_changed(name)
+            except ValueError as exc:  # in range, but what it derives cannot be built
+                self.params.set(name, old)
+                self.b.params_changed(name)
+                refused = f"{name}: {exc}"
         if refused:
+            log.warning("PARAM_SET refused: %s", refused)
             self.b.statustext(f"PARAM_SET refused: {refused}"[:50], M.MAV_SEVERITY_WARNING)
-        else:
-            self.b.params_changed(name)
         self._param_value(frame, names.index(name))  # the value now in force, either way
 
     # --------------------------------------------------------------- vehicle telemetry

@@ -157,6 +157,27 @@ def test_parameter_protocol_with_a_config_decided_writable_set():
         r.close()
 
 
+def test_a_param_set_whose_certificate_cannot_be_built_is_refused_and_the_bridge_runs_on():
+    """ENG_LATENCY within its table range (0-1 s) but past what the filter certifies (2 dt):
+    refused with the filter's reason and the old value back in force, with no internal error;
+    a valid value is then applied (a new engine)."""
+    r = Rig(**{"params.writable": ["ENG_LATENCY"]})
+    try:
+        before = r.cfg.engine.latency
+        engine = r.bridge.engine
+        bad = M.MAVLink_param_set_message(1, 191, b"ENG_LATENCY", 0.5, M.MAV_PARAM_TYPE_REAL32)
+        frames = _gcs_request(r, bad)
+        texts = [f.msg.text for f in _of(frames, M.MAVLINK_MSG_ID_STATUSTEXT)]
+        assert any("PARAM_SET refused" in t for t in texts), texts
+        assert r.cfg.engine.latency == before  # the engine rebuilt with it, not the refused one
+        assert r.bridge.counters.internal_errors == 0
+        ok = M.MAVLink_param_set_message(1, 191, b"ENG_LATENCY", 0.01, M.MAV_PARAM_TYPE_REAL32)
+        assert _param_values(_gcs_request(r, ok)) == {"ENG_LATENCY": pytest.approx(0.01)}
+        assert r.bridge.engine is not engine  # a new certificate for the new latency
+    finally:
+        r.close()
+
+
 FILTER_FMU = {"quadrotor2d": "DobCbfQuadrotor2D", "unicycle": "DobCbfUnicycle"}
 
 
