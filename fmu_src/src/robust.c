@@ -316,11 +316,37 @@ static double envelope(const RobustCertificate *cert, double theta, double omega
     return max2(fabs(theta), fabs(stop)) - cert->p.tilt_max;
 }
 
+/* What every input of one decision shares: sin and cos of the measured attitude, and the facet
+ * whose bound last went over the limit, tried first (scalar_successor_value's _first). */
+typedef struct {
+    double s0, c0;
+    int first;
+} Probe;
+
+static void probe_init(Probe *pr, const double *x) {
+    pr->s0 = sin(x[2]);
+    pr->c0 = cos(x[2]);
+    pr->first = 0;
+}
+
+/* The facet loop's order: every facet once, from pr->first when the bound may stop at a limit,
+ * else from 0 (the order of the exact value, whose max does not depend on it anyway). */
+static int facet_start(const Probe *pr, double limit) {
+    return limit < HUGE_VAL ? pr->first : 0;
+}
+
 /* The successor bound over the pieces of [0, thrust_loss_max] (successor_value): at each node
  * the one-step successor; per piece and facet, W_i at the larger end of offset, normal speed
  * (plus the chord gap of their curvature in lambda) and rotation time, and at the inward speeds
- * of the velocity's range over the piece. */
-double robust_successor_value(const RobustCertificate *cert, const double *x, double T, double M) {
+ * of the velocity's range over the piece.
+ * limit: the bound stops once the running max plus the integration margin exceeds it and
+ * returns that (above limit, at most the full bound); otherwise the full bound, bit for bit
+ * (max2 does not depend on the facets' order). The running max never decreases, so "<= limit"
+ * gets the full bound's answer, unless a facet bound is NaN (max2 drops it at the next facet;
+ * only for intermediates beyond ~1e150): then a stop says "above limit" where the full bound
+ * might not have. limit HUGE_VAL: the full bound, facets in their order. */
+static double successor_bound(const RobustCertificate *cert, const double *x, Probe *pr,
+                              double T, double M, double limit) {
     const RobustParams *prm = &cert->p;
     const double dt = prm->dt, g = prm->gravity;
     const double th = x[2], om = x[5], vx = x[3], vz = x[4];
@@ -328,8 +354,10 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
     const double step = prm->thrust_loss_max / K;
     const double km = prm->k_rot * M;
     double node[ROBUST_MAX_LOSS_INTERVALS + 1][6]; /* p_x, p_z, theta, v_x, v_z, omega */
-    double s0, c0, c_h, c_1, curv_h, curv_1, f0, w2, dp, dv, worst = -HUGE_VAL;
-    int k, i;
+    const double s0 = pr->s0, c0 = pr->c0;
+    const int N = prm->facets, start = facet_start(pr, limit);
+    double c_h, c_1, curv_h, curv_1, f0, w2, dp, dv, worst = -HUGE_VAL;
+    int k, i, j;
     /* The attitude first: it is monotone in lambda, so the envelope at the two ends decides for
      * the whole interval, and a successor leaving it costs no trigonometry. */
     for (k = 0; k <= K; k++) {
@@ -341,8 +369,6 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
         envelope(cert, node[K][2], node[K][5]) > -ENVELOPE_MARGIN) {
         return HUGE_VAL + prm->integration_margin; /* never certified */
     }
-    s0 = sin(th);
-    c0 = cos(th);
     for (k = 0; k <= K; k++) {
         const double lamf = 1.0 - step * k;
         const double alpha = km * lamf, th1 = node[k][2];
@@ -365,7 +391,7 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
     w2 = step * step / 8.0;
     dv = f0 * (dt / 6.0) * (4.0 * curv_h + curv_1) * w2;
     dp = f0 * (dt * dt / 6.0) * (2.0 * curv_h) * w2;
-    for (i = 0; i < prm->facets; i++) {
+    for (j = 0, i = start; j < N; j++, i = i + 1 < N ? i + 1 : 0) {
         const double *n = cert->normal[i];
         const double sx = sign_of(n[0]), sz = sign_of(n[1]);
         /* The facet's ingredients at the first node, then piece by piece to the next. */
@@ -389,6 +415,10 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
             const double y = max2(y_a, y_b) + dp + 0.5 * dt * dt * d_n;
             const double vn = max2(v_a, v_b) + dv + dt * d_n;
             worst = max2(worst, facet_bound(cert, i, y, vn, max2(t_a, t_b), ix, iz));
+            if (worst + prm->integration_margin > limit) {
+                pr->first = i;
+                return worst + prm->integration_margin;
+            }
             y_a = y_b;
             v_a = v_b;
             t_a = t_b;
@@ -397,8 +427,78 @@ double robust_successor_value(const RobustCertificate *cert, const double *x, do
     return worst + prm->integration_margin;
 }
 
-static int certified(const RobustCertificate *cert, const double *x, const double *u) {
-    return robust_successor_value(cert, x, u[0] + u[1], u[1] - u[0]) <= cert->rho;
+double robust_successor_value(const RobustCertificate *cert, const double *x, double T, double M) {
+    Probe pr;
+    probe_init(&pr, x);
+    return successor_bound(cert, x, &pr, T, M, HUGE_VAL);
+}
+
+/* The successor bound of input u, exact up to limit (successor_bound). */
+static double input_bound(const RobustCertificate *cert, const double *x, Probe *pr,
+                          const double *u, double limit) {
+    return successor_bound(cert, x, pr, u[0] + u[1], u[1] - u[0], limit);
+}
+
+static int certified(const RobustCertificate *cert, const double *x, Probe *pr, const double *u) {
+    return input_bound(cert, x, pr, u, cert->rho) <= cert->rho;
+}
+
+/* The fallback candidates nearest the target first (P-weighted distance; ties: the lower
+ * index, as a stable sort of the distances), one at a time from a binary heap: a decision that
+ * stops at the first certified candidate pays for ordering only the ones it visits. */
+typedef struct {
+    double dist[ROBUST_MAX_CANDIDATES];
+    int heap[ROBUST_MAX_CANDIDATES];
+    int size;
+} Nearest;
+
+/* Candidate a comes before b (the distances are never NaN: P is positive definite). */
+static int nearer(const Nearest *q, int a, int b) {
+    return q->dist[a] < q->dist[b] || (q->dist[a] == q->dist[b] && a < b);
+}
+
+static void sift_down(Nearest *q, int i) {
+    const int c = q->heap[i];
+    for (;;) {
+        int s = 2 * i + 1;
+        if (s >= q->size) {
+            break;
+        }
+        if (s + 1 < q->size && nearer(q, q->heap[s + 1], q->heap[s])) {
+            s++;
+        }
+        if (!nearer(q, q->heap[s], c)) {
+            break;
+        }
+        q->heap[i] = q->heap[s];
+        i = s;
+    }
+    q->heap[i] = c;
+}
+
+static void nearest_init(Nearest *q, const RobustCertificate *cert, const double *target) {
+    const double *P = cert->p.P;
+    int c;
+    q->size = cert->n_candidates;
+    for (c = 0; c < q->size; c++) {
+        const double *u = cert->candidate[c];
+        const double d0 = u[0] - target[0], d1 = u[1] - target[1];
+        q->dist[c] = d0 * (P[0] * d0 + P[1] * d1) + d1 * (P[2] * d0 + P[3] * d1);
+        q->heap[c] = c;
+    }
+    for (c = q->size / 2 - 1; c >= 0; c--) {
+        sift_down(q, c);
+    }
+}
+
+/* The nearest candidate not yet taken; at most n_candidates calls. */
+static int nearest_next(Nearest *q) {
+    const int top = q->heap[0];
+    q->heap[0] = q->heap[--q->size];
+    if (q->size > 0) {
+        sift_down(q, 0);
+    }
+    return top;
 }
 
 int robust_filter(const RobustCertificate *cert, const double *x, const double *u_rl,
@@ -408,9 +508,11 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
                        u_rl[1] >= p->u_min[1] && u_rl[1] <= p->u_max[1];
     double target[2], lo[2], a_lo = 0.0, a_hi = 1.0, least_w = HUGE_VAL;
     int c, k, best = -1, least = 0, has;
+    Probe pr;
 
+    probe_init(&pr, x);
     *slack = 0.0;
-    if (in_box && certified(cert, x, u_rl)) {
+    if (in_box && certified(cert, x, &pr, u_rl)) {
         u_safe[0] = u_rl[0];
         u_safe[1] = u_rl[1];
         return DOBCBF_STATUS_UNCHANGED;
@@ -418,29 +520,22 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
     target[0] = clip(u_rl[0], p->u_min[0], p->u_max[0]);
     target[1] = clip(u_rl[1], p->u_min[1], p->u_max[1]);
     {
-        /* Candidates nearest first (ties: lower index, as a stable sort), stopping at the first
-         * certified one: the nearest certified candidate without evaluating the others. If none
-         * is certified every one has been evaluated, which the least-W fallback needs. */
-        double dist[ROBUST_MAX_CANDIDATES];
-        int order[ROBUST_MAX_CANDIDATES], o, q;
-        for (c = 0; c < cert->n_candidates; c++) {
-            const double *u = cert->candidate[c];
-            const double d0 = u[0] - target[0], d1 = u[1] - target[1];
-            dist[c] = d0 * (p->P[0] * d0 + p->P[1] * d1) + d1 * (p->P[2] * d0 + p->P[3] * d1);
-            for (q = c; q > 0 && dist[order[q - 1]] > dist[c]; q--) {
-                order[q] = order[q - 1];
-            }
-            order[q] = c;
-        }
+        /* Candidates nearest first, stopping at the first certified one: the nearest certified
+         * candidate without evaluating the others. If none is certified, every one has been
+         * visited, and the least W over them (ties: the lower index) is the fallback's start:
+         * their full bounds, in the visiting order. */
+        int order[ROBUST_MAX_CANDIDATES], o;
+        Nearest q;
+        nearest_init(&q, cert, target);
         for (o = 0; o < cert->n_candidates && best < 0; o++) {
-            const double *u;
-            double wc;
-            c = order[o];
-            u = cert->candidate[c];
-            wc = robust_successor_value(cert, x, u[0] + u[1], u[1] - u[0]);
-            if (wc <= cert->rho) {
+            order[o] = c = nearest_next(&q);
+            if (certified(cert, x, &pr, cert->candidate[c])) {
                 best = c;
             }
+        }
+        for (o = 0; best < 0 && o < cert->n_candidates; o++) {
+            const double wc = input_bound(cert, x, &pr, cert->candidate[order[o]], HUGE_VAL);
+            c = order[o];
             if (wc < least_w || (wc == least_w && c < least)) {
                 least_w = wc;
                 least = c;
@@ -464,7 +559,8 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
                     double cand[2], w;
                     cand[0] = clip(lo[0] + span * ox, p->u_min[0], p->u_max[0]);
                     cand[1] = clip(lo[1] + span * oz, p->u_min[1], p->u_max[1]);
-                    w = robust_successor_value(cert, x, cand[0] + cand[1], cand[1] - cand[0]);
+                    /* the full bound where it can win (w < wk), else stopped above wk */
+                    w = input_bound(cert, x, &pr, cand, wk);
                     if (w < wk) {
                         wk = w;
                         ck[0] = cand[0];
@@ -481,7 +577,7 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
             span *= 0.5;
         }
     }
-    if (has && !in_box && certified(cert, x, target)) {
+    if (has && !in_box && certified(cert, x, &pr, target)) {
         a_lo = 1.0; /* the box-projected command itself is certified */
     }
     for (k = 0; k < p->bisection_steps && has && a_lo < 1.0; k++) {
@@ -489,7 +585,7 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
         double um[2];
         um[0] = lo[0] + mid * (target[0] - lo[0]);
         um[1] = lo[1] + mid * (target[1] - lo[1]);
-        if (certified(cert, x, um)) {
+        if (certified(cert, x, &pr, um)) {
             a_lo = mid;
         } else {
             a_hi = mid;
@@ -595,10 +691,17 @@ double robust_box_envelope(const RobustCertificate *cert, double theta, double o
     return max2(tilt, max2(fabs(s_lo), fabs(s_hi))) - cert->p.tilt_max;
 }
 
-int robust_box_contains(const RobustCertificate *cert, const double *x, const double *err) {
+/* robust_box_contains, the facets from pr->first: the envelope first, then the facets until
+ * one takes the running max (NaN-sticky, never decreasing) over rho, which decides "no". */
+static int box_contains(const RobustCertificate *cert, const double *x, const double *err,
+                        Probe *pr) {
+    const int N = cert->p.facets;
     double w = -HUGE_VAL;
-    int i;
-    for (i = 0; i < cert->p.facets; i++) {
+    int i, j;
+    if (!(robust_box_envelope(cert, x[2], x[5], err[2], err[5]) <= 0)) {
+        return 0;
+    }
+    for (j = 0, i = pr->first; j < N; j++, i = i + 1 < N ? i + 1 : 0) {
         const double *n = cert->normal[i];
         const double ax = fabs(n[0]), az = fabs(n[1]);
         const double y = offset(cert, i, x[0], x[1]) + ax * err[0] + az * err[1];
@@ -608,15 +711,27 @@ int robust_box_contains(const RobustCertificate *cert, const double *x, const do
         const double t = rotation_time(cert, i, x[2], x[5], err[2], err[5]);
         const double wi = facet_bound(cert, i, y, vn, t, ix, iz);
         w = (wi > w || wi != wi) ? wi : w;
+        if (w > cert->rho) {
+            pr->first = i;
+            return 0;
+        }
     }
-    return w <= cert->rho && robust_box_envelope(cert, x[2], x[5], err[2], err[5]) <= 0;
+    return w <= cert->rho;
+}
+
+int robust_box_contains(const RobustCertificate *cert, const double *x, const double *err) {
+    Probe pr;
+    pr.first = 0;
+    return box_contains(cert, x, err, &pr);
 }
 
 /* The successor bound over the box x +- err: offsets and speeds are affine in the initial
  * position and velocity; the attitude successor moves by at most e_theta + s e_omega at time s
- * and the thrust direction's projection is 1-Lipschitz in it (see robust.py). */
-double robust_box_successor_value(const RobustCertificate *cert, const double *x,
-                                  const double *err, double T, double M) {
+ * and the thrust direction's projection is 1-Lipschitz in it (see robust.py). limit: as
+ * successor_bound (the running max here is NaN-sticky, so it never decreases). */
+static double box_successor_bound(const RobustCertificate *cert, const double *x,
+                                  const double *err, Probe *pr, double T, double M,
+                                  double limit) {
     const RobustParams *prm = &cert->p;
     const double dt = prm->dt, g = prm->gravity;
     const double th = x[2], om = x[5], vx = x[3], vz = x[4];
@@ -628,8 +743,10 @@ double robust_box_successor_value(const RobustCertificate *cert, const double *x
     const double km = prm->k_rot * M;
     double node[ROBUST_MAX_LOSS_INTERVALS + 1][6];
     double dir_v[ROBUST_MAX_LOSS_INTERVALS + 1], dir_p[ROBUST_MAX_LOSS_INTERVALS + 1];
-    double s0, c0, c_h, c_1, curv_h, curv_1, f0, w2, dp, dv, worst = -HUGE_VAL;
-    int k, i;
+    const double s0 = pr->s0, c0 = pr->c0;
+    const int N = prm->facets, start = facet_start(pr, limit);
+    double c_h, c_1, curv_h, curv_1, f0, w2, dp, dv, worst = -HUGE_VAL;
+    int k, i, j;
     for (k = 0; k <= K; k++) {
         const double alpha = km * (1.0 - step * k);
         node[k][2] = th + om * dt + 0.5 * dt * dt * alpha;
@@ -639,8 +756,6 @@ double robust_box_successor_value(const RobustCertificate *cert, const double *x
         !(robust_box_envelope(cert, node[K][2], node[K][5], e_th1, e_om) <= -ENVELOPE_MARGIN)) {
         return HUGE_VAL + prm->integration_margin;
     }
-    s0 = sin(th);
-    c0 = cos(th);
     f0 = max2(T, 0.0) / prm->mass;
     for (k = 0; k <= K; k++) {
         const double lamf = 1.0 - step * k;
@@ -664,7 +779,7 @@ double robust_box_successor_value(const RobustCertificate *cert, const double *x
     w2 = step * step / 8.0;
     dv = f0 * (dt / 6.0) * (4.0 * curv_h + curv_1) * w2;
     dp = f0 * (dt * dt / 6.0) * (2.0 * curv_h) * w2;
-    for (i = 0; i < prm->facets; i++) {
+    for (j = 0, i = start; j < N; j++, i = i + 1 < N ? i + 1 : 0) {
         const double *n = cert->normal[i];
         const double sx = sign_of(n[0]), sz = sign_of(n[1]);
         const double ax = fabs(n[0]), az = fabs(n[1]);
@@ -690,6 +805,10 @@ double robust_box_successor_value(const RobustCertificate *cert, const double *x
             const double vn = max2(v_a, v_b) + dv + dt * d_n;
             const double wi = facet_bound(cert, i, y, vn, max2(t_a, t_b), ix, iz);
             worst = (wi > worst || wi != wi) ? wi : worst;
+            if (worst + prm->integration_margin > limit) {
+                pr->first = i;
+                return worst + prm->integration_margin;
+            }
             y_a = y_b;
             v_a = v_b;
             t_a = t_b;
@@ -698,13 +817,22 @@ double robust_box_successor_value(const RobustCertificate *cert, const double *x
     return worst + prm->integration_margin;
 }
 
-/* One deployed decision's fixed inputs (DeployedBoxes for one row). */
+double robust_box_successor_value(const RobustCertificate *cert, const double *x,
+                                  const double *err, double T, double M) {
+    Probe pr;
+    probe_init(&pr, x);
+    return box_successor_bound(cert, x, err, &pr, T, M, HUGE_VAL);
+}
+
+/* One deployed decision's fixed inputs (DeployedBoxes for one row); pr: of the box's centre
+ * (box_successor_bound), look: the facet order of the look-ahead's containment. */
 typedef struct {
     const RobustCertificate *cert;
     const RobustLoop *loop;
     LoopBounds lb;
     double centre[6], half[6], meas_lo[6], meas_hi[6];
     double pending[2][2]; /* (T, M), newest first */
+    Probe pr, look;
 } Deployed;
 
 static void loop_bounds_of(const RobustCertificate *cert, LoopBounds *lb) {
@@ -737,6 +865,8 @@ static void deployed_setup(Deployed *d, const RobustCertificate *cert, const Rob
     lb_command_start_box(&d->lb, d->meas_lo, d->meas_hi, (const double(*)[2])d->pending,
                          loop->latency_min, loop->latency, s_lo, s_hi);
     lb_box_centre(s_lo, s_hi, d->centre, d->half);
+    probe_init(&d->pr, d->centre);
+    d->look.first = 0;
 }
 
 void robust_command_box(const RobustCertificate *cert, const RobustLoop *loop, const double *x,
@@ -749,7 +879,7 @@ void robust_command_box(const RobustCertificate *cert, const RobustLoop *loop, c
 
 /* lookahead_ok: after (T, M), the box the next command starts from lies in S, and the box one
  * next measurement gives has attitude half-widths within attitude_box_max. */
-static int lookahead_ok(const Deployed *d, double T, double M) {
+static int lookahead_ok(Deployed *d, double T, double M) {
     const RobustLoop *loop = d->loop;
     const double *se = loop->state_error;
     double n_lo[6], n_hi[6], s_lo[6], s_hi[6], cc[6], ee[6], c_lo[6], c_hi[6];
@@ -781,15 +911,17 @@ static int lookahead_ok(const Deployed *d, double T, double M) {
     lb_command_start_box(&d->lb, n_lo, n_hi, (const double(*)[2])pend, loop->latency_min,
                          loop->latency, s_lo, s_hi);
     lb_box_centre(s_lo, s_hi, cc, ee);
-    return robust_box_contains(d->cert, cc, ee);
+    return box_contains(d->cert, cc, ee, &d->look);
 }
 
 /* succ of filter_inputs with boxes: the box successor, an input failing the look-ahead just
- * above rho. exact = 0: the look-ahead only where it can change the verdict (w <= rho). */
-static double deployed_value(const Deployed *d, const double *u, int exact) {
+ * above rho; exact where it is <= limit, else some value above limit: limit rho, the verdict
+ * (the look-ahead only where it can change it, w <= rho); a least value so far, whether this
+ * input beats it; HUGE_VAL, the value. */
+static double deployed_value(Deployed *d, const double *u, double limit) {
     const double T = u[0] + u[1], M = u[1] - u[0], rho = d->cert->rho;
-    const double w = robust_box_successor_value(d->cert, d->centre, d->half, T, M);
-    if (d->loop->latency == 0.0 || (!exact && !(w <= rho)) || !(w < HUGE_VAL)) {
+    const double w = box_successor_bound(d->cert, d->centre, d->half, &d->pr, T, M, limit);
+    if (d->loop->latency == 0.0 || !(w <= limit) || !(w < HUGE_VAL)) {
         return w; /* latency 0: the next box is the next measurement's error box alone */
     }
     return lookahead_ok(d, T, M) ? w : max2(w, rho) + LOOKAHEAD_FAIL;
@@ -807,7 +939,7 @@ int robust_filter_deployed(const RobustCertificate *cert, const RobustLoop *loop
 
     deployed_setup(&d, cert, loop, x, pending);
     *slack = 0.0;
-    if (in_box && deployed_value(&d, u_rl, 0) <= cert->rho) {
+    if (in_box && deployed_value(&d, u_rl, cert->rho) <= cert->rho) {
         u_safe[0] = u_rl[0];
         u_safe[1] = u_rl[1];
         return DOBCBF_STATUS_UNCHANGED;
@@ -816,25 +948,18 @@ int robust_filter_deployed(const RobustCertificate *cert, const RobustLoop *loop
     target[1] = clip(u_rl[1], p->u_min[1], p->u_max[1]);
     {
         /* Nearest first, stopping at the first certified candidate (filter_inputs' choice). */
-        double dist[ROBUST_MAX_CANDIDATES];
-        int order[ROBUST_MAX_CANDIDATES], o, q;
-        for (c = 0; c < cert->n_candidates; c++) {
-            const double *u = cert->candidate[c];
-            const double d0 = u[0] - target[0], d1 = u[1] - target[1];
-            dist[c] = d0 * (p->P[0] * d0 + p->P[1] * d1) + d1 * (p->P[2] * d0 + p->P[3] * d1);
-            for (q = c; q > 0 && dist[order[q - 1]] > dist[c]; q--) {
-                order[q] = order[q - 1];
-            }
-            order[q] = c;
-        }
+        Nearest q;
+        int o;
+        nearest_init(&q, cert, target);
         for (o = 0; o < cert->n_candidates && best < 0; o++) {
-            if (deployed_value(&d, cert->candidate[order[o]], 0) <= cert->rho) {
-                best = order[o];
+            c = nearest_next(&q);
+            if (deployed_value(&d, cert->candidate[c], cert->rho) <= cert->rho) {
+                best = c;
             }
         }
         if (best < 0) { /* none certified: the least W, look-ahead included, over all */
             for (c = 0; c < cert->n_candidates; c++) {
-                const double wc = deployed_value(&d, cert->candidate[c], 1);
+                const double wc = deployed_value(&d, cert->candidate[c], least_w);
                 if (wc < least_w) {
                     least_w = wc;
                     least = c;
@@ -858,7 +983,7 @@ int robust_filter_deployed(const RobustCertificate *cert, const RobustLoop *loop
                     double cand[2], w;
                     cand[0] = clip(lo[0] + span * ox, p->u_min[0], p->u_max[0]);
                     cand[1] = clip(lo[1] + span * oz, p->u_min[1], p->u_max[1]);
-                    w = deployed_value(&d, cand, 1);
+                    w = deployed_value(&d, cand, wk);
                     if (w < wk) {
                         wk = w;
                         ck[0] = cand[0];
@@ -875,7 +1000,7 @@ int robust_filter_deployed(const RobustCertificate *cert, const RobustLoop *loop
             span *= 0.5;
         }
     }
-    if (has && !in_box && deployed_value(&d, target, 0) <= cert->rho) {
+    if (has && !in_box && deployed_value(&d, target, cert->rho) <= cert->rho) {
         a_lo = 1.0;
     }
     for (k = 0; k < p->bisection_steps && has && a_lo < 1.0; k++) {
@@ -883,7 +1008,7 @@ int robust_filter_deployed(const RobustCertificate *cert, const RobustLoop *loop
         double um[2];
         um[0] = lo[0] + mid * (target[0] - lo[0]);
         um[1] = lo[1] + mid * (target[1] - lo[1]);
-        if (deployed_value(&d, um, 0) <= cert->rho) {
+        if (deployed_value(&d, um, cert->rho) <= cert->rho) {
             a_lo = mid;
         } else {
             a_hi = mid;
