@@ -15,6 +15,7 @@ import ctypes
 import inspect
 import math
 import os
+import struct
 import sys
 import time
 import weakref
@@ -27,7 +28,7 @@ from dobcbf._validate import check_finite_array
 # Overrides where the library is loaded from (e.g. a build/fmu/libdobcbf_core.so).
 LIBRARY_ENV = "DOBCBF_CORE_LIBRARY"
 LIBRARY_NAME = "libdobcbf_core" + (".dylib" if sys.platform == "darwin" else ".so")
-ABI = 4  # DOBCBF_CORE_ABI of fmu_src/src/dobcbf_core.h
+ABI = 5  # DOBCBF_CORE_ABI of fmu_src/src/dobcbf_core.h
 MODEL_CODES = {"Unicycle": 1, "Quadrotor2D": 2}
 CONFIG_CODES = {"paper": 1, "nominal": 2, "robust": 3}
 STATUS_NAMES = ("unchanged", "solved", "infeasible_relaxed", "solver_failed", "out_of_class")
@@ -53,6 +54,8 @@ ROBUST_EXTRA_KEYS = frozenset(("P", "observer", *LOOP_KEYS))
 
 _dbl = ctypes.c_double
 _int = ctypes.c_int
+# CoreFilter.step's fast path: names bound once.
+_NDARRAY, _F64, _INF, _perf_counter = np.ndarray, np.dtype(np.float64), math.inf, time.perf_counter
 
 
 class _Barrier(ctypes.Structure):
@@ -163,6 +166,39 @@ class CoreOutput(ctypes.Structure):
     ]
 
 
+# The scalars of a step's output, in one struct.unpack_from (fewer Python-level reads per step
+# than one attribute per field).
+OUTPUT_SCALARS = (
+    "bound",
+    "slack",
+    "margin",
+    "solve_us",
+    "status",
+    "in_class",
+    "out_of_class",
+    "loss_lo",
+    "loss_hi",
+)
+
+
+def _scalar_reader(struct_type, names) -> struct.Struct:
+    """A ``struct.Struct`` reading the scalar fields ``names`` of ``struct_type`` (in layout
+    order) from a buffer of it at offset 0."""
+    codes = {ctypes.sizeof(_dbl): "d", ctypes.sizeof(_int): "i"}
+    fields = dict(struct_type._fields_)
+    fmt, pos = "=", 0
+    for name in names:
+        desc, size = getattr(struct_type, name), ctypes.sizeof(fields[name])
+        if desc.offset < pos or fields[name] not in (_dbl, _int):
+            raise TypeError(f"{name}: not a scalar after the previous field")
+        fmt += "x" * (desc.offset - pos) + codes[size]
+        pos = desc.offset + size
+    return struct.Struct(fmt)
+
+
+_READ_OUTPUT = _scalar_reader(CoreOutput, OUTPUT_SCALARS)
+
+
 def library_path() -> Path:
     """Where the core is loaded from: ``$DOBCBF_CORE_LIBRARY``, else next to this module."""
     override = os.environ.get(LIBRARY_ENV)
@@ -202,6 +238,10 @@ def load_library() -> ctypes.CDLL:
     lib.dobcbf_core_certified.argtypes = [vp, vp, vp]
     lib.dobcbf_core_step_batch.restype = _int
     lib.dobcbf_core_step_batch.argtypes = [vp, _int, vp, vp, vp, vp, vp, vp, vp]
+    lib.dobcbf_core_bind.restype = _int
+    lib.dobcbf_core_bind.argtypes = [vp, vp, vp, vp]
+    lib.dobcbf_core_step_bound.restype = _int
+    lib.dobcbf_core_step_bound.argtypes = [vp]
     found = (lib.dobcbf_core_abi(), lib.dobcbf_core_params_size(), lib.dobcbf_core_output_size())
     want = (ABI, ctypes.sizeof(CoreParams), ctypes.sizeof(CoreOutput))
     if found != want:
@@ -389,7 +429,14 @@ class CoreFilter:
         self._x_ptr = ctypes.addressof(self._x)
         self._u_ptr = ctypes.addressof(self._u)
         self._out_ptr = ctypes.addressof(self._out)
-        self._step_fn = lib.dobcbf_core_step
+        # step writes x and u_rl into these buffers and calls the core with one argument
+        if lib.dobcbf_core_bind(handle, self._x_ptr, self._u_ptr, self._out_ptr) != 0:
+            raise RuntimeError("compiled core: dobcbf_core_bind refused the step buffers")
+        self._handle_arg = ctypes.c_void_p(handle)
+        self._step_fn = lib.dobcbf_core_step_bound
+        self._shape_x, self._shape_u = (n,), (m,)
+        self._x_view = np.frombuffer(self._x, float)
+        self._u_in_view = np.frombuffer(self._u, float)
         # numpy views of the output struct, copied into each info
         buf, off = self._out, CoreOutput
         self._u_view = np.frombuffer(buf, float, m, CoreOutput.u_safe.offset)
@@ -400,7 +447,6 @@ class CoreFilter:
         self._a_view = np.frombuffer(buf, float, k * m, off.A.offset).reshape(k, m)
         self._b_view = np.frombuffer(buf, float, k, off.b.offset)
         self._robust = self._kind == "quad"  # the quadrotor's certificate and class monitor
-        self._is_reset = False
 
     _STATIC = (
         "model",
@@ -429,12 +475,6 @@ class CoreFilter:
         self.reference, self._params = None, params
         self._open()
 
-    def _load(self, name: str, value, n: int, buf) -> None:
-        if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
-            buf[:] = value.tolist()
-        else:
-            buf[:] = check_finite_array(name, value, (n,)).tolist()
-
     def _applied_ptr(self, u_applied):
         """``u_applied`` as the C argument (``None``: NULL, the actuators hold hover)."""
         if u_applied is None:
@@ -451,44 +491,63 @@ class CoreFilter:
         self._x[:] = x0.tolist()
         _keep, ptr = self._applied_ptr(u_applied)
         self._lib.dobcbf_core_reset(self._handle, self._x_ptr, ptr)
-        self._is_reset = True
 
     def step(self, x, u_rl):
-        """One filter step: ``(u_safe, info)`` as the reference's ``step``."""
-        if not self._is_reset:
-            raise RuntimeError(f"{type(self).__name__}.step called before reset(x0)")
-        self._load("x", x, self._n, self._x)
-        self._load("u_rl", u_rl, self._m, self._u)
-        t0 = time.perf_counter()
-        rc = self._step_fn(self._handle, self._x_ptr, self._u_ptr, self._out_ptr)
+        """One filter step: ``(u_safe, info)`` as the reference's ``step``.
+
+        A float64 array of the right shape is copied into the core's buffer as it is (the core
+        refuses a non-finite value, and the error names the argument); anything else goes
+        through the same checks as ``reset``."""
+        t0 = _perf_counter()
+        if type(x) is _NDARRAY and x.dtype is _F64 and x.shape == self._shape_x:
+            self._x_view[...] = x
+        else:
+            self._x_view[...] = check_finite_array("x", x, self._shape_x)
+        if type(u_rl) is _NDARRAY and u_rl.dtype is _F64 and u_rl.shape == self._shape_u:
+            self._u_in_view[...] = u_rl
+        else:
+            self._u_in_view[...] = check_finite_array("u_rl", u_rl, self._shape_u)
+        rc = self._step_fn(self._handle_arg)
         if rc != 0:
             self._raise(rc, x, u_rl)
-        out = self._out
-        status = STATUS_NAMES[out.status]
-        slack = out.slack
+        bound, slack, margin, solve_us, st, in_class, out_of_class, loss_lo, loss_hi = (
+            _READ_OUTPUT.unpack_from(self._out)
+        )
+        u_safe = self._u_view.copy()
+        if self._robust:
+            return u_safe, {
+                "h": self._h_view.copy(),
+                "d_hat": self._d_view.copy(),
+                "bound": bound,
+                "intervened": st != 0,
+                "slack": _INF if slack >= SLACK_OUTSIDE_ENVELOPE else slack,
+                "status": STATUS_NAMES[st],
+                "solve_us": solve_us,
+                "margin": margin,
+                "disturbance_in_class": in_class != 0,
+                "out_of_class": out_of_class != 0,
+                "thrust_loss_interval": (loss_lo, loss_hi) if in_class else None,
+                "step_us": (_perf_counter() - t0) * 1e6,
+            }
         info = {
             "h": self._h_view.copy(),
             "d_hat": self._d_view.copy(),
-            "bound": out.bound,
-            "intervened": status != "unchanged",
-            "slack": math.inf if slack >= SLACK_OUTSIDE_ENVELOPE else slack,
-            "status": status,
-            "solve_us": out.solve_us,
+            "bound": bound,
+            "intervened": st != 0,
+            "slack": _INF if slack >= SLACK_OUTSIDE_ENVELOPE else slack,
+            "status": STATUS_NAMES[st],
+            "solve_us": solve_us,
         }
         if self._kind == "uni":
-            info["margin"] = out.margin
-        elif self._robust:
-            info["margin"] = out.margin
-            info["disturbance_in_class"] = bool(out.in_class)
-            info["out_of_class"] = bool(out.out_of_class)
-            info["thrust_loss_interval"] = (out.loss_lo, out.loss_hi) if out.in_class else None
+            info["margin"] = margin
         else:
             info["rows"] = (self._a_view.copy(), self._b_view.copy())
-        u_safe = self._u_view.copy()
-        info["step_us"] = (time.perf_counter() - t0) * 1e6
+        info["step_us"] = (_perf_counter() - t0) * 1e6
         return u_safe, info
 
     def _raise(self, rc: int, x, u_rl):
+        if rc == -1:
+            raise RuntimeError(f"{type(self).__name__}.step called before reset(x0)")
         if rc == -2:
             bad = "x" if not np.all(np.isfinite(np.asarray(x, float))) else "u_rl"
             raise ValueError(f"{bad} must be finite, got {x if bad == 'x' else u_rl!r}")

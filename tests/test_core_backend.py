@@ -38,6 +38,7 @@ from dobcbf.controllers import (
 )
 from dobcbf.core import (
     CoreFilter,
+    CoreOutput,
     CoreParams,
     from_reference,
     library_path,
@@ -407,6 +408,74 @@ def test_bad_input_is_refused_by_name():
         filt.step([-2.5, -2.5, 0.0], [0.0, math.inf])
     u, info = filt.step([-2.5, -2.5, 0.0], [0.5, 0.0])  # still usable, lists accepted
     assert np.all(np.isfinite(u))
+
+
+def test_step_reads_any_array_like_as_float64_and_never_broadcasts():
+    """The step's fast path (a float64 array of the right shape) and its checked path (lists,
+    other dtypes, strided views) decide alike; a shape that numpy would broadcast is refused."""
+    x = np.array([0.25, 0.125, 0.0625, 0.75, -0.375, 1.0])  # exact in float32 too
+    u = np.array([0.875, 0.125])  # pushes outward: the filter intervenes
+    variants = [
+        (x, u),
+        (x.tolist(), u.tolist()),
+        (x.astype(np.float32), u.astype(np.float32)),
+        (np.repeat(x, 2)[::2], np.repeat(u, 2)[::2]),  # non-contiguous views
+        (x.astype(">f8"), u.astype(">f8")),  # float64, not the native dtype object
+    ]
+    results = []
+    for xv, uv in variants:
+        filt = make_core_filter(Quadrotor2D())
+        filt.reset(x)
+        results.append(filt.step(xv, uv))
+    u0, info0 = results[0]
+    assert info0["intervened"]
+    for u_k, info_k in results[1:]:
+        assert np.array_equal(u_k, u0)
+        assert info_k["status"] == info0["status"] and np.array_equal(info_k["h"], info0["h"])
+    filt = make_core_filter(Quadrotor2D())
+    filt.reset(x)
+    with pytest.raises(ValueError, match=r"x must have shape \(6\)"):
+        filt.step(np.zeros(1), u)
+    with pytest.raises(ValueError, match=r"u_rl must have shape \(2\)"):
+        filt.step(x, np.zeros(1))
+    with pytest.raises(ValueError, match="u_rl must be finite"):
+        filt.step(x, np.array([np.nan, 0.0]))
+
+
+def test_the_bound_step_entry_point_checks_its_arguments_and_equals_step():
+    """dobcbf_core_step_bound (what CoreFilter.step calls): refused before any bind and for
+    NULL buffers; bound, it steps exactly as dobcbf_core_step with the same buffers."""
+    lib = load_library()
+    ref = DobCbfFilter.for_model(Quadrotor2D(), backend="python")
+    params = from_reference(ref)._params
+    err = ctypes.create_string_buffer(256)
+    a = lib.dobcbf_core_create(ctypes.byref(params), err, len(err))
+    b = lib.dobcbf_core_create(ctypes.byref(params), err, len(err))
+    try:
+        assert a and b, err.value
+        x, u = (ctypes.c_double * 6)(), (ctypes.c_double * 2)()
+        out_a, out_b = CoreOutput(), CoreOutput()
+        ptrs = [ctypes.addressof(v) for v in (x, u, out_a)]
+        assert lib.dobcbf_core_step_bound(a) == -4  # nothing bound
+        assert lib.dobcbf_core_bind(a, ptrs[0], None, ptrs[2]) == -4
+        assert lib.dobcbf_core_bind(a, *ptrs) == 0
+        assert lib.dobcbf_core_step_bound(a) == -1  # bound, but not reset
+        for h in (a, b):
+            assert lib.dobcbf_core_reset(h, ptrs[0], None) == 0
+        rng = np.random.default_rng(3)
+        for _ in range(50):
+            x[:] = (rng.normal(size=6) * [0.3, 0.3, 0.1, 1.0, 1.0, 2.0]).tolist()
+            u[:] = rng.uniform(-0.5, 2.5, 2).tolist()
+            assert lib.dobcbf_core_step_bound(a) == 0
+            assert lib.dobcbf_core_step(b, ptrs[0], ptrs[1], ctypes.addressof(out_b)) == 0
+            out_a.solve_us = out_b.solve_us = 0.0  # a clock reading, not a result
+            assert bytes(out_a) == bytes(out_b)
+        x[0] = math.nan
+        assert lib.dobcbf_core_step_bound(a) == -2
+    finally:
+        for h in (a, b):
+            if h:
+                lib.dobcbf_core_destroy(h)
 
 
 def test_what_the_core_lacks_is_named_so_callers_can_fall_back():

@@ -29,6 +29,9 @@ struct DobcbfCore {
     ObsState obs;
     int is_reset, has_u_prev;
     double u_prev[DOBCBF_MAX_INPUTS];
+    /* dobcbf_core_bind's buffers, for dobcbf_core_step_bound */
+    const double *bound_x, *bound_u_rl;
+    DobcbfCoreOutput *bound_out;
 };
 
 static double now_us(void) {
@@ -555,6 +558,24 @@ int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
     out->loss_hi = info.loss_hi;
     out->solve_us = now_us() - t0;
     return DOBCBF_CORE_OK;
+}
+
+int dobcbf_core_bind(DobcbfCore *core, const double *x, const double *u_rl,
+                     DobcbfCoreOutput *out) {
+    if (core == NULL || x == NULL || u_rl == NULL || out == NULL) {
+        return DOBCBF_CORE_BAD_ARGUMENT;
+    }
+    core->bound_x = x;
+    core->bound_u_rl = u_rl;
+    core->bound_out = out;
+    return DOBCBF_CORE_OK;
+}
+
+int dobcbf_core_step_bound(DobcbfCore *core) {
+    if (core == NULL || core->bound_out == NULL) {
+        return DOBCBF_CORE_BAD_ARGUMENT;
+    }
+    return dobcbf_core_step(core, core->bound_x, core->bound_u_rl, core->bound_out);
 }
 
 /* The checks dobcbf_core_step makes, for every instance before any steps. */

@@ -6,6 +6,7 @@
  *   DobcbfCore *c = dobcbf_core_create(&p, err, sizeof err);   NULL + message on bad params
  *   dobcbf_core_reset(c, x0, NULL);                           NULL: the actuators hold hover
  *   dobcbf_core_step(c, x, u_rl, &out);                       once per sampling period
+ *   dobcbf_core_bind(c, x, u_rl, &out); dobcbf_core_step_bound(c);   or through bound buffers
  *   dobcbf_core_step_batch(cs, n, x, u_rl, u, status, ...);   or n instances in one call
  *   dobcbf_core_destroy(c);
  *
@@ -25,8 +26,9 @@
 #endif
 
 /* Bumped whenever a struct below changes layout or the exported functions change; create
- * refuses a mismatch. 4: dobcbf_core_step_batch, DOBCBF_CORE_BAD_ARGUMENT. */
-#define DOBCBF_CORE_ABI 4
+ * refuses a mismatch. 4: dobcbf_core_step_batch, DOBCBF_CORE_BAD_ARGUMENT. 5:
+ * dobcbf_core_bind, dobcbf_core_step_bound. */
+#define DOBCBF_CORE_ABI 5
 
 enum { DOBCBF_CORE_UNICYCLE = 1, DOBCBF_CORE_QUADROTOR = 2 };
 /* The same codes as the FMUs' FilterConfiguration enumeration. */
@@ -132,7 +134,7 @@ enum {
     DOBCBF_CORE_NOT_RESET = -1,  /* step before reset */
     DOBCBF_CORE_NON_FINITE = -2, /* x or u_rl not finite */
     DOBCBF_CORE_OVERFLOW = -3,   /* the state is so large that the rows overflow */
-    DOBCBF_CORE_BAD_ARGUMENT = -4 /* step_batch: a NULL pointer, n < 0, mixed models */
+    DOBCBF_CORE_BAD_ARGUMENT = -4 /* step_batch: a NULL pointer, n < 0, mixed models; bind */
 };
 
 DOBCBF_CORE_API int dobcbf_core_abi(void);
@@ -153,6 +155,14 @@ DOBCBF_CORE_API int dobcbf_core_reset(DobcbfCore *core, const double *x0,
 /* One filter step: the observer takes x and the last u_safe, then the QP / certificate. */
 DOBCBF_CORE_API int dobcbf_core_step(DobcbfCore *core, const double *x, const double *u_rl,
                                      DobcbfCoreOutput *out);
+/* dobcbf_core_step through buffers given once: bind x (n values), u_rl (m values) and out to
+ * the instance (they must outlive it or the next bind), then each dobcbf_core_step_bound(core)
+ * is dobcbf_core_step(core, x, u_rl, out) with them, its codes included. One argument per
+ * step: what a binding such as ctypes pays per argument adds up at the step rate.
+ * DOBCBF_CORE_BAD_ARGUMENT: a NULL argument, or step_bound before any bind. */
+DOBCBF_CORE_API int dobcbf_core_bind(DobcbfCore *core, const double *x, const double *u_rl,
+                                     DobcbfCoreOutput *out);
+DOBCBF_CORE_API int dobcbf_core_step_bound(DobcbfCore *core);
 /* dobcbf_core_step for n instances of one model in one call (a sweep's rollouts, each its own
  * instance with its own observer and pipeline): instance i reads row i of x (n rows of the
  * model's states) and u_rl (n rows of its inputs) and writes row i of u_safe, status[i] (as
