@@ -1,9 +1,13 @@
 """Median and p99 of one ``step`` of the robust quadrotor filter under three commands, beside
 the paper configuration in the same process (ratio = robust / paper). Prints the machine's load
-average before and after: the figures only mean something next to it."""
+average before and after: the figures only mean something next to it.
+
+``--backend c`` (default): the compiled core, what ``DobCbfFilter.for_model`` returns;
+``--backend python``: the numpy reference (``dobcbf.robust``, ``dobcbf.filter``)."""
 
 from __future__ import annotations
 
+import argparse
 import os
 
 import numpy as np
@@ -13,11 +17,13 @@ from dobcbf.filter import DobCbfFilter
 from dobcbf.models import Quadrotor2D, simulate_step
 
 
-def closed_loop_step_times(config: str, controller, steps: int = 400, runs: int = 5) -> np.ndarray:
+def closed_loop_step_times(
+    config: str, controller, steps: int = 400, runs: int = 5, backend: str = "c"
+) -> np.ndarray:
     model = Quadrotor2D()
     times = []
     for run in range(runs):
-        filt = DobCbfFilter.for_model(model, config=config)
+        filt = DobCbfFilter.for_model(model, config=config, backend=backend)
         x = np.array([0.02 * run, 0.05, 0.0, 0.0, 0.0, 0.0])
         filt.reset(x)
         for k in range(steps):
@@ -27,7 +33,10 @@ def closed_loop_step_times(config: str, controller, steps: int = 400, runs: int 
     return np.array(times)
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--backend", choices=("c", "python"), default="c")
+    backend = ap.parse_args(argv).backend
     model = Quadrotor2D()
     ctrls = {
         "tracking": QuadrotorPdTracker(model),
@@ -35,10 +44,11 @@ def main() -> None:
         "random": RandomCommand(model, seed=0),
     }
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
+    print(f"backend {backend}")
     print(f"{'command':<9} {'robust med':>10} {'p99':>8} {'paper med':>10} {'p99':>8} {'ratio':>6}")
     for name, ctrl in ctrls.items():
-        r = closed_loop_step_times("robust", ctrl)
-        p = closed_loop_step_times("paper", ctrl)
+        r = closed_loop_step_times("robust", ctrl, backend=backend)
+        p = closed_loop_step_times("paper", ctrl, backend=backend)
         print(
             f"{name:<9} {np.median(r):10.1f} {np.percentile(r, 99):8.1f} "
             f"{np.median(p):10.1f} {np.percentile(p, 99):8.1f} "

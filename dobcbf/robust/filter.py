@@ -15,7 +15,7 @@ from dobcbf.robust.loop import DeployedBoxes, DeployedLoop
 from dobcbf.robust.params import RobustParams
 from dobcbf.robust.point import PointCertificate
 from dobcbf.robust.sampling import sample_certified_states
-from dobcbf.robust.search import candidate_inputs, filter_inputs, search_one
+from dobcbf.robust.search import PointCertifier, candidate_inputs, filter_inputs, search_one
 
 # Estimates the class monitor tests together when the measurements are off (state_error): the
 # measurement's share of the estimate telescopes over consecutive steps (see _monitor_row).
@@ -98,6 +98,7 @@ class RobustQuadrotorFilter:
             (float(u1), float(u2), float(t), float(m))
             for (u1, u2), t, m in zip(self.candidates, self._cand_t, self._cand_m)
         ]
+        self.point_certifier = PointCertifier(self)  # step's search, evaluated in floats
         lo, hi = model.u_min.tolist(), model.u_max.tolist()
         self._box = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
         self._u_prev = None

@@ -93,7 +93,7 @@ def on_segment(lo, target, s, model: Quadrotor2D):
 
 
 # ---- two ways of evaluating it -------------------------------------------------------------
-class _BatchCertifier:
+class BatchCertifier:
     """The worst successor ``W`` of inputs from a batch of states ``x (B, 6)``, vectorised; with
     ``boxes`` (the loop as deployed) from the box of states each command may start from, an
     input whose next box fails the look-ahead counting as just above ``rho``. ``rows`` index
@@ -136,29 +136,31 @@ class _BatchCertifier:
         return first, w_all
 
 
-class _PointCertifier:
+class PointCertifier:
     """The same for one state in plain floats (:class:`~dobcbf.robust.point.PointCertificate`):
-    a test stops once the value exceeds ``rho``, a scan at the first certified candidate."""
+    a test stops once the value exceeds ``rho``, a scan at the first certified candidate. Built
+    once per filter (``step`` runs it some twenty times a step); :attr:`xl` is the state."""
 
-    def __init__(self, filt: RobustQuadrotorFilter, xl: list):
-        value, rho = filt.point.successor_value, filt.cert.rho
-        self.cands = cands = filt._cand_list
+    __slots__ = ("value", "rho", "cands", "xl")
 
-        def passes(t1, t2):
-            """Whether the input ``(t1, t2)`` (floats) is certified."""
-            return value(xl, t1 + t2, t2 - t1, rho) <= rho
+    def __init__(self, filt: RobustQuadrotorFilter):
+        self.value, self.rho = filt.point.successor_value, filt.cert.rho
+        self.cands = filt._cand_list
+        self.xl = None
 
-        def first_certified(rows, idx):
-            """The first certified candidate of ``idx (1, k)`` in its order (-1: none); no
-            values (a failing test stops early, so its value is only a lower bound)."""
-            for c in idx[0].tolist():
-                _, _, t, m = cands[c]
-                if value(xl, t, m, rho) <= rho:
-                    return np.array([c]), None
-            return np.array([-1]), None
+    def passes(self, t1, t2):
+        """Whether the input ``(t1, t2)`` (floats) is certified."""
+        return self.value(self.xl, t1 + t2, t2 - t1, self.rho) <= self.rho
 
-        # Closures over locals: this runs some twenty times a step.
-        self.passes, self.first_certified = passes, first_certified
+    def first_certified(self, rows, idx):
+        """The first certified candidate of ``idx (1, k)`` in its order (-1: none); no values
+        (a failing test stops early, so its value is only a lower bound)."""
+        value, xl, rho, cands = self.value, self.xl, self.rho, self.cands
+        for c in idx[0].tolist():
+            _, _, t, m = cands[c]
+            if value(xl, t, m, rho) <= rho:
+                return np.array([c]), None
+        return np.array([-1]), None
 
 
 # ---- the two drivers ---------------------------------------------------------------------
@@ -183,7 +185,7 @@ def filter_inputs(
     :func:`bisect`. No candidate certified: a local grid refinement around the one with the
     least ``W``; still nothing: that input, status ``"infeasible_relaxed"``, slack ``W - rho``.
     """
-    ev = _BatchCertifier(filt, x, boxes)
+    ev = BatchCertifier(filt, x, boxes)
     cert, model, rho = filt.cert, filt.model, filt.cert.rho
     B = x.shape[0]
     u_out = u_rl.copy()
@@ -201,7 +203,7 @@ def filter_inputs(
     if bad.size == 0:
         return u_out, status, slack
     # The search runs on the rows whose command failed.
-    ev = _BatchCertifier(filt, x[bad], None if boxes is None else boxes.rows(bad))
+    ev = BatchCertifier(filt, x[bad], None if boxes is None else boxes.rows(bad))
     target = np.clip(u_rl[bad], model.u_min, model.u_max)
     rows = np.arange(bad.size)
     _, order = candidate_order(filt, target, ev.envelope_ok(rows))
@@ -250,12 +252,13 @@ def filter_inputs(
 
 def search_one(filt: RobustQuadrotorFilter, x, xl, u_rl, in_box: bool):
     """:func:`filter_inputs` for one state whose command is not certified, evaluated in plain
-    floats (:class:`_PointCertifier`): the same order (the envelope is tested first inside each
-    test, so no pre-sorting), the same first certified candidate and bisection. No candidate
-    certified: the batch function (refinement, least ``W``)."""
+    floats (the filter's :class:`PointCertifier`): the same order (the envelope is tested first
+    inside each test, so no pre-sorting), the same first certified candidate and bisection. No
+    candidate certified: the batch function (refinement, least ``W``)."""
     model = filt.model
     target = np.minimum(np.maximum(u_rl, model.u_min), model.u_max)
-    ev = _PointCertifier(filt, xl)
+    ev = filt.point_certifier
+    ev.xl = xl
     _, order = candidate_order(filt, target[None])
     first = int(nearest_certified(ev, order, order.shape[1])[0][0])
     if first < 0:  # outside the certified set
