@@ -96,17 +96,21 @@ def test_tokens_are_the_hash_of_each_model_description(fmu_build):
 
 
 class Xmlgen:
-    """xmlgen compiled against a copy of one model's config.h, edited by the test."""
+    """xmlgen compiled against a copy of one model's config.h and variables.h (its generated
+    variable table), edited by the test."""
 
     def __init__(self, tmp: Path, model: str, edit=None):
         model_dir = tmp / model
         shutil.copytree(FMU_SRC / "models" / model, model_dir)
-        config = model_dir / "config.h"
-        text = config.read_text()
         if edit is not None:
-            edited = edit(text)
-            assert edited != text, "the edit did not change config.h"
-            config.write_text(edited)
+            changed = []
+            for header in (model_dir / "config.h", model_dir / "variables.h"):
+                text = header.read_text()
+                edited = edit(text)
+                if edited != text:
+                    header.write_text(edited)
+                    changed.append(header.name)
+            assert changed, "the edit changed neither config.h nor variables.h"
         self.exe = tmp / f"xmlgen_{model}"
         cc = shutil.which("cc") or shutil.which("gcc")
         cmd = [cc, "-std=c99", "-DDOBCBF_XMLGEN", f"-I{FMU_SRC / 'src'}", f"-I{model_dir}"]
@@ -141,7 +145,7 @@ EDITS = {
 def test_different_variable_tables_give_different_tokens(fmu_build, tmp_path):
     same = Xmlgen(tmp_path / "same", "Unicycle")
     md = read_model_description(str(fmu_build.fmu("Unicycle", 2)))
-    assert same.token() == md.guid  # the build is reproducible from config.h
+    assert same.token() == md.guid  # the build is reproducible from the headers
     # what xmlgen hashes is exactly what the test rebuilds from the shipped XML
     xml, _ = shipped(fmu_build.fmu("Unicycle", 3))
     assert same.run("interface", tmp_path / "interface.txt") == interface_text(xml)
