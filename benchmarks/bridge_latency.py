@@ -109,8 +109,16 @@ def baseline_step_us(
     return float(np.median(us)), float(np.percentile(us, 99))
 
 
-def run_once(rate: float, duration: float, model: str, workdir: Path, config: str = "default",
-             warmup: float = 2.0, priority: int = 0, kind: str = "core") -> dict:  # fmt: skip
+def run_once(
+    rate: float,
+    duration: float,
+    model: str,
+    workdir: Path,
+    config: str = "default",
+    warmup: float = 2.0,
+    priority: int = 0,
+    kind: str = "core",
+) -> dict:
     dt = 1.0 / rate
     sim, canp = _port(), _port()
     up, gcs = _port(socket.SOCK_DGRAM), _port(socket.SOCK_DGRAM)
@@ -122,31 +130,66 @@ def run_once(rate: float, duration: float, model: str, workdir: Path, config: st
     )
     common = ["--model", model, "--model-dt", repr(dt), "--log-level", "WARNING"]
     plant = _start(
-        ["dobcbf.sim.hil.plant_cli", *common, "--mavlink", f"tcpin:127.0.0.1:{sim}",
-         "--can-server", f"127.0.0.1:{canp}", "--can-channel", f"bench-{sim}",
-         "--summary-file", str(plant_summary)],
+        [
+            "dobcbf.sim.hil.plant_cli",
+            *common,
+            "--mavlink",
+            f"tcpin:127.0.0.1:{sim}",
+            "--can-server",
+            f"127.0.0.1:{canp}",
+            "--can-channel",
+            f"bench-{sim}",
+            "--summary-file",
+            str(plant_summary),
+        ],
         plant_log,
-    )  # fmt: skip
+    )
     procs = [plant]
     try:
         _wait_ready(plant_log, plant, "dobcbf-plant: ready")
         bridge = _start(
-            ["dobcbf.bridge.cli", *common, "--upstream", f"udpin:127.0.0.1:{up}",
-             "--plant", f"tcp:127.0.0.1:{sim}", "--can-channel", f"ws://127.0.0.1:{canp}/",
-             "--gcs", f"udpout:127.0.0.1:{gcs}", "--stats-file", str(stats),
-             "--set", "telemetry.log_interval=0", "--set", f"engine.config={config!r}",
-             "--set", f"engine.kind={kind!r}",
-             "--set", f"bridge.realtime_priority={priority}"],
+            [
+                "dobcbf.bridge.cli",
+                *common,
+                "--upstream",
+                f"udpin:127.0.0.1:{up}",
+                "--plant",
+                f"tcp:127.0.0.1:{sim}",
+                "--can-channel",
+                f"ws://127.0.0.1:{canp}/",
+                "--gcs",
+                f"udpout:127.0.0.1:{gcs}",
+                "--stats-file",
+                str(stats),
+                "--set",
+                "telemetry.log_interval=0",
+                "--set",
+                f"engine.config={config!r}",
+                "--set",
+                f"engine.kind={kind!r}",
+                "--set",
+                f"bridge.realtime_priority={priority}",
+            ],
             bridge_log,
-        )  # fmt: skip
+        )
         procs.append(bridge)
         _wait_ready(bridge_log, bridge, "dobcbf-bridge: ready")
         policy = _start(
-            ["dobcbf.sim.hil.policy_cli", *common, "--controller", "pd-track", "--lockstep",
-             "--connect", f"udpout:127.0.0.1:{up}", "--duration", repr(warmup + duration),
-             "--summary-file", str(pol_summary)],
+            [
+                "dobcbf.sim.hil.policy_cli",
+                *common,
+                "--controller",
+                "pd-track",
+                "--lockstep",
+                "--connect",
+                f"udpout:127.0.0.1:{up}",
+                "--duration",
+                repr(warmup + duration),
+                "--summary-file",
+                str(pol_summary),
+            ],
             policy_log,
-        )  # fmt: skip
+        )
         procs.append(policy)
         _wait_ready(policy_log, policy, "dobcbf-policy: ready")
         time.sleep(warmup)
@@ -235,8 +278,15 @@ def main(argv=None) -> int:
         args.model, 1.0 / args.rate, args.engine_config, args.engine_kind
     )
     print(f"baseline engine.step (this process): median {base50:.0f} us, p99 {base99:.0f} us")
-    res = run_once(args.rate, args.duration, args.model, workdir, args.engine_config,
-                   priority=args.realtime_priority, kind=args.engine_kind)  # fmt: skip
+    res = run_once(
+        args.rate,
+        args.duration,
+        args.model,
+        workdir,
+        args.engine_config,
+        priority=args.realtime_priority,
+        kind=args.engine_kind,
+    )
     res["engine_config"] = args.engine_config
     lat = res["latency"]
     res["baseline_step_us"] = {"p50": base50, "p99": base99}
@@ -271,8 +321,15 @@ def main(argv=None) -> int:
         best = None
         res["sweep"] = []
         for r in rates:
-            out = run_once(r, args.sweep_duration, args.model, workdir, args.engine_config,
-                           priority=args.realtime_priority, kind=args.engine_kind)  # fmt: skip
+            out = run_once(
+                r,
+                args.sweep_duration,
+                args.model,
+                workdir,
+                args.engine_config,
+                priority=args.realtime_priority,
+                kind=args.engine_kind,
+            )
             ok = sustained(out)
             res["sweep"].append(out)
             print(
