@@ -1,5 +1,6 @@
-/* Port of dobcbf/robust.py (BrakingCertificate, _candidate_inputs, filter_inputs) for one state,
- * and of RobustQuadrotorFilter's deployed loop (boxes, look-ahead, class monitor, recovery). */
+/* Port of the dobcbf/robust/ package (BrakingCertificate, candidate_inputs, filter_inputs) for
+ * one state, and of RobustQuadrotorFilter's deployed loop (boxes, look-ahead, class monitor,
+ * recovery). */
 #include "robust.h"
 
 #include <math.h>
@@ -61,7 +62,7 @@ static void insert_candidate(RobustCertificate *cert, int *n, const double c[2])
     (*n)++;
 }
 
-/* Tilt samples of the rotation-phase bound and the fallback candidates (as robust.py). */
+/* Tilt samples of the rotation-phase bound and the fallback candidates (as dobcbf/robust/). */
 #define TILT_SAMPLES 121
 static const double candidate_fracs[] = {-1.0, -0.5, 0.0, 0.5, 1.0};
 #define N_FRACS ((int)(sizeof(candidate_fracs) / sizeof(candidate_fracs[0])))
@@ -70,10 +71,11 @@ static const double candidate_fracs[] = {-1.0, -0.5, 0.0, 0.5, 1.0};
  * (times u_max[1]), halved each round. */
 #define REFINE_GRID 7
 #define REFINE_SPAN 0.25
-/* RATE_BAND_FACTOR and ENVELOPE_MOMENT_FACTOR of robust.py. */
+/* RATE_BAND_FACTOR and ENVELOPE_MOMENT_FACTOR of dobcbf/robust/certificate.py. */
 #define RATE_BAND_FACTOR 1.5
 #define ENVELOPE_MOMENT_FACTOR 1.02
-/* ENVELOPE_MARGIN of robust.py: a certified successor keeps the envelope by this much (rad). */
+/* ENVELOPE_MARGIN of dobcbf/robust/certificate.py: a certified successor keeps the envelope by
+ * this much (rad). */
 #define ENVELOPE_MARGIN 1e-9
 
 static double wrap(double a) {
@@ -602,7 +604,8 @@ int robust_filter(const RobustCertificate *cert, const double *x, const double *
 
 /* ---- the loop as deployed ------------------------------------------------------------------ */
 
-/* LOOKAHEAD_FAIL of robust.py: what an input failing the look-ahead counts as above rho. */
+/* LOOKAHEAD_FAIL of dobcbf/robust/search.py: what an input failing the look-ahead counts as
+ * above rho. */
 #define LOOKAHEAD_FAIL 1e-6
 
 void robust_loop_defaults(RobustLoop *loop) {
@@ -727,8 +730,8 @@ int robust_box_contains(const RobustCertificate *cert, const double *x, const do
 
 /* The successor bound over the box x +- err: offsets and speeds are affine in the initial
  * position and velocity; the attitude successor moves by at most e_theta + s e_omega at time s
- * and the thrust direction's projection is 1-Lipschitz in it (see robust.py). limit: as
- * successor_bound (the running max here is NaN-sticky, so it never decreases). */
+ * and the thrust direction's projection is 1-Lipschitz in it (see dobcbf/robust/certificate.py).
+ * limit: as successor_bound (the running max here is NaN-sticky, so it never decreases). */
 static double box_successor_bound(const RobustCertificate *cert, const double *x,
                                   const double *err, Probe *pr, double T, double M,
                                   double limit) {
@@ -1122,9 +1125,9 @@ static void mix_tolerance(const RobustCertificate *cert, const RobustLoop *loop,
     }
 }
 
-/* _monitor_row of robust.py: with measurement error, this step's row of the class monitor
- * (per disturbed channel: loss coefficient a, estimate d, tolerance g, s = v |v|; and c, the
- * measurement's weight exp(-a T) / T in the estimate), stored newest first. */
+/* _monitor_row of dobcbf/robust/filter.py: with measurement error, this step's row of the class
+ * monitor (per disturbed channel: loss coefficient a, estimate d, tolerance g, s = v |v|; and c,
+ * the measurement's weight exp(-a T) / T in the estimate), stored newest first. */
 static void monitor_push(const RobustCertificate *cert, const RobustLoop *loop,
                          RobustLoopState *st, const double *x, const double *d_hat,
                          const double *u_obs, const double *gam, double obs_a, double obs_T) {
@@ -1158,8 +1161,8 @@ static void monitor_push(const RobustCertificate *cert, const RobustLoop *loop,
     }
 }
 
-/* window_consistency of robust.py: the class test over the last 1 .. monitor_count rows (the
- * class member's constants summed, the measurement's part telescoping). */
+/* window_consistency of dobcbf/robust/filter.py: the class test over the last 1 .. monitor_count
+ * rows (the class member's constants summed, the measurement's part telescoping). */
 static int window_consistency(const RobustCertificate *cert, const RobustLoop *loop,
                               const RobustLoopState *st, double *loss_lo, double *loss_hi) {
     const RobustParams *p = &cert->p;

@@ -1,4 +1,4 @@
-/* The robust quadrotor configuration (dobcbf/robust.py): a braking certificate W(x) whose
+/* The robust quadrotor configuration (the dobcbf/robust/ package): a braking certificate W(x) whose
  * sublevel set {W <= rho} is robustly invariant for a disturbance class, checked one step ahead
  * for the command; a fixed candidate set and a bisection give the fallback input.
  * Plain data, no allocation: all arrays are sized by ROBUST_MAX_FACETS / ROBUST_MAX_CANDIDATES.
@@ -83,7 +83,8 @@ typedef struct {
 } RobustLoop;
 
 /* Estimates the class monitor tests together when the measurements are off (MONITOR_WINDOW of
- * robust.py): the measurement's share of the estimate telescopes over consecutive steps. */
+ * dobcbf/robust/filter.py): the measurement's share of the estimate telescopes over consecutive
+ * steps. */
 #define ROBUST_MONITOR_WINDOW 10
 
 /* What the filter remembers between steps: the returned commands, newest first (the two
