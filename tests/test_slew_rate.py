@@ -177,7 +177,10 @@ def test_slewed_sweeps_agree_between_backends():
     c, py = got["c"], got["python"]
     assert set(c) == set(py)
     for key in set(c) - {"sweep_seconds", "backend"}:
-        assert c[key] == pytest.approx(py[key], rel=1e-9, abs=1e-12), key
+        if isinstance(py[key], str):  # the claim and other labels: the same words
+            assert c[key] == py[key], key
+        else:
+            assert c[key] == pytest.approx(py[key], rel=1e-9, abs=1e-12), key
     assert c["intervention_rate"] > 0.1
 
 
