@@ -6,11 +6,14 @@ robust quadrotor, the quadrotor's default configuration); each ``step`` is timed
 (the whole call: checks, ctypes, the C step, building ``info``), split into steps that pass
 the command unchanged and steps that intervene. Interleaved with it, in the same process, one
 bare piqp solve (dense, set-up + solve) of a 2-variable QP: the box and one row, drawn at
-random so that it binds, as in ``benchmarks/filter_step.py``. Targets (issue 16): median at
-most 4x the piqp solve, also when intervening, and at most 10 us.
+random so that it binds, as in ``benchmarks/filter_step.py``. With ``--separate`` the filter's
+loop runs alone (only the plant step between calls, as in a user's loop) and the piqp solves
+after it, in the same process: the interleaved solve evicts the filter's code and data from the
+caches between calls. Targets (issue 16): median at most 4x the piqp solve, also when
+intervening, and at most 10 us.
 
     python benchmarks/core_step.py [--steps 4000] [--config robust|paper|nominal]
-                                   [--latency 0.0 0.01] [--backend c|python]
+                                   [--latency 0.0 0.01] [--backend c|python] [--separate]
 """
 
 from __future__ import annotations
@@ -48,7 +51,15 @@ def bare_piqp_us(solver, rng) -> float:
     return (time.perf_counter() - t0) * 1e6
 
 
-def bench(controller, steps: int, config: str, latency: float = 0.0, backend="c", seed: int = 0):
+def bench(
+    controller,
+    steps: int,
+    config: str,
+    latency: float = 0.0,
+    backend="c",
+    seed: int = 0,
+    separate: bool = False,
+):
     model = Quadrotor2D()
     kw = {"latency": latency, "latency_min": latency} if latency else {}
     filt = DobCbfFilter.for_model(model, config, backend=backend, **kw)
@@ -66,7 +77,8 @@ def bench(controller, steps: int, config: str, latency: float = 0.0, backend="c"
         u, info = filt.step(x, u_rl)
         us = (time.perf_counter() - t0) * 1e6
         (passed if info["status"] == "unchanged" else intervened).append(us)
-        piqp_us.append(bare_piqp_us(solver, rng))
+        if not separate:
+            piqp_us.append(bare_piqp_us(solver, rng))
         cmds = [u, cmds[0], cmds[1]]
         if latency:
             x = delayed_step(model, x[None], [c[None] for c in cmds], latency)[0]
@@ -76,6 +88,8 @@ def bench(controller, steps: int, config: str, latency: float = 0.0, backend="c"
             x = x0.copy()
             filt.reset(x)
             cmds = [np.full(2, model.hover_thrust)] * 3
+    if separate:
+        piqp_us = [bare_piqp_us(solver, rng) for _ in range(steps)]
     return np.array(passed), np.array(intervened), np.array(piqp_us)
 
 
@@ -97,6 +111,11 @@ def main() -> None:
         help="loops to time: 0 (ideal) and/or a latency = latency_min in s",
     )
     p.add_argument("--backend", default="c", choices=("c", "python"))
+    p.add_argument(
+        "--separate",
+        action="store_true",
+        help="time the filter's loop alone, then the piqp solves (default: interleaved)",
+    )
     args = p.parse_args()
     if args.latency != [0.0] and args.config != "robust":
         p.error("--latency applies to --config robust (the certificate of the deployed loop)")
@@ -109,13 +128,16 @@ def main() -> None:
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     print(
         f"for_model(Quadrotor2D(), {args.config!r}, backend={args.backend!r}).step vs a bare "
-        "piqp solve, us: median p99 count; ratios of medians (p99s)"
+        "piqp solve, us: median p99 count; ratios of medians (p99s); "
+        + ("loops timed apart" if args.separate else "interleaved")
     )
     head = f"{'latency':<7} {'commands':<9} {'all':>22} {'unchanged':>22} {'intervening':>22}"
     print(head + f" {'piqp':>16} {'all/piqp':>13} {'interv/piqp':>13}")
     for latency in args.latency:
         for name, ctrl in cases.items():
-            passed, interv, pq = bench(ctrl, args.steps, args.config, latency, args.backend)
+            passed, interv, pq = bench(
+                ctrl, args.steps, args.config, latency, args.backend, separate=args.separate
+            )
             both = np.concatenate([passed, interv])
             pm, p99 = np.median(pq), np.percentile(pq, 99)
             ratio = f"{np.median(both) / pm:5.2f} ({np.percentile(both, 99) / p99:5.2f})"
