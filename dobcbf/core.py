@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from dobcbf._validate import check_finite_array
+from dobcbf.robust.filter import LOOP_ARGUMENTS
 
 # Overrides where the library is loaded from (e.g. a build/fmu/libdobcbf_core.so).
 LIBRARY_ENV = "DOBCBF_CORE_LIBRARY"
@@ -42,14 +43,7 @@ PAPER_KEYS = frozenset(
     + ["margin", "look_ahead", "gamma", "power"]  # barriers
 )
 # The robust quadrotor's loop (RobustQuadrotorFilter keywords, DobcbfCoreLoop fields).
-LOOP_KEYS = (
-    "latency",
-    "latency_min",
-    "state_error",
-    "attitude_box_max",
-    "monitor_steps",
-    "recovery",
-)
+LOOP_KEYS = LOOP_ARGUMENTS
 ROBUST_EXTRA_KEYS = frozenset(("P", "observer", *LOOP_KEYS))
 
 _dbl = ctypes.c_double
