@@ -19,6 +19,7 @@ import json
 import os
 import pickle
 import shutil
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -242,6 +243,36 @@ def _truncate_csv(csv_path: Path, episodes: int) -> None:
     csv_path.write_text("".join(lines[: episodes + 1]))
 
 
+def _finished_state(csv_path: Path, episodes: int) -> dict | None:
+    """The checkpoint state of a run whose CSV holds at least ``episodes`` rows, read from its
+    last row; ``None`` if it holds fewer (or none)."""
+    rows = read_episodes(csv_path) if csv_path.exists() else []
+    if len(rows) < episodes:
+        return None
+    last = rows[-1]
+    return {
+        "episodes": len(rows),
+        "total_steps": int(last["total_steps"]),
+        "wall_time_s": last["wall_time_s"],
+    }
+
+
+def _set_aside(csv_path: Path) -> None:
+    """Before a fresh start: a CSV with episodes but no checkpoint to resume them from is kept
+    as ``episodes.<n>.csv`` (the first free n), never deleted."""
+    if not csv_path.exists() or not read_episodes(csv_path):
+        csv_path.unlink(missing_ok=True)
+        return
+    n = 1
+    while (kept := csv_path.with_name(f"episodes.{n}.csv")).exists():
+        n += 1
+    csv_path.rename(kept)
+    warnings.warn(
+        f"{csv_path} had no checkpoint to resume from: kept as {kept.name}, starting afresh",
+        stacklevel=3,
+    )
+
+
 def train(cfg: TrainConfig) -> TrainResult:
     """Run (or resume, or return at once if finished) the training run of ``cfg``."""
     cfg.validate()
@@ -278,6 +309,14 @@ def train(cfg: TrainConfig) -> TrainResult:
 
     ckpt_state = out / "checkpoint" / CHECKPOINT_STATE
     state = json.loads(ckpt_state.read_text()) if ckpt_state.exists() else None
+    if state is None and final.exists():
+        # A finished run kept without its checkpoint (as committed: model, CSV, config).
+        state = _finished_state(csv_path, cfg.episodes)
+        if state is None:
+            raise ValueError(
+                f"{out} holds a finished run of {len(read_episodes(csv_path))} episodes without "
+                f"its checkpoint: it cannot be extended to {cfg.episodes}; choose another --out"
+            )
     if state and state["episodes"] >= cfg.episodes and final.exists():
         return TrainResult(
             out, state["episodes"], state["total_steps"], state["wall_time_s"], csv_path, final
@@ -294,7 +333,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         _truncate_csv(csv_path, state["episodes"])
         start_ep, start_wall = state["episodes"], state["wall_time_s"]
     else:
-        csv_path.unlink(missing_ok=True)
+        _set_aside(csv_path)
         model = _new_model(cfg, venv, out)
         start_ep, start_wall = 0, 0.0
 

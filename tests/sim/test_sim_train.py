@@ -1,6 +1,7 @@
 """Training: the replay buffer holds u_safe, every filter choice trains and logs, runs resume."""
 
 import csv
+import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -244,6 +245,37 @@ def test_run_resumes_from_its_checkpoint_and_skips_when_done(tmp_path):
     assert again.total_steps == 200 and len(read_episodes(again.csv)) == 5
     with pytest.raises(ValueError, match="different filter"):
         train(TrainConfig(episodes=5, **{**base, "filter": "dob-cbf"}))
+
+
+def test_a_finished_run_kept_without_its_checkpoint_is_not_trained_again(tmp_path):
+    """As committed (model, CSV, config; the 116 MB replay buffer left out), a finished run is
+    finished: reproduce over a results folder must not retrain it, nor delete its CSV. An
+    unfinished CSV without a checkpoint is kept aside before a fresh start, never deleted."""
+    base = dict(
+        env="unicycle",
+        filter="none",
+        seed=3,
+        out=str(tmp_path),
+        checkpoint_every=2,
+        env_params={"max_episode_steps": 30},
+        **TINY,
+    )
+    first = train(TrainConfig(episodes=2, **base))
+    shutil.rmtree(tmp_path / "checkpoint")
+    csv_before = first.csv.read_text()
+    model_before = first.model.read_bytes()
+    again = train(TrainConfig(episodes=2, **base))
+    assert (again.episodes, again.total_steps) == (2, first.total_steps) == (2, 60)
+    assert again.csv.read_text() == csv_before and again.model.read_bytes() == model_before
+    with pytest.raises(ValueError, match="finished run of 2 episodes without its checkpoint"):
+        train(TrainConfig(episodes=3, **base))
+    assert again.csv.read_text() == csv_before  # refused before touching anything
+
+    first.model.unlink()  # an interrupted run's CSV, its checkpoint lost
+    with pytest.warns(UserWarning, match="kept as episodes.1.csv"):
+        fresh = train(TrainConfig(episodes=1, **base))
+    assert (tmp_path / "episodes.1.csv").read_text() == csv_before
+    assert len(read_episodes(fresh.csv)) == 1
 
 
 def test_gp_filter_data_survives_a_resume(tmp_path):
