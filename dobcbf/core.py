@@ -575,34 +575,32 @@ class CoreFilter:
     def sample_certified(self, rng, size: int = 1, **ranges) -> np.ndarray:
         """Robust only: the reference's sampler over the same certificate, kept where
         :meth:`certified_set` holds (the deployed loop's smaller set)."""
-        from dobcbf.robust import sample_certified_states
+        from dobcbf.robust.sampling import sample_certified_states, sample_kept
 
         if self._kind == "uni":  # the reference's arena sampler, decided by the core
-            m, out = self.model, np.empty((0, 3))
-            for _ in range(200):
-                n = 4 * (size - len(out)) + 16
-                xs = np.column_stack(
+            m = self.model
+
+            def draw_poses(missing):
+                n = 4 * missing + 16
+                return np.column_stack(
                     [
                         rng.uniform(m.x_min[0], m.x_max[0], n) * 0.9,
                         rng.uniform(m.x_min[1], m.x_max[1], n) * 0.9,
                         rng.uniform(-math.pi, math.pi, n),
                     ]
                 )
-                out = np.vstack([out, xs[self.certified_mask(xs)]])
-                if len(out) >= size:
-                    return out[:size]
-            raise ValueError(f"could not sample {size} certified states")
+
+            return sample_kept(draw_poses, self.certified_mask, size)
         if not self._robust:
             raise AttributeError("sample_certified exists for the robust configuration only")
         if not self.deployed:
             return sample_certified_states(self.cert, rng, size, **ranges)
-        out = np.empty((0, self._n))
-        for _ in range(200):
-            xs = sample_certified_states(self.cert, rng, max(4 * (size - len(out)), 16), **ranges)
-            out = np.vstack([out, xs[self.certified_mask(xs)]])
-            if len(out) >= size:
-                return out[:size]
-        raise ValueError(f"could not sample {size} certified states; narrow the ranges")
+        return sample_kept(
+            lambda missing: sample_certified_states(self.cert, rng, max(4 * missing, 16), **ranges),
+            self.certified_mask,
+            size,
+            "; narrow the ranges",
+        )
 
     def first_step_rows(self, x):
         """Paper / nominal: the first step's rows after ``reset(x)``, by the reference."""

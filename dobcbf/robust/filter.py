@@ -14,7 +14,7 @@ from dobcbf.robust.certificate import BrakingCertificate
 from dobcbf.robust.loop import DeployedBoxes, DeployedLoop
 from dobcbf.robust.params import RobustParams
 from dobcbf.robust.point import PointCertificate
-from dobcbf.robust.sampling import sample_certified_states
+from dobcbf.robust.sampling import sample_certified_states, sample_kept
 from dobcbf.robust.search import PointCertifier, candidate_inputs, filter_inputs, search_one
 
 # Estimates the class monitor tests together when the measurements are off (state_error): the
@@ -143,13 +143,12 @@ class RobustQuadrotorFilter:
         """``size`` states drawn uniformly from a box (``ranges``) and kept if certified."""
         if not self.deployed:
             return sample_certified_states(self.cert, rng, size, **ranges)
-        out = np.empty((0, 6))
-        for _ in range(200):
-            xs = sample_certified_states(self.cert, rng, max(4 * (size - len(out)), 16), **ranges)
-            out = np.vstack([out, xs[self.certified_mask(xs)]])
-            if len(out) >= size:
-                return out[:size]
-        raise ValueError(f"could not sample {size} certified states; narrow the ranges")
+        return sample_kept(
+            lambda missing: sample_certified_states(self.cert, rng, max(4 * missing, 16), **ranges),
+            self.certified_mask,
+            size,
+            "; narrow the ranges",
+        )
 
     # ---- filter --------------------------------------------------------------------------
     def reset(self, x0, u_applied=None) -> None:

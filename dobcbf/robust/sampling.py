@@ -41,3 +41,17 @@ def sample_certified_states(
         if len(out) >= size:
             return out[:size]
     raise ValueError(f"could not sample {size} certified states; narrow speed/tilt/rate")
+
+
+def sample_kept(draw, keep, size: int, hint: str = "") -> np.ndarray:
+    """Rejection sampling: ``draw(missing)`` gives candidate states (``missing`` still wanted),
+    ``keep(xs)`` the mask of those to keep; ``size`` kept states, in drawing order, within 200
+    rounds, else ``ValueError`` (``hint`` appended to its message)."""
+    out = None
+    for _ in range(200):
+        xs = draw(size - (0 if out is None else len(out)))
+        kept = xs[keep(xs)]
+        out = kept if out is None else np.vstack([out, kept])
+        if len(out) >= size:
+            return out[:size]
+    raise ValueError(f"could not sample {size} certified states{hint}")
