@@ -9,7 +9,10 @@ obstacles at our positions) or ``draft`` (the draft code's five discs,
 10 for ``three``, 1 for ``draft``; docs/rl.md says why).
 
 Reward: progress toward the goal each step (``last_dist - dist``), plus 1.0 and the end of the
-episode when the goal is reached, all times ``reward_scale``. With
+episode when the goal is reached, all times ``reward_scale``. ``distance`` says which distance:
+``"euclidean"`` (default, the paper's: straight to the goal) or ``"geodesic"`` (the shortest path
+outside every obstacle's 1.2x CBF margin, :mod:`dobcbf.sim.envs.geodesic`: no stall in front of
+a disc pays more than going round it). With
 ``terminate_outside_arena=True`` the episode also ends (without a bonus) when the vehicle leaves
 the arena square; off by default, as in the draft code, so that early random episodes are not cut
 to a few steps.
@@ -25,8 +28,13 @@ import gymnasium as gym
 import numpy as np
 
 from dobcbf.models import Unicycle
+from dobcbf.sim.envs.geodesic import DiscGeodesic
 from dobcbf.sim.envs.plant_env import PlantEnv
 from dobcbf.sim.envs.unicycle_arena import REWARD_SCALES, arena_obstacles
+
+DISTANCE_CHOICES = ("euclidean", "geodesic")
+# The discs the geodesic progress goes round: the obstacles at the DOB-CBF filter's margin.
+GEODESIC_MARGIN = 1.2
 
 
 class UnicycleEnv(PlantEnv):
@@ -41,6 +49,7 @@ class UnicycleEnv(PlantEnv):
         arena: str | None = None,
         reward_scale: float | None = None,
         latency: float = 0.0,
+        distance: str = "euclidean",
         **model_params,
     ):
         if model is None:
@@ -68,6 +77,15 @@ class UnicycleEnv(PlantEnv):
         self.policy_low = np.array([-1.0, -1.0])
         self.policy_high = np.array([1.0, 1.0])
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
+        if distance not in DISTANCE_CHOICES:
+            raise ValueError(
+                f"unknown distance {distance!r}; choose one of {', '.join(DISTANCE_CHOICES)}"
+            )
+        self.distance = distance
+        self._geodesic = None
+        if distance == "geodesic":
+            discs = self.model.obstacles * (1.0, 1.0, GEODESIC_MARGIN)
+            self._geodesic = DiscGeodesic(discs, self.model.goal)
         self._last_dist = 0.0
         self._certifier = None  # the filter whose certified set noisy starts are drawn from
 
@@ -95,6 +113,8 @@ class UnicycleEnv(PlantEnv):
         raise ValueError(f"start_noise={self.start_noise} leaves the certified set: lower it")
 
     def _goal_distance(self) -> float:
+        if self._geodesic is not None:
+            return self._geodesic.distance(self.state[:2])
         return float(np.hypot(*(self.model.goal - self.state[:2])))
 
     def _on_reset(self) -> None:
@@ -110,7 +130,7 @@ class UnicycleEnv(PlantEnv):
         reward = self._last_dist - dist
         self._last_dist = dist
         k = self.reward_scale
-        if dist <= self.model.goal_radius:
+        if np.hypot(*(self.model.goal - self.state[:2])) <= self.model.goal_radius:
             return k * (reward + 1.0), True, "goal"
         outside = np.any(np.abs(self.state[:2]) > self.model.x_max[:2])
         if self.terminate_outside_arena and outside:

@@ -54,6 +54,8 @@ class Protocol:
         text = f"{seeds} x {self.episodes} episodes (blocks of {self.block})"
         if self.preset:
             text += f", protocol {self.preset}"
+        if self.env_params and not self.smoke:
+            text += ", env " + ", ".join(f"{k}={v}" for k, v in sorted(self.env_params.items()))
         return ("SMOKE RUN (--quick, not a result): " if self.smoke else "") + text
 
 

@@ -70,6 +70,7 @@ def _sac_settings(root: Path, protocol: Protocol, method, seeds) -> list[dict]:
         cfg.setdefault("intervention_penalty", 0.0)  # runs from before the option
         cfg.setdefault("latency", 0.0)
         setting = {k: cfg.get(k) for k in SAC_SETTING_KEYS}
+        setting["env_params"] = cfg.get("env_params") or {}
         if setting not in found:
             found.append(setting)
     return found
@@ -82,6 +83,7 @@ def _settings_text(setting: dict) -> str:
         f"{setting.get('gradient_steps')}, intervention penalty "
         f"{setting.get('intervention_penalty')}"
         + (f", latency {setting['latency']:g} s" if setting.get("latency") else "")
+        + "".join(f", env {k}={v}" for k, v in sorted((setting.get("env_params") or {}).items()))
     )
 
 
@@ -121,7 +123,7 @@ def _mismatch(found: list[dict], expected: dict | None) -> str:
     if not expected:
         return ""
     diffs = []
-    for key in SAC_SETTING_KEYS:
+    for key in (*SAC_SETTING_KEYS, "env_params"):
         want = expected.get(key)
         want = list(want) if isinstance(want, tuple) else want
         got = sorted({json.dumps(s.get(key)) for s in found} - {json.dumps(want)})
@@ -238,7 +240,8 @@ def analyse(
                 np.mean([r["interventions"] for rows in runs.values() for r in rows])
             ),
         }
-        mismatch = _mismatch(entry["sac"], {**(expected_sac or {}), **protocol.sac})
+        asked = {**(expected_sac or {}), **protocol.sac, "env_params": protocol.env_params}
+        mismatch = _mismatch(entry["sac"], asked)
         if mismatch and expected_sac is not None:
             entry["sac_mismatch"] = "runs trained with other SAC settings than asked: " + mismatch
         short = {s: n for s, n in entry["episodes_found"].items() if n < protocol.episodes}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from dobcbf.sim.rl.train_cli import add_latency_argument, add_sac_arguments
+from dobcbf.sim.rl.train_cli import add_env_kwargs_argument, add_latency_argument, add_sac_arguments
 
 SYSTEMS = ("unicycle", "quadrotor2d")
 
@@ -58,6 +58,7 @@ def register(subparsers) -> None:
     p.add_argument("--note", action="append", default=[], help="a line for report.md's notes")
     p.add_argument("--no-progress", action="store_true")
     add_latency_argument(p)
+    add_env_kwargs_argument(p)
     add_sac_arguments(p)
     # the preset's settings unless given: these options default to None here
     for action in p._actions:
@@ -114,7 +115,10 @@ def run(args) -> int:
         p = resized(p, args.seeds, args.episodes, methods)
         cap = settings["gp_max_points"]
         gp = {"max_points": cap} if cap != 3000 else {}  # 3000: the filter's own default
-        protocols.append(replace(p, filter_params={"gp-cbf": gp} if gp else {}))
+        env_params = {**p.env_params, **dict(args.env_kwargs)}
+        protocols.append(
+            replace(p, filter_params={"gp-cbf": gp} if gp else {}, env_params=env_params)
+        )
     base = {
         "net_arch": settings["net_arch"],
         "train_freq": settings["train_freq"],

@@ -100,9 +100,14 @@ class TrainConfig:
         self.latency = check_nonnegative("latency", self.latency)
         if "latency" in self.env_params:
             raise ValueError("set the latency as TrainConfig.latency (--latency), not env_params")
-        if self.latency:  # the range (the env's dt) and the filter, before any folder is made
-            env = make_env(self, filtered=False)
-            loop_filter_params(self.filter, env.unwrapped.model, self.latency, self.filter_params)
+        if self.latency or self.env_params:  # before any folder is made
+            try:
+                env = make_env(self, filtered=False)
+            except TypeError as exc:  # an unknown keyword of the env's constructor
+                raise ValueError(f"env_params {self.env_params} of {self.env}: {exc}") from None
+            if self.latency:  # the range (the env's dt) and the filter
+                model = env.unwrapped.model
+                loop_filter_params(self.filter, model, self.latency, self.filter_params)
             env.close()
         if not self.net_arch or any(not isinstance(w, int) or w < 1 for w in self.net_arch):
             raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch!r}")

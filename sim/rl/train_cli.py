@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 from pathlib import Path
 
@@ -61,6 +62,33 @@ LATENCY_HELP = (
 )
 
 
+def env_kwarg(text: str) -> tuple[str, object]:
+    """``KEY:VALUE`` of ``--env-kwargs`` (rl-baselines3-zoo's form); the value read as JSON
+    (a number, true/false, a list) or else kept as a string."""
+    key, sep, value = text.partition(":")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(
+            f"expected KEY:VALUE (e.g. distance:geodesic), got {text!r}"
+        )
+    try:
+        return key.strip(), json.loads(value)
+    except json.JSONDecodeError:
+        return key.strip(), value
+
+
+def add_env_kwargs_argument(p: argparse.ArgumentParser) -> None:
+    """``--env-kwargs`` of ``train`` and ``reproduce``: keywords of the env's constructor."""
+    p.add_argument(
+        "--env-kwargs",
+        type=env_kwarg,
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="keywords for the env's constructor, e.g. distance:geodesic (the unicycle's "
+        "progress around the obstacles, docs/rl.md)",
+    )
+
+
 def add_latency_argument(p: argparse.ArgumentParser) -> None:
     """``--latency`` of ``train`` and ``reproduce``."""
     p.add_argument("--latency", type=latency_seconds, default=0.0, metavar="L", help=LATENCY_HELP)
@@ -93,6 +121,7 @@ def register(subparsers) -> None:
         "--no-disturbance", action="store_true", help="plant without its true disturbance"
     )
     add_latency_argument(p)
+    add_env_kwargs_argument(p)
     p.add_argument("--init-policy", help="model.zip to start from (e.g. a pre-trained policy)")
     p.add_argument("--no-tensorboard", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -103,7 +132,7 @@ def register(subparsers) -> None:
 def config_from_args(args, out: str, **overrides):
     from dobcbf.sim.rl.train import TrainConfig
 
-    env_params = {}
+    env_params = dict(getattr(args, "env_kwargs", None) or [])
     if getattr(args, "max_episode_steps", None):
         env_params["max_episode_steps"] = args.max_episode_steps
     kw = dict(

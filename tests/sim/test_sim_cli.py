@@ -31,6 +31,15 @@ def _run(*args):
             ["train", "--env", "unicycle", "--intervention-penalty", "-1", "--out", "x"],
             "intervention_penalty must be a finite number >= 0",
         ),
+        (["train", "--env", "unicycle", "--env-kwargs", "distance", "--out", "x"], "KEY:VALUE"),
+        (
+            ["train", "--env", "unicycle", "--env-kwargs", "distance:manhattan", "--out", "x"],
+            "unknown distance 'manhattan'",
+        ),
+        (
+            ["train", "--env", "unicycle", "--env-kwargs", "colour:red", "--out", "x"],
+            "env_params {'colour': 'red'} of unicycle",
+        ),
     ],
 )
 def test_cli_rejects_unknown_env_filter_and_bad_options(args, needle, capsys):
@@ -61,6 +70,15 @@ def test_train_then_eval_with_and_without_filter(tmp_path, capsys):
         assert (tmp_path / "eval" / f"trajectories_{filt}.npz").exists()
     printed = capsys.readouterr().out
     assert "episodes violated" in printed and "infeasible QP steps" in printed
+
+
+def test_train_takes_env_kwargs_into_its_config(tmp_path):
+    out = tmp_path / "run"
+    args = "train --env unicycle --episodes 1 --max-episode-steps 20".split()
+    kwargs = ["--env-kwargs", "distance:geodesic", "reward_scale:5"]
+    assert main([*args, *kwargs, "--out", str(out), *QUIET, *TINY]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["env_params"] == {"distance": "geodesic", "reward_scale": 5, "max_episode_steps": 20}
 
 
 def test_train_and_eval_take_the_filter_configuration(tmp_path, capsys):
@@ -204,6 +222,19 @@ def test_reproduce_protocol_overrides_are_named_in_the_label(tmp_path):
     res = json.loads((tmp_path / "results.json").read_text())["unicycle"]
     assert res["protocol"].endswith("protocol fast (changed: train_freq 1)")
     assert "train_freq 4 (asked: 1)" in res["methods"]["DOB-CBF"]["sac_mismatch"]
+
+
+def test_reproduce_names_env_kwargs_and_flags_runs_trained_without_them(tmp_path):
+    _committed_run(tmp_path)  # trained with the env's defaults (env_params {})
+    args = "--systems unicycle --methods DOB-CBF --seeds 1 --protocol fast".split()
+    args += ["--env-kwargs", "distance:geodesic", "--analyse-only", "--no-progress"]
+    assert main(["reproduce", "--out", str(tmp_path), *args]) == 0
+    res = json.loads((tmp_path / "results.json").read_text())["unicycle"]
+    assert res["protocol"].endswith("protocol fast, env distance=geodesic")
+    assert (
+        'env_params {} (asked: {"distance": "geodesic"})'
+        in (res["methods"]["DOB-CBF"]["sac_mismatch"])
+    )
 
 
 def test_reproduce_help_names_the_protocols_and_the_quick_run_time():
