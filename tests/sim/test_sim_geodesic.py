@@ -94,3 +94,10 @@ def test_bad_arguments_are_named():
         DiscGeodesic([(0.0, 0.0, -1.0)], (2.0, 0.0))
     with pytest.raises(ValueError, match="p"):
         DiscGeodesic([(0.0, 0.0, 1.0)], (2.0, 0.0)).distance((np.nan, 0.0))
+
+
+def test_progress_figure_is_written(tmp_path):
+    from dobcbf.sim.envs.geodesic import progress_figure
+
+    path = progress_figure(tmp_path / "fig" / "progress.png", resolution=0.25)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
