@@ -14,9 +14,7 @@ most ``1 / cos(pi / nodes_per_disc) - 1`` longer than the true one (0.05 % for 9
 
 from __future__ import annotations
 
-import argparse
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -108,58 +106,3 @@ class DiscGeodesic:
         if not np.isfinite(best):
             raise ValueError(f"no path from {p.tolist()} to the goal keeps outside the discs")
         return best + extra
-
-
-def progress_figure(path, resolution: float = 0.05) -> Path:
-    """The two progress distances of ``dobcbf/Unicycle-v0`` side by side, as contours over the
-    arena: the straight-line one, whose level lines wrap the central disc's margin (its stall
-    point), and the geodesic one, whose level lines all lead round it."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.patches as mpatches
-    import matplotlib.pyplot as plt
-
-    from dobcbf.sim.envs.unicycle import UnicycleEnv
-
-    env = UnicycleEnv(distance="geodesic")
-    g, model = env._geodesic, env.model
-    axis = np.arange(-3.0, 3.0 + resolution / 2, resolution)
-    px, py = np.meshgrid(axis, axis)
-    pts = np.column_stack([px.ravel(), py.ravel()])
-    fields = {
-        "straight-line distance to the goal (the paper's)": np.hypot(*(model.goal - pts).T),
-        "geodesic distance round the 1.2x margins (distance:geodesic)": np.array(
-            [g.distance(p) for p in pts]
-        ),
-    }
-    fig, axes = plt.subplots(1, 2, figsize=(10, 5.4))
-    for ax, (title, d) in zip(axes, fields.items()):
-        d = d.reshape(px.shape)
-        d[g._inside(pts).reshape(px.shape)] = np.nan
-        cs = ax.contour(px, py, d, levels=np.arange(0.5, 9.0, 0.5), cmap="viridis", linewidths=1)
-        ax.clabel(cs, cs.levels[::2], fontsize=6)
-        for cx, cy, r in model.obstacles:
-            ax.add_patch(mpatches.Circle((cx, cy), r, color="0.6"))
-            ax.add_patch(mpatches.Circle((cx, cy), 1.2 * r, fill=False, ls="--", color="k", lw=0.8))
-        ax.plot(*model.start[:2], "o", color="tab:red", label="start")
-        ax.add_patch(mpatches.Circle(tuple(model.goal), model.goal_radius, color="gold"))
-        ax.set_aspect("equal")
-        ax.set_xlim(-3, 3)
-        ax.set_ylim(-3, 3)
-        ax.set_title(title, fontsize=9)
-    axes[0].legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(
-        description="Draw the unicycle's two progress distances as contours (PNG)."
-    )
-    parser.add_argument("path", nargs="?", default="docs/fig_unicycle_progress.png")
-    print(progress_figure(parser.parse_args().path))

@@ -136,6 +136,54 @@ def arena_figure(path) -> Path:
         ax.set_aspect("equal")
         ax.set_title(titles[name], fontsize=9)
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=2)
+    return _save_png(fig, path)
+
+
+def progress_figure(path, resolution: float = 0.05) -> Path:
+    """The two progress distances of ``dobcbf/Unicycle-v0`` side by side, as contours over the
+    arena: the straight-line one, whose level lines wrap the central disc's margin (its stall
+    point), and the geodesic one, whose level lines all lead round it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.patches as mpatches
+    import matplotlib.pyplot as plt
+
+    from dobcbf.sim.envs.unicycle import UnicycleEnv
+
+    env = UnicycleEnv(distance="geodesic")
+    g, model = env._geodesic, env.model
+    axis = np.arange(-3.0, 3.0 + resolution / 2, resolution)
+    px, py = np.meshgrid(axis, axis)
+    pts = np.column_stack([px.ravel(), py.ravel()])
+    fields = {
+        "straight-line distance to the goal (the paper's)": np.hypot(*(model.goal - pts).T),
+        "geodesic distance round the 1.2x margins (distance:geodesic)": np.array(
+            [g.distance(p) for p in pts]
+        ),
+    }
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.4))
+    for ax, (title, d) in zip(axes, fields.items()):
+        d = d.reshape(px.shape)
+        d[g._inside(pts).reshape(px.shape)] = np.nan
+        cs = ax.contour(px, py, d, levels=np.arange(0.5, 9.0, 0.5), cmap="viridis", linewidths=1)
+        ax.clabel(cs, cs.levels[::2], fontsize=6)
+        for cx, cy, r in model.obstacles:
+            ax.add_patch(mpatches.Circle((cx, cy), r, color="0.6"))
+            ax.add_patch(mpatches.Circle((cx, cy), 1.2 * r, fill=False, ls="--", color="k", lw=0.8))
+        ax.plot(*model.start[:2], "o", color="tab:red", label="start")
+        ax.add_patch(mpatches.Circle(tuple(model.goal), model.goal_radius, color="gold"))
+        ax.set_aspect("equal")
+        ax.set_xlim(-3, 3)
+        ax.set_ylim(-3, 3)
+        ax.set_title(title, fontsize=9)
+    axes[0].legend(fontsize=7, loc="upper left")
+    return _save_png(fig, path)
+
+
+def _save_png(fig, path) -> Path:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -144,7 +192,14 @@ def arena_figure(path) -> Path:
     return path
 
 
+FIGURES = {"arenas": arena_figure, "progress": progress_figure}
+
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description="Draw the unicycle arenas' figure (PNG).")
-    parser.add_argument("path", nargs="?", default="docs/fig_unicycle_arenas.png")
-    print(arena_figure(parser.parse_args().path))
+    parser = argparse.ArgumentParser(
+        description="Draw a figure of the unicycle arenas (PNG): both arenas with the scripted "
+        "paths (arenas), or the three-disc arena's two progress distances as contours (progress)."
+    )
+    parser.add_argument("path", nargs="?", help="default: docs/fig_unicycle_<figure>.png")
+    parser.add_argument("--figure", choices=sorted(FIGURES), default="arenas")
+    args = parser.parse_args()
+    print(FIGURES[args.figure](args.path or f"docs/fig_unicycle_{args.figure}.png"))

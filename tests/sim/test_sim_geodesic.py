@@ -2,6 +2,8 @@
 point but the goal; the reward it gives telescopes."""
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -96,8 +98,12 @@ def test_bad_arguments_are_named():
         DiscGeodesic([(0.0, 0.0, 1.0)], (2.0, 0.0)).distance((np.nan, 0.0))
 
 
-def test_progress_figure_is_written(tmp_path):
-    from dobcbf.sim.envs.geodesic import progress_figure
-
-    path = progress_figure(tmp_path / "fig" / "progress.png", resolution=0.25)
+def test_progress_figure_is_written_by_the_arena_script(tmp_path):
+    """``python -m dobcbf.sim.envs.unicycle_arena --figure progress PATH`` writes the PNG."""
+    path = tmp_path / "fig" / "progress.png"
+    cmd = [sys.executable, "-m", "dobcbf.sim.envs.unicycle_arena", "--figure", "progress"]
+    res = subprocess.run([*cmd, str(path)], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    res = subprocess.run([*cmd[:3], "--help"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and "progress" in res.stdout
