@@ -122,6 +122,13 @@ def register(subparsers) -> None:
     )
     add_latency_argument(p)
     add_env_kwargs_argument(p)
+    p.add_argument(
+        "--gp-max-points",
+        type=int,
+        metavar="N",
+        help="--filter gp-cbf: the GP's data cap (default: the filter's, 3000; --protocol fast "
+        "runs use 500; each refit is O(N^3), docs/rl.md)",
+    )
     p.add_argument("--init-policy", help="model.zip to start from (e.g. a pre-trained policy)")
     p.add_argument("--no-tensorboard", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -157,6 +164,13 @@ def config_from_args(args, out: str, **overrides):
         if args.filter != "dob-cbf":
             raise ValueError(f"--config applies to --filter dob-cbf, not {args.filter!r}")
         kw["filter_params"] = {"config": config}
+    cap = getattr(args, "gp_max_points", None)
+    if cap is not None:
+        if args.filter != "gp-cbf":
+            raise ValueError(f"--gp-max-points applies to --filter gp-cbf, not {args.filter!r}")
+        if cap < 1:
+            raise ValueError(f"--gp-max-points must be an integer >= 1, got {cap}")
+        kw["filter_params"] = {"max_points": cap}
     kw.update(overrides)
     return TrainConfig(**kw).validate()
 

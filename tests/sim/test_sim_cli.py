@@ -40,6 +40,14 @@ def _run(*args):
             ["train", "--env", "unicycle", "--env-kwargs", "colour:red", "--out", "x"],
             "env_params {'colour': 'red'} of unicycle",
         ),
+        (
+            ["train", "--env", "unicycle", "--gp-max-points", "500", "--out", "x"],
+            "--gp-max-points applies to --filter gp-cbf, not 'dob-cbf'",
+        ),
+        (
+            "train --env unicycle --filter gp-cbf --gp-max-points 0 --out x".split(),
+            "--gp-max-points must be an integer >= 1",
+        ),
     ],
 )
 def test_cli_rejects_unknown_env_filter_and_bad_options(args, needle, capsys):
@@ -79,6 +87,14 @@ def test_train_takes_env_kwargs_into_its_config(tmp_path):
     assert main([*args, *kwargs, "--out", str(out), *QUIET, *TINY]) == 0
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["env_params"] == {"distance": "geodesic", "reward_scale": 5, "max_episode_steps": 20}
+
+
+def test_train_takes_the_gp_data_cap_into_its_config(tmp_path):
+    out = tmp_path / "run"
+    args = "train --env unicycle --filter gp-cbf --gp-max-points 50 --episodes 1".split()
+    assert main([*args, "--max-episode-steps", "20", "--out", str(out), *QUIET, *TINY]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["filter"] == "gp-cbf" and cfg["filter_params"] == {"max_points": 50}
 
 
 def test_train_and_eval_take_the_filter_configuration(tmp_path, capsys):
