@@ -35,36 +35,39 @@ class DiscGeodesic:
         if np.any(self.discs[:, 2] <= 0):
             raise ValueError(f"disc radii must be > 0, got {self.discs[:, 2].tolist()}")
         self.goal = check_finite_array("goal", goal, (2,))
-        if isinstance(nodes_per_disc, bool) or not isinstance(nodes_per_disc, int):
+        whole = isinstance(nodes_per_disc, int) and not isinstance(nodes_per_disc, bool)
+        if not whole or nodes_per_disc < 8:
             raise ValueError(f"nodes_per_disc must be an integer >= 8, got {nodes_per_disc!r}")
-        if nodes_per_disc < 8:
-            raise ValueError(f"nodes_per_disc must be an integer >= 8, got {nodes_per_disc!r}")
-        if self._inside(self.goal[None]).any():
+        if self.inside(self.goal[None]).any():
             raise ValueError(f"the goal {self.goal.tolist()} lies inside a disc")
         self._stretch = 1.0 / math.cos(math.pi / nodes_per_disc)  # corner radius / disc radius
         angles = 2.0 * math.pi * np.arange(nodes_per_disc) / nodes_per_disc
         ring = np.column_stack([np.cos(angles), np.sin(angles)])
         corners = np.concatenate([c[:2] + self._stretch * c[2] * ring for c in self.discs], axis=0)
-        corners = corners[~self._inside(corners)]  # corners inside another disc are no nodes
+        corners = corners[~self.inside(corners)]  # corners inside another disc are no nodes
         self.nodes = np.vstack([self.goal[None], corners])
         self.node_distance = self._dijkstra()
 
-    def _inside(self, pts: np.ndarray) -> np.ndarray:
-        """Which points lie strictly inside some disc."""
+    def inside(self, pts) -> np.ndarray:
+        """Which points ``(N, 2)`` lie strictly inside some disc."""
+        pts = np.asarray(pts, float)
         d = np.hypot(pts[:, None, 0] - self.discs[:, 0], pts[:, None, 1] - self.discs[:, 1])
         return np.any(d < self.discs[:, 2] * (1 - _CLEAR_TOL), axis=1)
 
     def _clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Whether each segment ``a[i] -> b[i]`` keeps outside every disc (broadcast)."""
-        ab = b - a
-        den = np.maximum(np.sum(ab * ab, -1), 1e-300)[..., None]
-        ok = np.ones(np.broadcast_shapes(a.shape, b.shape)[:-1], bool)
+        """Whether each segment ``a -> b`` (broadcast, ``(..., 2)``) keeps outside every disc:
+        its squared distance to each centre in closed form, ``|t ab - ac|^2`` at the clipped
+        projection ``t`` of ``ac`` on ``ab``."""
+        abx, aby = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+        den = abx * abx + aby * aby
+        clear = np.ones(den.shape, bool)
         for cx, cy, r in self.discs:
-            ac = np.array([cx, cy]) - a
-            t = np.clip(np.sum(ac * ab, -1)[..., None] / den, 0.0, 1.0)
-            gap = np.linalg.norm(a + t * ab - np.array([cx, cy]), axis=-1)
-            ok &= gap >= r * (1 - _CLEAR_TOL)
-        return ok
+            acx, acy = cx - a[..., 0], cy - a[..., 1]
+            dot = abx * acx + aby * acy
+            t = np.clip(dot / np.maximum(den, 1e-300), 0.0, 1.0)
+            gap2 = t * (t * den - 2.0 * dot) + (acx * acx + acy * acy)
+            clear &= gap2 >= (r * (1 - _CLEAR_TOL)) ** 2
+        return clear
 
     def _dijkstra(self) -> np.ndarray:
         n = len(self.nodes)
@@ -92,16 +95,8 @@ class DiscGeodesic:
                 out = np.array([cx, cy]) + self._stretch * r * unit
                 extra += float(np.linalg.norm(out - p))
                 p = out
-        ab = self.nodes - p  # segments p -> node; their distance to each centre in closed form
-        den = np.einsum("ij,ij->i", ab, ab)
-        clear = np.ones(len(ab), bool)
-        for cx, cy, r in self.discs:
-            ac = (cx - p[0], cy - p[1])
-            dot = ab[:, 0] * ac[0] + ab[:, 1] * ac[1]
-            t = np.clip(dot / np.maximum(den, 1e-300), 0.0, 1.0)
-            gap2 = t * (t * den - 2.0 * dot) + (ac[0] * ac[0] + ac[1] * ac[1])
-            clear &= gap2 >= (r * (1 - _CLEAR_TOL)) ** 2
-        via = np.where(clear, np.sqrt(den) + self.node_distance, np.inf)
+        length = np.hypot(self.nodes[:, 0] - p[0], self.nodes[:, 1] - p[1])
+        via = np.where(self._clear(p, self.nodes), length + self.node_distance, np.inf)
         best = float(np.min(via))  # node 0 is the goal itself (straight line, if clear)
         if not np.isfinite(best):
             raise ValueError(f"no path from {p.tolist()} to the goal keeps outside the discs")

@@ -165,7 +165,7 @@ def progress_figure(path, resolution: float = 0.05) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(10, 5.4))
     for ax, (title, d) in zip(axes, fields.items()):
         d = d.reshape(px.shape)
-        d[g._inside(pts).reshape(px.shape)] = np.nan
+        d[g.inside(pts).reshape(px.shape)] = np.nan
         cs = ax.contour(px, py, d, levels=np.arange(0.5, 9.0, 0.5), cmap="viridis", linewidths=1)
         ax.clabel(cs, cs.levels[::2], fontsize=6)
         for cx, cy, r in model.obstacles:

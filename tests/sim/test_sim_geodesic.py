@@ -46,13 +46,13 @@ def test_the_three_disc_arena_has_no_stall_point_but_the_goal():
     rng = np.random.default_rng(0)
     angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
     probe = 0.05 * np.column_stack([np.cos(angles), np.sin(angles)])
-    starts = [p for p in rng.uniform(-3, 3, (80, 2)) if not g._inside(p[None]).any()][:60]
+    starts = [p for p in rng.uniform(-3, 3, (80, 2)) if not g.inside(p[None]).any()][:60]
     for p in starts:
         for _ in range(400):
             d = g.distance(p)
             if d < 0.06:
                 break
-            cand = [c for c in p + probe if not g._inside(c[None]).any()]
+            cand = [c for c in p + probe if not g.inside(c[None]).any()]
             nxt = min(cand, key=g.distance)
             assert g.distance(nxt) < d - 0.03, f"stalled at {p.tolist()} (distance {d:.3f})"
             p = nxt
