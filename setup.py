@@ -1,10 +1,16 @@
 """Build hook: every ``pip install`` (editable or not) compiles the filter core.
 
-The metadata lives in ``pyproject.toml``; this file only adds one "extension", the C filter core
-``libdobcbf_core`` (``fmu_src/``, the same sources as the FMUs), which CMake builds without the
-FMUs (``-DDOBCBF_BUILD_FMUS=OFF``: no FMI headers needed) and which lands next to
-``dobcbf/core.py``. It is a plain shared library loaded by ctypes, not a Python extension
-module, hence its own file name. See ``docs/architecture.md`` for why setuptools drives CMake.
+The metadata lives in ``pyproject.toml``; this file adds two extensions:
+
+- the C filter core ``libdobcbf_core`` (``fmu_src/``, the same sources as the FMUs), which CMake
+  builds without the FMUs (``-DDOBCBF_BUILD_FMUS=OFF``: no FMI headers needed) and which lands
+  next to ``dobcbf/core.py``. It is a plain shared library loaded by ctypes, not a Python
+  extension module, hence its own file name;
+- ``dobcbf._stepper``, a small CPython extension (``dobcbf/_stepper.c``, numpy's C API) that is
+  ``CoreFilter.step``'s fast path into that library: it calls the core through the address
+  ctypes resolved, so it links to nothing else.
+
+See ``docs/architecture.md`` for why setuptools drives CMake.
 """
 
 from __future__ import annotations
@@ -50,6 +56,9 @@ class BuildCore(build_ext):
 
     def build_extension(self, ext: Extension) -> None:
         if ext.name != CORE_MODULE:
+            import numpy  # a build requirement; its headers only at build time
+
+            ext.include_dirs.append(numpy.get_include())
             super().build_extension(ext)
             return
         cmake = find_cmake()
@@ -66,4 +75,14 @@ class BuildCore(build_ext):
         shutil.copyfile(build_dir / CORE_FILE, target)
 
 
-setup(ext_modules=[Extension(CORE_MODULE, sources=[])], cmdclass={"build_ext": BuildCore})
+STEPPER = Extension(
+    "dobcbf._stepper",
+    sources=["dobcbf/_stepper.c"],
+    include_dirs=["fmu_src/src"],  # dobcbf_core.h: the output struct's layout
+    depends=["fmu_src/src/dobcbf_core.h"],
+)
+
+setup(
+    ext_modules=[Extension(CORE_MODULE, sources=[]), STEPPER],
+    cmdclass={"build_ext": BuildCore},
+)

@@ -26,6 +26,11 @@ import numpy as np
 from dobcbf._validate import check_finite_array
 from dobcbf.robust.filter import LOOP_ARGUMENTS
 
+try:  # CoreFilter.step's fast path (dobcbf/_stepper.c), built by pip install with the core
+    from dobcbf import _stepper
+except ImportError:  # e.g. sources on PYTHONPATH without an install: the ctypes path alone
+    _stepper = None
+
 # Overrides where the library is loaded from (e.g. a build/fmu/libdobcbf_core.so).
 LIBRARY_ENV = "DOBCBF_CORE_LIBRARY"
 LIBRARY_NAME = "libdobcbf_core" + (".dylib" if sys.platform == "darwin" else ".so")
@@ -441,6 +446,30 @@ class CoreFilter:
         self._a_view = np.frombuffer(buf, float, k * m, off.A.offset).reshape(k, m)
         self._b_view = np.frombuffer(buf, float, k, off.b.offset)
         self._robust = self._kind == "quad"  # the quadrotor's certificate and class monitor
+        self._fast = self._fast_step(n_h, k)
+
+    def _fast_step(self, n_h: int, n_rows: int):
+        """The extension's step for this instance, or ``None`` without the extension."""
+        if _stepper is None:
+            return None
+        if _stepper.ABI != ABI:
+            raise RuntimeError(
+                f"dobcbf._stepper was built for core ABI {_stepper.ABI}, not {ABI}: rebuild it "
+                "(pip install -e .)"
+            )
+        stepper = _stepper.Stepper(
+            step_address=ctypes.cast(self._lib.dobcbf_core_step, ctypes.c_void_p).value,
+            core=self._handle,
+            out=self._out_ptr,
+            out_owner=self._out,
+            n=self._n,
+            m=self._m,
+            n_h=n_h,
+            n_rows=n_rows,
+            kind={"rows": 0, "quad": 1, "uni": 2}[self._kind],
+            status_names=STATUS_NAMES,
+        )
+        return stepper.step
 
     _STATIC = (
         "model",
@@ -489,9 +518,23 @@ class CoreFilter:
     def step(self, x, u_rl):
         """One filter step: ``(u_safe, info)`` as the reference's ``step``.
 
-        A float64 array of the right shape is copied into the core's buffer as it is (the core
-        refuses a non-finite value, and the error names the argument); anything else goes
-        through the same checks as ``reset``."""
+        C-contiguous float64 arrays of the right shapes go to the core as they are, through the
+        extension (:mod:`dobcbf._stepper`) where it is built; anything else through
+        :meth:`_step_ctypes`, whose checks name the argument. The core refuses a non-finite
+        value, and the error names the argument."""
+        fast = self._fast
+        if fast is not None:
+            result = fast(x, u_rl)
+            if result.__class__ is tuple:
+                return result
+            if result is not None:
+                self._raise(result, x, u_rl)
+        return self._step_ctypes(x, u_rl)
+
+    def _step_ctypes(self, x, u_rl):
+        """:meth:`step` through ctypes: the inputs copied into the core's bound buffers (a
+        float64 array of the right shape as it is, anything else through the checks of
+        ``reset``), the info built in Python. The same result as the extension's."""
         t0 = _perf_counter()
         if type(x) is _NDARRAY and x.dtype is _F64 and x.shape == self._shape_x:
             self._x_view[...] = x

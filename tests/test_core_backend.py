@@ -351,11 +351,12 @@ def test_the_package_finds_its_compiled_core():
 
 @pytest.mark.slow
 def test_a_fresh_install_builds_and_finds_its_core(tmp_path):
-    """A wheel built from a copy of the sources (no core in it) carries the core, and the
-    package imported from where that wheel was installed loads the core next to itself."""
+    """A wheel built from a copy of the sources (no core in it) carries the core and the step
+    extension, and the package imported from where that wheel was installed loads both next
+    to itself."""
     root = Path(__file__).resolve().parents[1]
     src = tmp_path / "src"
-    skip = shutil.ignore_patterns("__pycache__", "libdobcbf_core.*")
+    skip = shutil.ignore_patterns("__pycache__", "libdobcbf_core.*", "_stepper.*.so")
     for name in ("dobcbf", "sim", "bridge", "fmu_src"):
         shutil.copytree(root / name, src / name, ignore=skip)
     for name in ("setup.py", "pyproject.toml", "README.md"):
@@ -376,6 +377,7 @@ def test_a_fresh_install_builds_and_finds_its_core(tmp_path):
         "import numpy as np, dobcbf.core as c; from dobcbf.models import Quadrotor2D;"
         "f = c.make_core_filter(Quadrotor2D()); f.reset(np.zeros(6));"
         "print(c.library_path()); print(f.step(np.zeros(6), np.full(2, 0.2))[1]['status']);"
+        "print(c._stepper.__file__ if f._fast else None);"
         "import dobcbf.parameters as p; print(p.default('DobCbfQuadrotor2D', 'robust.tilt_max'))"
     )
     env = {k: v for k, v in os.environ.items() if k != "DOBCBF_CORE_LIBRARY"}
@@ -390,7 +392,9 @@ def test_a_fresh_install_builds_and_finds_its_core(tmp_path):
     ).stdout.split()
     assert Path(out[0]) == site / "dobcbf" / "libdobcbf_core.so"
     assert out[1] in ("unchanged", "solved")
-    assert float(out[2]) == 0.55  # the FMU variable table travels with the package
+    assert Path(out[2]).parent == site / "dobcbf"  # the step's fast path too
+    assert Path(out[2]).name.startswith("_stepper.")
+    assert float(out[3]) == 0.55  # the FMU variable table travels with the package
 
 
 def test_bad_input_is_refused_by_name():
@@ -440,6 +444,78 @@ def test_step_reads_any_array_like_as_float64_and_never_broadcasts():
         filt.step(x, np.zeros(1))
     with pytest.raises(ValueError, match="u_rl must be finite"):
         filt.step(x, np.array([np.nan, 0.0]))
+
+
+FAST_LOOPS = {
+    **{name: (make, config, {}) for name, (make, config) in CONFIGS.items()},
+    "quadrotor-robust-latency": (Quadrotor2D, "robust", {"latency": DT, "state_error": SE}),
+    "unicycle-robust-latency": (Unicycle, "robust", {"latency": 0.2}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(FAST_LOOPS))
+def test_the_extension_step_is_the_ctypes_step(name):
+    """CoreFilter.step's fast path (dobcbf._stepper, built by the install) returns what its
+    ctypes path returns, bit for bit and key for key (the clock readings aside), over a closed
+    loop of random commands that intervenes: two instances in lock step, one through each."""
+    make, config, loop = FAST_LOOPS[name]
+    model = make()
+    fast, slow = (make_core_filter(model, config, **loop) for _ in range(2))
+    assert fast._fast is not None, "the installed package lacks dobcbf._stepper"
+    rng = np.random.default_rng(7)
+    x = _start(model, rng)
+    ctrl = RandomCommand(model, seed=7)
+    for f in (fast, slow):
+        f.reset(x)
+    statuses = set()
+    for k in range(300):
+        u_rl = ctrl(k * model.dt, x)
+        u_f, info_f = fast.step(x, u_rl)
+        u_s, info_s = slow._step_ctypes(x, u_rl)
+        assert list(info_f) == list(info_s)
+        assert u_f.tobytes() == u_s.tobytes() and u_f.flags.owndata
+        for key in info_s:
+            if key in ("step_us", "solve_us"):
+                assert isinstance(info_f[key], float) and info_f[key] >= 0.0
+            elif isinstance(info_s[key], np.ndarray):
+                assert info_f[key].tobytes() == info_s[key].tobytes(), key
+            elif key == "rows":
+                assert all(a.tobytes() == b.tobytes() for a, b in zip(info_f[key], info_s[key]))
+            else:
+                assert info_f[key] == info_s[key] and type(info_f[key]) is type(info_s[key]), key
+        statuses.add(info_s["status"])
+        x = simulate_step(model, x, u_f)
+        if not np.all(np.isfinite(x)) or np.any(np.abs(x[:2]) > 3.0):
+            x = _start(model, rng)
+            for f in (fast, slow):
+                f.reset(x)
+    assert statuses & {"solved", "infeasible_relaxed", "out_of_class"}, statuses
+
+
+def test_the_extension_refuses_what_it_cannot_step_and_leaves_it_to_the_checks():
+    """The fast path answers None for anything but a C-contiguous native float64 vector of the
+    model's size (the ctypes path converts or names it), the core's code for a non-finite value
+    (CoreFilter raises naming the argument); its constructor refuses sizes out of range."""
+    from dobcbf import _stepper
+
+    filt = make_core_filter(Quadrotor2D())
+    x, u = np.zeros(6), np.full(2, 0.3)
+    filt.reset(x)
+    for bad in (x.tolist(), x.astype(np.float32), np.repeat(x, 2)[::2], x[None], np.zeros(5)):
+        assert filt._fast(bad, u) is None
+    for bad in (u.tolist(), u.astype(np.float32), u[None], u.astype(">f8"), np.zeros(3)):
+        assert filt._fast(x, bad) is None
+    assert filt._fast(np.full(6, np.nan), u) == -2
+    with pytest.raises(ValueError, match="x must be finite"):
+        filt.step(np.full(6, np.nan), u)
+    with pytest.raises(TypeError, match="step takes"):
+        filt._fast(x)
+    out = CoreOutput()
+    args = dict(step_address=1, core=1, out=ctypes.addressof(out), out_owner=out, n=6, m=2)
+    with pytest.raises(ValueError, match="out of range"):
+        _stepper.Stepper(**args, n_h=2, n_rows=0, kind=7, status_names=("a",) * 5)
+    with pytest.raises(ValueError, match="out of range"):
+        _stepper.Stepper(**args, n_h=99, n_rows=0, kind=1, status_names=("a",) * 5)
 
 
 def test_the_bound_step_entry_point_checks_its_arguments_and_equals_step():
