@@ -12,7 +12,9 @@ Reward: progress toward the goal each step (``last_dist - dist``), plus 1.0 and 
 episode when the goal is reached, all times ``reward_scale``. ``distance`` says which distance:
 ``"euclidean"`` (default, the paper's: straight to the goal) or ``"geodesic"`` (the shortest path
 outside every obstacle's 1.2x CBF margin, :mod:`dobcbf.sim.envs.geodesic`: no stall in front of
-a disc pays more than going round it). With
+a disc pays more than going round it). ``step_cost`` (default 0, the paper's reward) is taken
+off every step's reward (before the scale): standing anywhere short of the goal then costs,
+so a policy cannot settle where its command and the drift cancel. With
 ``terminate_outside_arena=True`` the episode also ends (without a bonus) when the vehicle leaves
 the arena square; off by default, as in the draft code, so that early random episodes are not cut
 to a few steps.
@@ -50,6 +52,7 @@ class UnicycleEnv(PlantEnv):
         reward_scale: float | None = None,
         latency: float = 0.0,
         distance: str = "euclidean",
+        step_cost: float = 0.0,
         **model_params,
     ):
         if model is None:
@@ -74,6 +77,9 @@ class UnicycleEnv(PlantEnv):
         if not np.isfinite(reward_scale) or reward_scale <= 0:
             raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale!r}")
         self.reward_scale = float(reward_scale)
+        if not np.isfinite(step_cost) or step_cost < 0:
+            raise ValueError(f"step_cost must be a finite number >= 0, got {step_cost!r}")
+        self.step_cost = float(step_cost)
         self.policy_low = np.array([-1.0, -1.0])
         self.policy_high = np.array([1.0, 1.0])
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
@@ -127,7 +133,7 @@ class UnicycleEnv(PlantEnv):
 
     def _reward_and_termination(self, x_prev, u):
         dist = self._goal_distance()
-        reward = self._last_dist - dist
+        reward = self._last_dist - dist - self.step_cost
         self._last_dist = dist
         k = self.reward_scale
         if np.hypot(*(self.model.goal - self.state[:2])) <= self.model.goal_radius:

@@ -112,6 +112,28 @@ def test_unicycle_reward_is_the_papers_times_the_arenas_scale():
         UnicycleEnv(reward_scale=0.0)
 
 
+def test_unicycle_step_cost_is_taken_off_every_step_standing_included():
+    """``step_cost``: the same step pays ``scale * (progress - step_cost)``; standing still
+    costs ``scale * step_cost`` a step (zero with the paper's reward), the goal still adds 1."""
+    rewards = {}
+    for cost in (0.0, 0.05):
+        env = UnicycleEnv(disturbance=False, step_cost=cost)
+        env.reset(options={"state": [-2.5, -2.5, np.pi / 4]})
+        _, move, *_ = env.step(np.array([1.0, 0.0]))
+        _, stand, *_ = env.step(np.array([0.0, 0.0]))
+        env.reset(options={"state": [2.5 - 0.25, 2.5, 0.0]})
+        _, goal, terminated, *_ = env.step(np.array([1.0, 0.0]))
+        assert terminated
+        rewards[cost] = (move, stand, goal)
+    assert rewards[0.0][1] == 0.0
+    assert rewards[0.05][0] == pytest.approx(rewards[0.0][0] - 0.5)  # scale 10
+    assert rewards[0.05][1] == pytest.approx(-0.5)
+    assert rewards[0.05][2] == pytest.approx(rewards[0.0][2] - 0.5) and rewards[0.0][2] > 10.0
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="step_cost must be a finite number >= 0"):
+            UnicycleEnv(step_cost=bad)
+
+
 def test_unicycle_bad_arena_is_rejected():
     from dobcbf.models import Unicycle
 
