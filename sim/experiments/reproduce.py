@@ -54,6 +54,7 @@ SAC_SETTING_KEYS = (
     "gradient_steps",
     "learning_starts",
     "intervention_penalty",
+    "ent_coef",
     "latency",
 )
 
@@ -69,6 +70,7 @@ def _sac_settings(root: Path, protocol: Protocol, method, seeds) -> list[dict]:
         cfg = json.loads(path.read_text())
         cfg.setdefault("intervention_penalty", 0.0)  # runs from before the option
         cfg.setdefault("latency", 0.0)
+        cfg.setdefault("ent_coef", "auto")
         setting = {k: cfg.get(k) for k in SAC_SETTING_KEYS}
         setting["env_params"] = cfg.get("env_params") or {}
         if setting not in found:
@@ -83,6 +85,7 @@ def _settings_text(setting: dict) -> str:
         f"{setting.get('gradient_steps')}, intervention penalty "
         f"{setting.get('intervention_penalty')}"
         + (f", latency {setting['latency']:g} s" if setting.get("latency") else "")
+        + (f", ent_coef {setting['ent_coef']}" if setting.get("ent_coef", "auto") != "auto" else "")
         + "".join(f", env {k}={v}" for k, v in sorted((setting.get("env_params") or {}).items()))
     )
 

@@ -128,6 +128,7 @@ def run(args) -> int:
         "n_envs": args.n_envs,
         "torch_threads": args.threads,
         "intervention_penalty": args.intervention_penalty,
+        "ent_coef": args.ent_coef,
         "latency": args.latency,
         "tensorboard": False,
     }

@@ -39,6 +39,7 @@ from dobcbf.sim.envs.filter_wrapper import (
 )
 from dobcbf.sim.rl.episode_log import EpisodeLogger, read_episodes
 from dobcbf.sim.rl.safe_sac import SafeSAC
+from dobcbf.sim.rl.train_cli import check_ent_coef
 
 CHECKPOINT_STATE = "state.json"
 
@@ -59,6 +60,9 @@ class TrainConfig:
     gamma: float = 0.99
     tau: float = 0.005
     intervention_penalty: float = 0.0
+    # SAC's entropy coefficient, stable-baselines3's forms: "auto" (learned, from 1.0),
+    # "auto_X" (learned, from X) or a fixed number X > 0
+    ent_coef: str | float = "auto"
     # s from a measurement to its command acting (the env's latency; the filter is built for it)
     latency: float = 0.0
     buffer_size: int = 1_000_000
@@ -97,6 +101,7 @@ class TrainConfig:
         self.intervention_penalty = check_nonnegative(
             "intervention_penalty", self.intervention_penalty
         )
+        self.ent_coef = check_ent_coef(self.ent_coef)
         self.latency = check_nonnegative("latency", self.latency)
         if "latency" in self.env_params:
             raise ValueError("set the latency as TrainConfig.latency (--latency), not env_params")
@@ -182,7 +187,7 @@ def _new_model(cfg: TrainConfig, venv, out: Path) -> SafeSAC:
         gamma=cfg.gamma,
         train_freq=cfg.train_freq,
         gradient_steps=cfg.gradient_steps,
-        ent_coef="auto",
+        ent_coef=cfg.ent_coef,
         intervention_penalty=cfg.intervention_penalty,
         policy_kwargs={"net_arch": list(cfg.net_arch)},
         tensorboard_log=tb,
@@ -301,9 +306,11 @@ def train(cfg: TrainConfig) -> TrainResult:
             "n_envs",
             "filter_params",
             "intervention_penalty",
+            "ent_coef",
             "latency",
         )
         old.setdefault("intervention_penalty", 0.0)  # runs from before the option
+        old.setdefault("ent_coef", "auto")
         old.setdefault("latency", 0.0)
         new = cfg.to_json()
         diff = [k for k in keys if old.get(k) != new[k]]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -23,6 +24,32 @@ def net_arch(text: str) -> tuple[int, ...]:
     return widths
 
 
+def check_ent_coef(value) -> str | float:
+    """``ent_coef`` as stable-baselines3's SAC takes it: ``"auto"``, ``"auto_X"`` or ``X``, with
+    ``X`` a finite number > 0 (a number given as text is read as one)."""
+    text = str(value).strip()
+    if text == "auto":
+        return "auto"
+    learned = text.startswith("auto_")
+    try:
+        number = float(text[len("auto_") :] if learned else text)
+    except ValueError:
+        number = math.nan
+    if not 0.0 < number < math.inf:
+        raise ValueError(
+            f"ent_coef must be 'auto', 'auto_X' or a number X > 0 (X finite), got {value!r}"
+        )
+    return f"auto_{number!r}" if learned else number
+
+
+def ent_coef_argument(text: str) -> str | float:
+    """``--ent-coef``: :func:`check_ent_coef` with argparse's error."""
+    try:
+        return check_ent_coef(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).replace("ent_coef", "--ent-coef", 1)) from None
+
+
 def add_sac_arguments(p: argparse.ArgumentParser) -> None:
     """The SAC and speed-lever options shared by ``train`` and ``reproduce``."""
     g = p.add_argument_group("SAC (defaults: the draft code's settings)")
@@ -33,6 +60,14 @@ def add_sac_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--batch-size", type=int, default=256)
     g.add_argument("--n-envs", type=int, default=1, help="vectorized envs (1)")
     g.add_argument("--threads", type=int, default=1, help="torch threads per run (1)")
+    g.add_argument(
+        "--ent-coef",
+        type=ent_coef_argument,
+        default="auto",
+        metavar="auto|auto_X|X",
+        help="SAC's entropy coefficient: auto (stable-baselines3's default, learned from 1.0), "
+        "auto_X (learned from X) or a fixed X > 0",
+    )
     g.add_argument(
         "--intervention-penalty",
         type=float,
@@ -156,6 +191,7 @@ def config_from_args(args, out: str, **overrides):
         n_envs=args.n_envs,
         torch_threads=args.threads,
         intervention_penalty=args.intervention_penalty,
+        ent_coef=args.ent_coef,
         latency=getattr(args, "latency", 0.0),
         env_params=env_params,
     )

@@ -161,6 +161,36 @@ def test_a_resumed_run_keeps_its_intervention_penalty(tmp_path):
     assert train(TrainConfig(episodes=2, intervention_penalty=0.3, **base)).episodes == 2
 
 
+def test_ent_coef_reaches_sac_is_checked_and_kept_on_resume(tmp_path):
+    """``ent_coef`` in stable-baselines3's forms: a learned coefficient starts where asked, a
+    fixed one stays; bad values are refused naming the option (config and CLI); a resumed run
+    refuses another coefficient."""
+    import argparse
+    import math
+
+    from dobcbf.sim.rl.train_cli import ent_coef_argument
+
+    base = dict(env="unicycle", filter="dob-cbf", seed=0, checkpoint_every=1, **TINY)
+    base["env_params"] = {"max_episode_steps": 30}
+    out = tmp_path / "learned"
+    train(TrainConfig(episodes=1, ent_coef="auto_0.1", out=str(out), **base))
+    model = SafeSAC.load(out / "checkpoint" / "model.zip")
+    assert model.ent_coef == "auto_0.1"
+    assert math.exp(model.log_ent_coef.item()) == pytest.approx(0.1, rel=0.05)  # a few updates
+    with pytest.raises(ValueError, match="different ent_coef 'auto_0.1'"):
+        train(TrainConfig(episodes=2, out=str(out), **base))  # default "auto"
+    fixed = tmp_path / "fixed"
+    train(TrainConfig(episodes=1, ent_coef=0.05, out=str(fixed), **base))
+    fixed_coef = SafeSAC.load(fixed / "checkpoint" / "model.zip").ent_coef_tensor.item()
+    assert fixed_coef == pytest.approx(0.05, rel=1e-7)  # float32
+    for bad in ("auto_", "auto_-1", "0", "nan", "inf", "often"):
+        with pytest.raises(ValueError, match="ent_coef must be 'auto', 'auto_X' or a number"):
+            TrainConfig(out=str(tmp_path), ent_coef=bad).validate()
+        with pytest.raises(argparse.ArgumentTypeError, match="--ent-coef must be"):
+            ent_coef_argument(bad)
+    assert ent_coef_argument("auto_.1") == "auto_0.1" and ent_coef_argument("0.2") == 0.2
+
+
 def test_safe_sac_refuses_an_env_without_u_safe():
     model = _sac(gym.make("dobcbf/Unicycle-v0"), (8,), 100, learning_starts=10)
     with pytest.raises(RuntimeError, match="u_safe"):
