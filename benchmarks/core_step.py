@@ -14,6 +14,10 @@ intervening, and at most 10 us.
 
     python benchmarks/core_step.py [--steps 4000] [--config robust|paper|nominal]
                                    [--latency 0.0 0.01] [--backend c|python] [--separate]
+                                   [--binding extension|ctypes]
+
+``--binding ctypes`` steps the compiled core through its ctypes path instead of the
+``dobcbf._stepper`` extension (what the library did before it), for the ratio between the two.
 """
 
 from __future__ import annotations
@@ -59,12 +63,17 @@ def bench(
     backend="c",
     seed: int = 0,
     separate: bool = False,
+    binding: str = "extension",
 ):
     model = Quadrotor2D()
     kw = {"latency": latency, "latency_min": latency} if latency else {}
     filt = DobCbfFilter.for_model(model, config, backend=backend, **kw)
     if filt.backend != backend:
         raise SystemExit(f"for_model built the {filt.backend} backend: {filt.core_refused}")
+    if backend == "c" and binding == "ctypes":
+        filt._fast = None  # CoreFilter.step then takes its ctypes path
+    elif backend == "c" and filt._fast is None:
+        raise SystemExit("dobcbf._stepper is not built: reinstall the package (pip install -e .)")
     solver, rng = piqp_solver(), np.random.default_rng(seed)
     x0 = np.array([0.05, 0.1, 0.0, 0.3, -0.2, 0.5])  # moving, as in the issue's run
     x = x0.copy()
@@ -116,6 +125,12 @@ def main() -> None:
         action="store_true",
         help="time the filter's loop alone, then the piqp solves (default: interleaved)",
     )
+    p.add_argument(
+        "--binding",
+        default="extension",
+        choices=("extension", "ctypes"),
+        help="--backend c: step through the dobcbf._stepper extension (default) or ctypes",
+    )
     args = p.parse_args()
     if args.latency != [0.0] and args.config != "robust":
         p.error("--latency applies to --config robust (the certificate of the deployed loop)")
@@ -127,7 +142,9 @@ def main() -> None:
     }
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     print(
-        f"for_model(Quadrotor2D(), {args.config!r}, backend={args.backend!r}).step vs a bare "
+        f"for_model(Quadrotor2D(), {args.config!r}, backend={args.backend!r}).step "
+        + (f"({args.binding}) " if args.backend == "c" else "")
+        + "vs a bare "
         "piqp solve, us: median p99 count; ratios of medians (p99s); "
         + ("loops timed apart" if args.separate else "interleaved")
     )
@@ -136,7 +153,13 @@ def main() -> None:
     for latency in args.latency:
         for name, ctrl in cases.items():
             passed, interv, pq = bench(
-                ctrl, args.steps, args.config, latency, args.backend, separate=args.separate
+                ctrl,
+                args.steps,
+                args.config,
+                latency,
+                args.backend,
+                separate=args.separate,
+                binding=args.binding,
             )
             both = np.concatenate([passed, interv])
             pm, p99 = np.median(pq), np.percentile(pq, 99)
