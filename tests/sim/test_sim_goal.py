@@ -70,3 +70,44 @@ def test_a_frozen_gp_state_neither_records_nor_refits():
     for _ in range(3):
         evaluated.step(x, np.array([1.0, 0.0]))
     assert len(evaluated._X) == len(state["_X"]) and evaluated._gps is None
+
+
+def test_standstill_reports_the_episode_end_and_the_critic_around_the_mean_action(tmp_path):
+    """One deterministic episode of a saved policy (its run's env and filter), then the actor
+    and the critic at its last observation: the Q grid is the critic's own value at those
+    actions, and the action taken is the tanh of the actor's mean."""
+    import numpy as np
+    import torch
+
+    from dobcbf.sim.experiments.standstill import main, standstill
+    from dobcbf.sim.rl.evaluate import load_policy
+
+    res = train(
+        TrainConfig(
+            env="unicycle",
+            filter="dob-cbf",
+            episodes=1,
+            seed=0,
+            out=str(tmp_path),
+            env_params={"max_episode_steps": 15},
+            **TINY,
+        )
+    )
+    out = standstill(res.model, grid=3)
+    assert out["steps"] == 15 and out["termination"] == "time_limit"
+    assert len(out["state"]) == 3 and 0 <= out["interventions"] <= 15
+    assert np.allclose(np.tanh(out["pre_tanh_mean"]), out["action"], atol=1e-6)
+    assert out["q_axis"] == [-1.0, 0.0, 1.0] and np.array(out["q"]).shape == (3, 3)
+    assert all(s > 0 for s in out["std"])
+    model = load_policy(res.model)
+    obs = torch.as_tensor([out["observation"]], dtype=torch.float32)
+    with torch.no_grad():
+        for (i, a0), (j, a1) in [((0, -1.0), (2, 1.0)), ((1, 0.0), (1, 0.0))]:
+            q = torch.min(*model.critic(obs, torch.tensor([[a0, a1]]))).item()
+            assert out["q"][i][j] == pytest.approx(q, abs=1e-4)  # rounded to 4 decimals
+        q = torch.min(*model.critic(obs, torch.tensor([out["action"]]))).item()
+    assert out["q_at_action"] == pytest.approx(q, rel=1e-6)  # unicycle: scaled = applied
+    with pytest.raises(ValueError, match="grid must be an integer >= 2"):
+        standstill(res.model, grid=1)
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "nowhere" / "model.zip")])
