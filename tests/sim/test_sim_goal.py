@@ -10,6 +10,20 @@ from dobcbf.sim.rl.train import TrainConfig, train
 TINY = dict(net_arch=(16, 16), learning_starts=20, batch_size=16, tensorboard=False, progress=False)
 
 
+def _tiny_unicycle_run(out, episodes: int, steps: int):
+    """A DOB-CBF unicycle run of ``episodes`` episodes of ``steps`` steps, a 16x16 policy."""
+    cfg = TrainConfig(
+        env="unicycle",
+        filter="dob-cbf",
+        episodes=episodes,
+        seed=0,
+        out=str(out),
+        env_params={"max_episode_steps": steps},
+        **TINY,
+    )
+    return train(cfg)
+
+
 def test_policies_lists_snapshots_by_episode_then_the_final_one(tmp_path):
     for name in (snapshot_name(100), snapshot_name(60), "model.zip", "policy_epX.zip"):
         (tmp_path / name).write_bytes(b"")
@@ -17,17 +31,7 @@ def test_policies_lists_snapshots_by_episode_then_the_final_one(tmp_path):
 
 
 def test_goal_reach_evaluates_each_saved_policy_from_fixed_and_noisy_starts(tmp_path):
-    res = train(
-        TrainConfig(
-            env="unicycle",
-            filter="dob-cbf",
-            episodes=2,
-            seed=0,
-            out=str(tmp_path),
-            env_params={"max_episode_steps": 20},
-            **TINY,
-        )
-    )
+    res = _tiny_unicycle_run(tmp_path, episodes=2, steps=20)
     (tmp_path / snapshot_name(1)).write_bytes(res.model.read_bytes())
     reach = goal_reach(tmp_path, episodes=2, start_noise=0.2)
     assert list(reach) == ["ep1", "final"]
@@ -82,17 +86,7 @@ def test_standstill_reports_the_episode_end_and_the_critic_around_the_mean_actio
     from dobcbf.sim.experiments.standstill import main, standstill
     from dobcbf.sim.rl.evaluate import load_policy
 
-    res = train(
-        TrainConfig(
-            env="unicycle",
-            filter="dob-cbf",
-            episodes=1,
-            seed=0,
-            out=str(tmp_path),
-            env_params={"max_episode_steps": 15},
-            **TINY,
-        )
-    )
+    res = _tiny_unicycle_run(tmp_path, episodes=1, steps=15)
     out = standstill(res.model, grid=3)
     assert out["steps"] == 15 and out["termination"] == "time_limit"
     assert len(out["state"]) == 3 and 0 <= out["interventions"] <= 15
