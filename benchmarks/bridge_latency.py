@@ -118,6 +118,7 @@ def run_once(
     warmup: float = 2.0,
     priority: int = 0,
     kind: str = "core",
+    release: str = "scheduled",
 ) -> dict:
     dt = 1.0 / rate
     sim, canp = _port(), _port()
@@ -167,6 +168,8 @@ def run_once(
                 f"engine.config={config!r}",
                 "--set",
                 f"engine.kind={kind!r}",
+                "--set",
+                f"engine.release={release!r}",
                 "--set",
                 f"bridge.realtime_priority={priority}",
             ],
@@ -264,6 +267,14 @@ def main(argv=None) -> int:
         choices=["core", "python"],
         help="the bridge's engine.kind (default core: the compiled filter, the bridge's default)",
     )
+    ap.add_argument(
+        "--release",
+        default="scheduled",
+        choices=["scheduled", "immediate"],
+        help="engine.release (default scheduled, the bridge's: each command written at its "
+        "sample's read time + L, so the added latency includes that wait; immediate: written "
+        "as soon as computed)",
+    )
     ap.add_argument("--sweep-duration", type=float, default=10.0)
     ap.add_argument(
         "--realtime-priority",
@@ -286,8 +297,10 @@ def main(argv=None) -> int:
         args.engine_config,
         priority=args.realtime_priority,
         kind=args.engine_kind,
+        release=args.release,
     )
     res["engine_config"] = args.engine_config
+    res["release"] = args.release
     lat = res["latency"]
     res["baseline_step_us"] = {"p50": base50, "p99": base99}
     res["ratio_p50_to_baseline"] = lat["p50_us"] / base50
@@ -329,6 +342,7 @@ def main(argv=None) -> int:
                 args.engine_config,
                 priority=args.realtime_priority,
                 kind=args.engine_kind,
+                release=args.release,
             )
             ok = sustained(out)
             res["sweep"].append(out)
