@@ -519,8 +519,9 @@ def test_the_extension_refuses_what_it_cannot_step_and_leaves_it_to_the_checks()
 
 
 def test_the_bound_step_entry_point_checks_its_arguments_and_equals_step():
-    """dobcbf_core_step_bound (what CoreFilter.step calls): refused before any bind and for
-    NULL buffers; bound, it steps exactly as dobcbf_core_step with the same buffers."""
+    """dobcbf_core_step_bound (what CoreFilter.step's ctypes path calls): refused before any
+    bind and for NULL buffers; bound, it steps exactly as dobcbf_core_step with the same
+    buffers."""
     lib = load_library()
     ref = DobCbfFilter.for_model(Quadrotor2D(), backend="python")
     params = from_reference(ref)._params
