@@ -19,7 +19,9 @@ so a policy cannot settle where its command and the drift cancel. With
 the arena square; off by default, as in the draft code, so that early random episodes are not cut
 to a few steps.
 Safe set: ``model.safe_distances``, outside every obstacle disc (true radius, no CBF margin).
-Observation: ``[p_x, p_y, cos theta, sin theta, goal_x - p_x, goal_y - p_y]``.
+Observation: ``[p_x, p_y, cos theta, sin theta, goal_x - p_x, goal_y - p_y]``; with
+``body_frame_goal=True`` also the goal offset in the vehicle's frame (ahead, to the left), so that
+which way to turn is the sign of one input rather than a product of four.
 ``latency`` (s, ``[0, 2 dt]``): commands act that long after their measurement
 (:class:`~dobcbf.sim.envs.plant_env.PlantEnv`); the vehicle stands until the first arrives.
 """
@@ -53,6 +55,7 @@ class UnicycleEnv(PlantEnv):
         latency: float = 0.0,
         distance: str = "euclidean",
         step_cost: float = 0.0,
+        body_frame_goal: bool = False,
         **model_params,
     ):
         if model is None:
@@ -82,7 +85,11 @@ class UnicycleEnv(PlantEnv):
         self.step_cost = float(step_cost)
         self.policy_low = np.array([-1.0, -1.0])
         self.policy_high = np.array([1.0, 1.0])
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
+        if not isinstance(body_frame_goal, (bool, np.bool_)):
+            raise ValueError(f"body_frame_goal must be True or False, got {body_frame_goal!r}")
+        self.body_frame_goal = bool(body_frame_goal)
+        n_obs = 8 if self.body_frame_goal else 6
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)
         if distance not in DISTANCE_CHOICES:
             raise ValueError(
                 f"unknown distance {distance!r}; choose one of {', '.join(DISTANCE_CHOICES)}"
@@ -129,7 +136,11 @@ class UnicycleEnv(PlantEnv):
     def _observation(self) -> np.ndarray:
         px, py, th = self.state
         gx, gy = self.model.goal
-        return np.array([px, py, np.cos(th), np.sin(th), gx - px, gy - py], dtype=np.float32)
+        c, s = np.cos(th), np.sin(th)
+        obs = [px, py, c, s, gx - px, gy - py]
+        if self.body_frame_goal:  # the goal ahead of (+) / behind the vehicle, and to its left
+            obs += [c * (gx - px) + s * (gy - py), -s * (gx - px) + c * (gy - py)]
+        return np.array(obs, dtype=np.float32)
 
     def _reward_and_termination(self, x_prev, u):
         dist = self._goal_distance()

@@ -134,6 +134,24 @@ def test_unicycle_step_cost_is_taken_off_every_step_standing_included():
             UnicycleEnv(step_cost=bad)
 
 
+def test_unicycle_body_frame_goal_appends_the_goal_ahead_and_to_the_left():
+    """``body_frame_goal``: the observation gains the goal offset rotated into the vehicle's
+    frame (ahead, left); the first six entries are unchanged, and the env passes check_env."""
+    from gymnasium.utils.env_checker import check_env
+
+    env = UnicycleEnv(body_frame_goal=True)
+    plain = UnicycleEnv()
+    for heading, (ahead, left) in ((0.0, (1.0, 2.0)), (np.pi / 2, (2.0, -1.0))):
+        state = [1.5, 0.5, heading]  # the goal (2.5, 2.5) lies at (+1, +2) in the world
+        obs, _ = env.reset(options={"state": state})
+        ref, _ = plain.reset(options={"state": state})
+        assert obs.shape == (8,) and np.array_equal(obs[:6], ref)
+        assert obs[6:] == pytest.approx([ahead, left], abs=1e-6)
+    check_env(env, skip_render_check=True)
+    with pytest.raises(ValueError, match="body_frame_goal must be True or False"):
+        UnicycleEnv(body_frame_goal="yes")
+
+
 def test_unicycle_bad_arena_is_rejected():
     from dobcbf.models import Unicycle
 
