@@ -78,8 +78,8 @@ class BuildCore(build_ext):
 STEPPER = Extension(
     "dobcbf._stepper",
     sources=["dobcbf/_stepper.c"],
-    include_dirs=["fmu_src/src"],  # dobcbf_core.h: the output struct's layout
-    depends=["fmu_src/src/dobcbf_core.h"],
+    include_dirs=["fmu_src/src"],  # dobcbf_core.h (the output's layout), dobcbf_math.h
+    depends=["fmu_src/src/dobcbf_core.h", "fmu_src/src/dobcbf_math.h"],
 )
 
 setup(

@@ -20,14 +20,13 @@
 #include <time.h>
 
 #include "dobcbf_core.h"
+#include "dobcbf_math.h" /* DOBCBF_SLACK_OUTSIDE_ENVELOPE, the core's finite slack = inf */
 
 typedef int (*StepFn)(DobcbfCore *, const double *, const double *, DobcbfCoreOutput *);
 
 /* What the info dict holds besides the common keys (CoreFilter._kind). */
 enum { KIND_ROWS = 0, KIND_QUAD = 1, KIND_UNI = 2 };
 #define N_STATUS 5
-/* The core's finite stand-in for slack = inf (dobcbf.core.SLACK_OUTSIDE_ENVELOPE). */
-#define SLACK_OUTSIDE_ENVELOPE 1e300
 
 enum {
     K_H,
@@ -126,7 +125,7 @@ static PyObject *build_result(Stepper *s, double t0) {
          put(info, K_BOUND, PyFloat_FromDouble(o->bound)) == 0 &&
          put(info, K_INTERVENED, PyBool_FromLong(o->status != 0)) == 0 &&
          put(info, K_SLACK,
-             PyFloat_FromDouble(o->slack >= SLACK_OUTSIDE_ENVELOPE ? HUGE_VAL : o->slack)) ==
+             PyFloat_FromDouble(o->slack >= DOBCBF_SLACK_OUTSIDE_ENVELOPE ? HUGE_VAL : o->slack)) ==
              0 &&
          put(info, K_STATUS, status) == 0 &&
          put(info, K_SOLVE_US, PyFloat_FromDouble(o->solve_us)) == 0;
